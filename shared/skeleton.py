@@ -1,0 +1,164 @@
+"""The canonical skeleton (Kinect v1, 20 joints) and the mappings of other skeletons onto it."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.errors import SkeletonError
+
+# Kinect v1 order (NUI_SKELETON_POSITION_INDEX). The paper's eq. (26) indexes it from 1: n = (5, 6, 7, 9, 10, 11).
+JOINTS: tuple[str, ...] = (
+    "HipCenter", "Spine", "ShoulderCenter", "Head",
+    "ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
+    "ShoulderRight", "ElbowRight", "WristRight", "HandRight",
+    "HipLeft", "KneeLeft", "AnkleLeft", "FootLeft",
+    "HipRight", "KneeRight", "AnkleRight", "FootRight",
+)  # fmt: skip
+NUM_JOINTS = len(JOINTS)
+INDEX: dict[str, int] = {name: i for i, name in enumerate(JOINTS)}
+
+# The chains of eq. (26): shoulder -> elbow -> wrist -> hand, left then right.
+ARM_CHAINS: tuple[tuple[int, int, int, int], ...] = (
+    (INDEX["ShoulderLeft"], INDEX["ElbowLeft"], INDEX["WristLeft"], INDEX["HandLeft"]),
+    (INDEX["ShoulderRight"], INDEX["ElbowRight"], INDEX["WristRight"], INDEX["HandRight"]),
+)
+# Joints the gesture features cannot do without (the hand tip can be synthesized, see `place_hand_tips`).
+REQUIRED: tuple[str, ...] = (
+    "ShoulderLeft", "ElbowLeft", "WristLeft", "ShoulderRight", "ElbowRight", "WristRight",
+)  # fmt: skip
+# Left/right swap used by mirroring.
+MIRROR_PERMUTATION: np.ndarray = np.array(
+    [INDEX[n.replace("Left", "@").replace("Right", "Left").replace("@", "Right")] for n in JOINTS]
+)
+
+# Names in other skeleton conventions, per canonical joint, first match wins (case-insensitive).
+ALIASES: Mapping[str, Mapping[str, tuple[str, ...]]] = {
+    "bandai": {
+        "HipCenter": ("Hips",), "Spine": ("Spine",), "ShoulderCenter": ("Neck",), "Head": ("Head",),
+        "ShoulderLeft": ("UpperArm_L",), "ElbowLeft": ("LowerArm_L",), "WristLeft": ("Hand_L",),
+        "ShoulderRight": ("UpperArm_R",), "ElbowRight": ("LowerArm_R",), "WristRight": ("Hand_R",),
+        "HipLeft": ("UpperLeg_L",), "KneeLeft": ("LowerLeg_L",), "AnkleLeft": ("Foot_L",), "FootLeft": ("Toes_L",),
+        "HipRight": ("UpperLeg_R",), "KneeRight": ("LowerLeg_R",), "AnkleRight": ("Foot_R",), "FootRight": ("Toes_R",),
+    },
+    "cmu": {
+        "HipCenter": ("Hips",), "Spine": ("Spine", "LowerBack"), "ShoulderCenter": ("Neck",), "Head": ("Head",),
+        "ShoulderLeft": ("LeftArm",), "ElbowLeft": ("LeftForeArm",), "WristLeft": ("LeftHand",),
+        "HandLeft": ("LeftHandIndex1", "LeftFingerBase", "LeftHandMiddle1"),
+        "ShoulderRight": ("RightArm",), "ElbowRight": ("RightForeArm",), "WristRight": ("RightHand",),
+        "HandRight": ("RightHandIndex1", "RightFingerBase", "RightHandMiddle1"),
+        "HipLeft": ("LeftUpLeg",), "KneeLeft": ("LeftLeg",), "AnkleLeft": ("LeftFoot",), "FootLeft": ("LeftToeBase",),
+        "HipRight": ("RightUpLeg",), "KneeRight": ("RightLeg",), "AnkleRight": ("RightFoot",),
+        "FootRight": ("RightToeBase",),
+    },
+    "kinect_v2": {
+        "HipCenter": ("SpineBase",), "Spine": ("SpineMid",), "ShoulderCenter": ("SpineShoulder",), "Head": ("Head",),
+        **{name: (name,) for name in JOINTS[4:12]},
+        **{name: (name,) for name in JOINTS[12:]},
+    },
+    "kinect_v1": {name: (name,) for name in JOINTS},
+}  # fmt: skip
+
+# Kinect v2 (25 joints) in its SDK order, and MSRC-12's order (the Kinect v1 order).
+KINECT_V2_JOINTS: tuple[str, ...] = (
+    "SpineBase", "SpineMid", "Neck", "Head", "ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
+    "ShoulderRight", "ElbowRight", "WristRight", "HandRight", "HipLeft", "KneeLeft", "AnkleLeft", "FootLeft",
+    "HipRight", "KneeRight", "AnkleRight", "FootRight", "SpineShoulder", "HandTipLeft", "ThumbLeft",
+    "HandTipRight", "ThumbRight",
+)  # fmt: skip
+MSRC12_JOINTS: tuple[str, ...] = JOINTS
+
+
+@dataclass(frozen=True)
+class JointMapping:
+    """Which source joint feeds each canonical joint."""
+
+    convention: str
+    source_index: dict[str, int]  # canonical name -> index into the source's joint list
+
+    @property
+    def missing(self) -> list[str]:
+        """Canonical joints with no source."""
+        return [n for n in JOINTS if n not in self.source_index]
+
+    @property
+    def mapped(self) -> list[str]:
+        """Canonical joints with a source."""
+        return [n for n in JOINTS if n in self.source_index]
+
+
+def map_joint_names(names: Iterable[str], convention: str | None = None) -> JointMapping:
+    """Map a source skeleton's joint names onto the canonical layout.
+
+    Args:
+        names: the source joint names, in the order of the source's arrays.
+        convention: one of `ALIASES`; None picks the one that maps the most joints.
+    """
+    names = list(names)
+    lower = {n.lower(): i for i, n in enumerate(names)}
+    if convention is not None and convention not in ALIASES:
+        raise SkeletonError(f"unknown skeleton convention {convention!r}; known: {sorted(ALIASES)}")
+    best: JointMapping | None = None
+    for conv in [convention] if convention else list(ALIASES):
+        assert conv is not None
+        found: dict[str, int] = {}
+        for canonical, candidates in ALIASES[conv].items():
+            for cand in candidates:
+                if cand.lower() in lower:
+                    found[canonical] = lower[cand.lower()]
+                    break
+        if best is None or len(found) > len(best.source_index):
+            best = JointMapping(conv, found)
+    assert best is not None
+    return best
+
+
+def require_joints(mapping: JointMapping, required: Iterable[str] = REQUIRED) -> None:
+    """Raise `SkeletonError` naming the joints the features need and the source lacks."""
+    missing = [n for n in required if n not in mapping.source_index]
+    if missing:
+        raise SkeletonError(
+            f"skeleton lacks joints the gesture features need: {missing} "
+            f"(matched as {mapping.convention!r}: {mapping.mapped})"
+        )
+
+
+def to_canonical(points: np.ndarray, mapping: JointMapping) -> np.ndarray:
+    """Gather source points (T, J_src, 3) into canonical order (T, 20, 3); unmapped joints are NaN."""
+    assert points.ndim == 3 and points.shape[2] == 3, f"expected (T, J, 3), got {points.shape}"
+    out = np.full((points.shape[0], NUM_JOINTS, 3), np.nan, dtype=np.float64)
+    for name, src in mapping.source_index.items():
+        out[:, INDEX[name]] = points[:, src]
+    return out
+
+
+def place_hand_tips(joints: np.ndarray, hand_length_m: float = 0.07) -> np.ndarray:
+    """Fill missing hand tips (NaN) along the forearm direction, `hand_length_m` past the wrist.
+
+    Also used when the source hand joint coincides with the wrist (a zero-length end site).
+    """
+    out = joints.copy()
+    for _, elbow, wrist, hand in ARM_CHAINS:
+        forearm = out[:, wrist] - out[:, elbow]  # (T, 3)
+        unit = forearm / np.maximum(np.linalg.norm(forearm, axis=-1, keepdims=True), 1e-9)
+        tip = out[:, wrist] + hand_length_m * unit
+        bad = ~np.isfinite(out[:, hand]).all(axis=-1) | (np.linalg.norm(out[:, hand] - out[:, wrist], axis=-1) < 1e-3)
+        out[bad, hand] = tip[bad]
+    return out
+
+
+def fill_torso(joints: np.ndarray) -> np.ndarray:
+    """Fill missing torso joints from the shoulders and hips where a source lacks them."""
+    out = joints.copy()
+    sc, hc, sp = INDEX["ShoulderCenter"], INDEX["HipCenter"], INDEX["Spine"]
+    shoulder_mid = 0.5 * (out[:, INDEX["ShoulderLeft"]] + out[:, INDEX["ShoulderRight"]])
+    missing_sc = ~np.isfinite(out[:, sc]).all(axis=-1)
+    out[missing_sc, sc] = shoulder_mid[missing_sc]
+    hips = 0.5 * (out[:, INDEX["HipLeft"]] + out[:, INDEX["HipRight"]])
+    missing_hc = ~np.isfinite(out[:, hc]).all(axis=-1)
+    out[missing_hc, hc] = hips[missing_hc]
+    missing_sp = ~np.isfinite(out[:, sp]).all(axis=-1)
+    out[missing_sp, sp] = 0.5 * (out[missing_sp, hc] + out[missing_sp, sc])
+    return out
