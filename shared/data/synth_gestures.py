@@ -481,8 +481,9 @@ def random_segments(rng: np.random.Generator, n_segments: int, styles: tuple[str
     return out
 
 
-def gesture_corpus(seed: int = 0, n_clips: int = 24, segments_per_clip: int = 6, fps: float = 30.0) -> list[Clip]:
-    """The built-in gesture corpus: every style, many subjects, idle and typing included."""
+def gesture_corpus(seed: int = 0, n_clips: int = 24, segments_per_clip: int = 6, fps: float = 30.0,
+                   noisy: bool = True) -> list[Clip]:
+    """The built-in gesture corpus: every style, many subjects, idle and typing included; `noisy` adds the sensor."""
     rng = np.random.default_rng(seed)
     synth = GestureSynth(fps=fps)
     clips = []
@@ -494,5 +495,5 @@ def gesture_corpus(seed: int = 0, n_clips: int = 24, segments_per_clip: int = 6,
         segments = [Segment("rest", float(rng.uniform(1.5, 3.0)))] + [
             Segment(str(s), float(rng.uniform(4.0, 8.0))) for s in order
         ]
-        clips.append(synth.clip(segments, subject, rng, name=f"synthetic_{seed}_{k:03d}"))
+        clips.append(synth.clip(segments, subject, rng, name=f"synthetic_{seed}_{k:03d}", noisy=noisy))
     return clips
