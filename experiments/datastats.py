@@ -9,13 +9,13 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from shared.data.clip import Clip  # noqa: E402
-from shared.features import limb_lengths, to_torso_frame  # noqa: E402
-from shared.metrics import jerk_index  # noqa: E402
-from shared.skeleton import INDEX  # noqa: E402
+from shared.data.clip import Clip
+from shared.features import limb_lengths, to_torso_frame
+from shared.metrics import jerk_index
+from shared.skeleton import INDEX
 
 
 @dataclass
@@ -84,8 +84,9 @@ def speed_histogram(stats: list[MotionStats], path: Path) -> Path:
 
 def markdown_table(stats: list[MotionStats]) -> str:
     """The comparison as a Markdown table."""
-    head = "| set | clips | minutes | forearm / upper arm | upper arm / shoulder width | wrist speed p10 / p50 / p90 / " \
-           "p99 [m/s] | hand above shoulder | jerk index |\n|---|---|---|---|---|---|---|---|\n"
+    head = ("| set | clips | minutes | forearm / upper arm | upper arm / shoulder width "
+            "| wrist speed p10 / p50 / p90 / p99 [m/s] | hand above shoulder | jerk index |\n"
+            "|---|---|---|---|---|---|---|---|\n")
     rows = []
     for s in stats:
         w = s.wrist_speed_m_s

@@ -1,0 +1,1 @@
+"""The PLBM models: encoders (RBM + temporal convolution), the LSTM decoder, their checkpoints."""
