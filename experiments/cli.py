@@ -45,10 +45,68 @@ def datastats(data: list[Path] | None = None, out: Path = Path("docs"), seed: in
         print(markdown_table(stats))
 
 
+def reconstruct(paths: Annotated[list[Path], tyro.conf.Positional] = (), models: str = "default",
+                out: Path = Path("runs/reconstruct"), json_out: JsonFlag = False, seed: int = 0) -> None:
+    """Encode every window of each clip and decode free-running from the styles alone (signal B against truth A).
+
+    Args:
+        paths: clips (files or folders); the synthetic test sequences (identity + expression sets) when omitted.
+        models: shipped checkpoint name or a path prefix (runs/train/gesture).
+        out: folder for the Fig. 11 PNGs.
+        json_out: print the per-clip metrics and their mean as JSON.
+        seed: seed of the synthetic test sequences and figures.
+    """
+    from experiments.reconstruct import decoded_styles_figure, reconstruct, summarize, transition_figure
+    from shared.data.load import load_clips
+    from shared.data.scenarios import expression_set, identity_set
+    from shared.models.bundle import Models
+
+    m = Models.load(models)
+    if paths:
+        named = [(c.name, c.features()) for c in load_clips(list(paths), fps=30.0)]
+    else:
+        scenes = identity_set(seed=seed + 100) + expression_set(seed=seed + 200)
+        named = [(s.name, s.gesture.features()) for s in scenes]
+    rows = []
+    for name, feats in named:
+        _, metrics = reconstruct(feats, m.gesture_encoder, m.decoder)
+        rows.append({"file": name, **metrics})
+    figs = {**transition_figure(m.gesture_encoder, out / "fig11b_transition.png", seed=seed)}
+    decoded_styles_figure(m.gesture_encoder, m.decoder, out / "fig11c_decoded_styles.png", seed=seed)
+    result = {"clips": rows, "mean": summarize(rows), **figs,
+              "figures": [str(out / "fig11b_transition.png"), str(out / "fig11c_decoded_styles.png")]}
+    if json_out:
+        print(json.dumps(result, indent=2))
+        return
+    print(f"{'clip':48s} {'frames':>6s} {'mse':>7s} {'mse_dtw':>8s} {'mean-pose':>9s} {'jerk A':>7s} {'jerk B':>7s}")
+    for r in [*rows, {"file": "mean", "frames": 0, **result["mean"]}]:
+        print(f"{r['file'][:48]:48s} {r['frames']:6d} {r['mse']:7.3f} {r['mse_dtw']:8.3f} {r['mse_dtw_mean_pose']:9.3f}"
+              f" {r['jerk_truth']:7.3f} {r['jerk_decoded']:7.3f}")
+    print(f"DTW-MSE / mean-pose DTW-MSE = {result['mean']['mse_dtw_over_mean_pose']:.3f}; "
+          f"encoder transition delay {figs['transition_delay_frames']} frames; figures in {out}")
+
+
+def bench(only: list[str] | None = None, json_out: JsonFlag = False) -> None:
+    """Speed figures of the hot paths (DESIGN §9), with their baselines measured in the same run.
+
+    Args:
+        only: run only these groups.
+        json_out: print one flat JSON object, metric name -> number.
+    """
+    from experiments.bench import run
+
+    figures = run(only)
+    if json_out:
+        print(json.dumps(figures, indent=2))
+    else:
+        for k, v in figures.items():
+            print(f"{k:32s} {v}")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-lab`."""
     np.seterr(all="ignore")
-    commands = {"datastats": datastats}
+    commands = {"datastats": datastats, "reconstruct": reconstruct, "bench": bench}
     try:
         tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab")
     except PlbmError as exc:

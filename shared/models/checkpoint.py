@@ -55,6 +55,8 @@ def load_npz(path: str | Path, kind: str) -> tuple[dict[str, Any], dict[str, np.
 def resolve(name_or_path: str | Path, suffix: str) -> Path:
     """A shipped checkpoint by name (`weights/<name><suffix>`), or a path as given."""
     p = Path(name_or_path)
-    if p.suffix == ".npz" or p.exists():
+    if p.suffix == ".npz":
         return p
+    if p.parent != Path("."):  # a path prefix such as runs/train/gesture
+        return p.with_name(p.name + suffix)
     return WEIGHTS_DIR / f"{name_or_path}{suffix}"

@@ -1,0 +1,123 @@
+"""Encoding and decoding expressive gesture (paper §4.1): free-running reconstruction from styles alone, Fig. 11."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from shared.data.synth_gestures import STYLES, GestureSynth, Segment, Subject
+from shared.metrics import jerk_index, mse, mse_dtw
+from shared.models.decoder import Decoder
+from shared.models.encoder import Encoder
+
+
+def reconstruct(features: np.ndarray, enc: Encoder, dec: Decoder, band_frames: int = 25) -> tuple[np.ndarray,
+                                                                                                    dict[str, float]]:
+    """Signal B against truth A for one clip (T, 18) of raw limb vectors.
+
+    Every window is encoded; the decoder starts from the first p true frames and then runs free on its own output,
+    driven by the style of each frame. Returns the decoded standardized signal (T, 18) and the metrics.
+    """
+    truth = dec.pose_std.apply(features)
+    z = enc.encode_sequence(features)
+    p = dec.config.context_frames
+    decoded = np.concatenate([truth[:p], dec.decode(z[p:], truth[:p])])
+    metrics = {
+        "frames": len(truth),
+        "mse": mse(decoded, truth),
+        "mse_dtw": mse_dtw(decoded, truth, band_frames),
+        "mse_dtw_mean_pose": mse_dtw(np.zeros_like(truth), truth, band_frames),
+        "jerk_truth": jerk_index(truth),
+        "jerk_decoded": jerk_index(decoded),
+    }
+    return decoded, metrics
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """Mean over clips of every numeric metric, plus the ratio of the decoder's DTW-MSE to the mean pose's."""
+    keys = [k for k, v in rows[0].items() if isinstance(v, int | float) and k != "frames"]
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in keys}
+    mean["mse_dtw_over_mean_pose"] = mean["mse_dtw"] / max(mean["mse_dtw_mean_pose"], 1e-12)
+    return mean
+
+
+def transition_figure(enc: Encoder, path: Path, styles: tuple[str, str] = ("wave_right", "beat"), seed: int = 0
+                      ) -> dict[str, float]:
+    """Fig. 11b: the layers' outputs over a sequence with two styles, and the encoder's transition delay [frames].
+
+    The delay is the number of frames after the true switch until the style vector is closer to the second style's
+    settled mean than to the first's.
+    """
+    rng = np.random.default_rng(seed)
+    clip = GestureSynth(transition_s=0.3).clip([Segment(styles[0], 6.0), Segment(styles[1], 6.0)], Subject(), rng)
+    feats = clip.features()
+    x_hat = enc.input_std.apply(feats)
+    h1 = enc.spatial(x_hat)
+    z = enc.encode_sequence(feats)
+    switch = int(6.0 * clip.fps)
+    a, b = z[switch - 60 : switch].mean(0), z[-60:].mean(0)
+    closer_b = np.linalg.norm(z - b, axis=1) < np.linalg.norm(z - a, axis=1)
+    after = np.nonzero(closer_b[switch:])[0]
+    delay = int(after[0]) if len(after) else -1
+    fig, ax = plt.subplots(3, 1, figsize=(7, 5.5), sharex=True)
+    for axis, data, title in ((ax[0], x_hat, "input: standardized limb vectors (18)"),
+                              (ax[1], h1, f"h(1): spatial layer ({h1.shape[1]})"),
+                              (ax[2], z, f"h(3) = z: pooled convolution features ({z.shape[1]})")):
+        axis.imshow(data.T, aspect="auto", cmap="magma", interpolation="nearest", vmin=-2.5, vmax=2.5)
+        axis.axvline(switch, color="c", lw=1)
+        axis.set_title(title, fontsize=9)
+    ax[2].axvline(switch + delay, color="lime", lw=1, ls="--")
+    ax[2].set_xlabel(f"frame ({styles[0]} then {styles[1]}; true switch cyan, z switch green: delay {delay} frames)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return {"transition_delay_frames": delay}
+
+
+def style_means(enc: Encoder, seed: int = 0, seconds: float = 8.0) -> dict[str, np.ndarray]:
+    """The settled style vector of each synthetic style, and a truth clip of it."""
+    rng = np.random.default_rng(seed)
+    synth = GestureSynth()
+    out = {}
+    for s in STYLES:
+        feats = synth.clip([Segment(s, seconds)], Subject(), rng).features()
+        out[s] = enc.encode_sequence(feats)[enc.config.window_frames :].mean(0)
+    return out
+
+
+def settle(dec: Decoder, z: np.ndarray, context: np.ndarray, frames: int) -> np.ndarray:
+    """Decode a constant style from a given boundary condition: (frames, 18) standardized."""
+    return dec.decode(np.repeat(z[None], frames, axis=0), context)
+
+
+def decoded_styles_figure(enc: Encoder, dec: Decoder, path: Path, seed: int = 0) -> dict[str, float]:
+    """Fig. 11c: nine styles decoded from their style vectors alone, each from the rest pose; right forearm y, x."""
+    means = style_means(enc, seed)
+    rest_ctx = dec.pose_std.apply(GestureSynth().clip([Segment("rest", 1.0)], Subject(), np.random.default_rng(seed),
+                                                       noisy=False).features())[-dec.config.context_frames :]
+    shown = ("wave_right", "wave_both", "beat", "circle", "box", "ball", "zigzag", "point", "shrug")
+    fig, ax = plt.subplots(3, 3, figsize=(9, 6), sharex=True)
+    for k, s in enumerate(shown):
+        out = dec.pose_std.invert(settle(dec, means[s], rest_ctx, 150))
+        a = ax[k // 3, k % 3]
+        t = np.arange(len(out)) / 30.0
+        a.plot(t, out[:, 13], label="right forearm y")
+        a.plot(t, out[:, 12], label="right forearm x")
+        a.plot(t, out[:, 10], label="right upper arm y", alpha=0.7)
+        a.set_title(s, fontsize=9)
+        a.set_ylim(-1.05, 1.05)
+    ax[0, 0].legend(fontsize=6)
+    for a in ax[-1]:
+        a.set_xlabel("s (from the rest pose)")
+    fig.suptitle("decoded from the style alone (paper Fig. 11c)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return {}

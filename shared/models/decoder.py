@@ -1,0 +1,153 @@
+"""The PLBM decoder (eq. 5-13): an LSTM with generalized logistic activations, an output layer and the
+normalization layer that puts each limb vector back on the unit sphere.
+
+Inference is numpy: a stateful step (batch 1) for the robot's tick, and a batched rollout (M candidates x H frames
+from a copied state) for the collision search. Training is in `fit_decoder.py` (torch, the same equations).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared.features import NUM_FEATURES, Standardizer
+from shared.models.checkpoint import load_npz, resolve, save_npz
+
+KIND = "plbm-decoder"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class DecoderConfig:
+    """Sizes and activation ranges of the decoder."""
+
+    n_pose: int = NUM_FEATURES  # 18 standardized limb values
+    n_style: int = 30  # length of z
+    context_frames: int = 5  # p: previous poses fed back
+    hidden: int = 128  # N_gate: LSTM cells
+    alpha_in: float = 1.0  # eq. (6): the cell input ranges over [-alpha_in, alpha_in]
+    alpha_cell: float = 1.0  # eq. (9)
+    alpha_out: float = 4.0  # eq. (10): standardized poses range over [-alpha_out, alpha_out]
+
+    @property
+    def n_input(self) -> int:
+        """Length of x in eq. (5): p poses, z, previous cell output."""
+        return self.context_frames * self.n_pose + self.n_style + self.hidden
+
+
+def glogistic(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The generalized logistic of eq. (7): lo + (hi - lo) / (1 + exp(-x))."""
+    return lo + (hi - lo) / (1.0 + np.exp(-x))
+
+
+@dataclass
+class DecoderState:
+    """What the decoder carries between ticks: the last p standardized poses and the LSTM state; batch-first."""
+
+    context: np.ndarray  # (B, p, 18)
+    h: np.ndarray  # (B, H) cell output y_cell
+    s: np.ndarray  # (B, H) internal state s_cell
+
+    def copy(self) -> DecoderState:
+        """An independent copy."""
+        return DecoderState(self.context.copy(), self.h.copy(), self.s.copy())
+
+    def repeat(self, m: int) -> DecoderState:
+        """The state of batch 1 repeated m times (for candidate rollouts)."""
+        assert self.context.shape[0] == 1, "repeat a batch-1 state"
+        return DecoderState(np.repeat(self.context, m, 0), np.repeat(self.h, m, 0), np.repeat(self.s, m, 0))
+
+
+@dataclass
+class Decoder:
+    """Trained decoder weights and the pose statistics of eq. (11) and (27)."""
+
+    config: DecoderConfig
+    pose_std: Standardizer
+    w_gates: np.ndarray  # (4H, n_input): rows [input, input gate, forget gate, output gate]
+    b_gates: np.ndarray  # (4H,)
+    w_out: np.ndarray  # (18, H)
+    b_out: np.ndarray  # (18,)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        c = self.config
+        assert self.w_gates.shape == (4 * c.hidden, c.n_input), f"w_gates {self.w_gates.shape}"
+        assert self.w_out.shape == (c.n_pose, c.hidden), f"w_out {self.w_out.shape}"
+        # split once so the hot path does no slicing of the weight matrix
+        p18 = c.context_frames * c.n_pose
+        self._w_ctx = np.ascontiguousarray(self.w_gates[:, :p18].T)  # (p*18, 4H)
+        self._w_z = np.ascontiguousarray(self.w_gates[:, p18 : p18 + c.n_style].T)  # (Nz, 4H)
+        self._w_h = np.ascontiguousarray(self.w_gates[:, p18 + c.n_style :].T)  # (H, 4H)
+        self._w_out_t = np.ascontiguousarray(self.w_out.T)  # (H, 18)
+
+    # the equations ----------------------------------------------------------------------------------------------
+    def normalize(self, y_hat: np.ndarray) -> np.ndarray:
+        """Eq. (11)-(12) and back through (27): standardized (..., 18) -> unit limb vectors, standardized again."""
+        v = self.pose_std.invert(y_hat).reshape(*y_hat.shape[:-1], 6, 3)
+        v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+        return self.pose_std.apply(v.reshape(y_hat.shape))
+
+    def cell(self, state: DecoderState, z: np.ndarray) -> np.ndarray:
+        """One step of eq. (5)-(13) for a batch: advances `state` in place, returns the new poses (B, 18)."""
+        c = self.config
+        b = state.context.shape[0]
+        pre = state.context.reshape(b, -1) @ self._w_ctx + z @ self._w_z + state.h @ self._w_h + self.b_gates
+        hdim = c.hidden
+        y_in = glogistic(pre[:, :hdim], -c.alpha_in, c.alpha_in)  # eq. (6)
+        gates = 1.0 / (1.0 + np.exp(-pre[:, hdim:]))  # eq. (7), input, forget and output gates
+        g_in, g_for, g_out = gates[:, :hdim], gates[:, hdim : 2 * hdim], gates[:, 2 * hdim :]
+        state.s = y_in * g_in + g_for * state.s  # eq. (8)
+        state.h = g_out * glogistic(state.s, -c.alpha_cell, c.alpha_cell)  # eq. (9)
+        y_out = glogistic(state.h @ self._w_out_t + self.b_out, -c.alpha_out, c.alpha_out)  # eq. (10)
+        pose = self.normalize(y_out)  # eq. (11)-(12), then (27)
+        state.context = np.concatenate([state.context[:, 1:], pose[:, None]], axis=1)
+        return pose
+
+    # the APIs the robot uses -------------------------------------------------------------------------------------
+    def init_state(self, context: np.ndarray) -> DecoderState:
+        """A fresh batch-1 state whose boundary condition is p standardized poses (p, 18) (or one pose (18,))."""
+        c = self.config
+        ctx = np.broadcast_to(np.asarray(context, dtype=np.float64).reshape(-1, c.n_pose)[-c.context_frames :],
+                              (c.context_frames, c.n_pose))
+        return DecoderState(ctx[None].copy(), np.zeros((1, c.hidden)), np.zeros((1, c.hidden)))
+
+    def step(self, state: DecoderState, z: np.ndarray) -> np.ndarray:
+        """One tick, batch 1: style z (Nz,) -> the next standardized pose (18,); `state` advances."""
+        return self.cell(state, np.asarray(z, dtype=np.float64).reshape(1, -1))[0]
+
+    def rollout(self, state: DecoderState, z: np.ndarray, horizon: int) -> np.ndarray:
+        """Project `horizon` frames ahead for M styles from a copy of a batch-1 state: (M, Nz) -> (M, horizon, 18).
+
+        z may also be (M, horizon, Nz), a style per frame. `state` is not changed.
+        """
+        z = np.asarray(z, dtype=np.float64)
+        m = z.shape[0]
+        st = state.repeat(m) if state.context.shape[0] == 1 else state.copy()
+        out = np.empty((m, horizon, self.config.n_pose))
+        for k in range(horizon):
+            out[:, k] = self.cell(st, z if z.ndim == 2 else z[:, k])
+        return out
+
+    def decode(self, styles: np.ndarray, context: np.ndarray) -> np.ndarray:
+        """Free-running decode of a style per frame (T, Nz) from a boundary condition (p, 18): (T, 18) standardized."""
+        return self.rollout(self.init_state(context), styles[None], len(styles))[0]
+
+    # checkpoints -------------------------------------------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write the decoder to a .npz checkpoint."""
+        header = {"kind": KIND, "version": VERSION, "config": asdict(self.config), "meta": self.meta,
+                  "pose_std": self.pose_std.to_dict()}
+        arrays = {"w_gates": self.w_gates, "b_gates": self.b_gates, "w_out": self.w_out, "b_out": self.b_out}
+        return save_npz(path, header, arrays)
+
+    @classmethod
+    def from_checkpoint(cls, name_or_path: str | Path) -> Decoder:
+        """Load a shipped decoder by name or from a path."""
+        header, arrays = load_npz(resolve(name_or_path, ".decoder.npz"), KIND)
+        return cls(DecoderConfig(**header["config"]), Standardizer.from_dict(header["pose_std"]),
+                   **{k: arrays[k].astype(np.float64) for k in ("w_gates", "b_gates", "w_out", "b_out")},
+                   meta=header.get("meta", {}))

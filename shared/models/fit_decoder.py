@@ -1,0 +1,176 @@
+"""Training the decoder (§3.3.1, §3.5): free-running rollouts from p frames of boundary condition and the styles,
+scored by the DTW-aligned MSE of eq. (29). The network is the numpy `Decoder`'s equations in torch."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from shared.features import Standardizer
+from shared.metrics import mse_dtw
+from shared.models.decoder import Decoder, DecoderConfig
+
+
+@dataclass(frozen=True)
+class DecoderTrainConfig:
+    """Decoder training schedule."""
+
+    decoder: DecoderConfig = DecoderConfig()
+    steps: int = 2500  # optimizer steps
+    batch_size: int = 32  # sequences per step
+    rollout_frames: tuple[int, int] = (20, 90)  # free-running length, growing from the first to the second
+    lr: float = 3e-3
+    lr_final_frac: float = 0.1  # cosine decay to this fraction of lr
+    band_frames: int = 25  # Sakoe-Chiba band of the DTW alignment (T)
+    raw_mse_weight: float = 0.2  # a little unaligned MSE keeps the phase from drifting freely
+    wrong_context_prob: float = 0.25  # start some rollouts from another clip's poses: learn to settle into a style
+    grad_clip: float = 1.0
+    threads: int = 2
+    seed: int = 0
+
+
+class DecoderNet(nn.Module):
+    """Eq. (5)-(13) in torch, batch-first; `export` gives the numpy `Decoder`."""
+
+    def __init__(self, cfg: DecoderConfig, pose_std: Standardizer) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.pose_std = pose_std
+        self.gates = nn.Linear(cfg.n_input, 4 * cfg.hidden)
+        self.out = nn.Linear(cfg.hidden, cfg.n_pose)
+        with torch.no_grad():
+            self.gates.bias[2 * cfg.hidden : 3 * cfg.hidden].fill_(1.0)  # forget gates start open
+        self.register_buffer("mean", torch.as_tensor(pose_std.mean, dtype=torch.float32))
+        self.register_buffer("std", torch.as_tensor(pose_std.std, dtype=torch.float32))
+
+    def normalize(self, y: torch.Tensor) -> torch.Tensor:
+        """Eq. (11)-(12) then (27): (B, 18) -> (B, 18)."""
+        v = (y * self.std + self.mean).view(-1, 6, 3)
+        v = v / v.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        return (v.reshape(-1, 18) - self.mean) / self.std
+
+    def forward(self, context: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Free-run from context (B, p, 18) with styles (B, L, Nz): poses (B, L, 18)."""
+        c = self.cfg
+        b, length, _ = z.shape
+        h = z.new_zeros(b, c.hidden)
+        s = z.new_zeros(b, c.hidden)
+        ctx = context
+        outs = []
+        for t in range(length):
+            pre = self.gates(torch.cat([ctx.reshape(b, -1), z[:, t], h], dim=1))  # (B, 4H)
+            y_in = c.alpha_in * (2 * torch.sigmoid(pre[:, : c.hidden]) - 1)  # eq. (6)
+            g = torch.sigmoid(pre[:, c.hidden :])  # eq. (7)
+            s = y_in * g[:, : c.hidden] + g[:, c.hidden : 2 * c.hidden] * s  # eq. (8)
+            h = g[:, 2 * c.hidden :] * c.alpha_cell * (2 * torch.sigmoid(s) - 1)  # eq. (9)
+            y = c.alpha_out * (2 * torch.sigmoid(self.out(h)) - 1)  # eq. (10)
+            pose = self.normalize(y)
+            outs.append(pose)
+            ctx = torch.cat([ctx[:, 1:], pose[:, None]], dim=1)
+        return torch.stack(outs, dim=1)
+
+    def export(self, meta: dict[str, Any] | None = None) -> Decoder:
+        """The numpy decoder with these weights."""
+        def arr(t: torch.Tensor) -> np.ndarray:
+            return t.detach().double().numpy().copy()
+
+        return Decoder(self.cfg, self.pose_std, arr(self.gates.weight), arr(self.gates.bias), arr(self.out.weight),
+                       arr(self.out.bias), meta=dict(meta or {}))
+
+
+def dtw_aligned_loss(pred: torch.Tensor, truth: torch.Tensor, band_frames: int) -> torch.Tensor:
+    """Eq. (29): MSE along each sequence's DTW path (found without gradient), averaged over the batch."""
+    from dtaidistance import dtw
+
+    p_np = pred.detach().double().numpy()
+    t_np = truth.detach().double().numpy()
+    bi, pi, ti = [], [], []
+    for k in range(len(p_np)):
+        path = np.asarray(dtw.warping_path(p_np[k], t_np[k], use_ndim=True, use_c=True, window=band_frames))
+        bi.append(np.full(len(path), k))
+        pi.append(path[:, 0])
+        ti.append(path[:, 1])
+    b, i, j = (torch.as_tensor(np.concatenate(a)) for a in (bi, pi, ti))
+    return ((pred[b, i] - truth[b, j]) ** 2).mean()
+
+
+@dataclass
+class Sequences:
+    """Training material: standardized poses and the encoder's styles, frame-aligned, per take."""
+
+    poses: list[np.ndarray]  # each (T, 18), standardized
+    styles: list[np.ndarray]  # each (T, Nz)
+
+    def sample(self, rng: np.random.Generator, batch: int, p: int, length: int, wrong_prob: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Random windows: context (B, p, 18), styles (B, L, Nz), truth (B, L, 18)."""
+        ok = [k for k, s in enumerate(self.poses) if len(s) > p + length]
+        assert ok, f"no take is longer than {p + length} frames"
+        ctx, zs, truth = [], [], []
+        for _ in range(batch):
+            k = int(rng.choice(ok))
+            t0 = int(rng.integers(0, len(self.poses[k]) - p - length))
+            ctx.append(self.poses[k][t0 : t0 + p])
+            if rng.random() < wrong_prob:  # a wrong initial condition: poses from elsewhere
+                k2 = int(rng.choice(ok))
+                t2 = int(rng.integers(0, len(self.poses[k2]) - p))
+                ctx[-1] = self.poses[k2][t2 : t2 + p]
+            zs.append(self.styles[k][t0 + p : t0 + p + length])
+            truth.append(self.poses[k][t0 + p : t0 + p + length])
+        return np.stack(ctx), np.stack(zs), np.stack(truth)
+
+
+def validate(dec: Decoder, data: Sequences, p: int, length: int, n: int, band_frames: int, seed: int = 123
+             ) -> dict[str, float]:
+    """Free-running DTW-MSE on fixed validation windows, and the same for the mean pose (the trivial predictor)."""
+    rng = np.random.default_rng(seed)
+    ctx, zs, truth = data.sample(rng, n, p, length, 0.0)
+    errs, base = [], []
+    for k in range(n):
+        pred = dec.rollout(dec.init_state(ctx[k]), zs[k][None], length)[0]
+        errs.append(mse_dtw(pred, truth[k], band_frames))
+        base.append(mse_dtw(np.zeros_like(truth[k]), truth[k], band_frames))
+    return {"mse_dtw": float(np.mean(errs)), "mse_dtw_mean_pose": float(np.mean(base))}
+
+
+def fit_decoder(train: Sequences, val: Sequences, pose_std: Standardizer, cfg: DecoderTrainConfig,
+                progress: Callable[[int, float, dict[str, float] | None], None] | None = None,
+                meta: dict[str, Any] | None = None) -> tuple[Decoder, list[dict[str, float]]]:
+    """Train the decoder; returns it and the learning curve (loss per step, validation every 10%)."""
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    dcfg = replace(cfg.decoder, n_style=train.styles[0].shape[1])
+    net = DecoderNet(dcfg, pose_std)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.steps, eta_min=cfg.lr * cfg.lr_final_frac)
+    p = dcfg.context_frames
+    curve: list[dict[str, float]] = []
+    lo, hi = cfg.rollout_frames
+    for step in range(cfg.steps):
+        length = int(lo + (hi - lo) * min(1.0, 2.0 * step / cfg.steps))  # reach the full length halfway
+        ctx, zs, truth = (torch.as_tensor(a, dtype=torch.float32)
+                          for a in train.sample(rng, cfg.batch_size, p, length, cfg.wrong_context_prob))
+        pred = net(ctx, zs)
+        loss = dtw_aligned_loss(pred, truth, cfg.band_frames)
+        if cfg.raw_mse_weight > 0:
+            loss = loss + cfg.raw_mse_weight * ((pred - truth) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
+        opt.step()
+        sched.step()
+        row: dict[str, float] = {"step": step, "loss": float(loss.detach()), "rollout_frames": length}
+        val_row = None
+        if (step + 1) % max(cfg.steps // 10, 1) == 0 or step == cfg.steps - 1:
+            val_row = validate(net.export(), val, p, hi, 24, cfg.band_frames)
+            row.update({f"val_{k}": v for k, v in val_row.items()})
+        curve.append(row)
+        if progress is not None:
+            progress(step, float(loss.detach()), val_row)
+    return net.export(meta), curve
