@@ -45,7 +45,7 @@ def datastats(data: list[Path] | None = None, out: Path = Path("docs"), seed: in
         print(markdown_table(stats))
 
 
-def reconstruct(paths: Annotated[list[Path], tyro.conf.Positional] = (), models: str = "default",
+def reconstruct(paths: Annotated[tuple[Path, ...], tyro.conf.Positional] = (), models: str = "default",
                 out: Path = Path("runs/reconstruct"), json_out: JsonFlag = False, seed: int = 0) -> None:
     """Encode every window of each clip and decode free-running from the styles alone (signal B against truth A).
 

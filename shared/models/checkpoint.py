@@ -29,6 +29,7 @@ def save_npz(path: str | Path, header: dict[str, Any], arrays: dict[str, np.ndar
             np.savez(f, __header__=np.array(json.dumps(header)), **arrays)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -29,6 +29,7 @@ class DecoderTrainConfig:
     band_frames: int = 25  # Sakoe-Chiba band of the DTW alignment (T)
     raw_mse_weight: float = 0.2  # a little unaligned MSE keeps the phase from drifting freely
     wrong_context_prob: float = 0.25  # start some rollouts from another clip's poses: learn to settle into a style
+    hold_style_prob: float = 0.5  # rollouts whose styles arrive over a lossy link (last style held): signal D
     grad_clip: float = 1.0
     threads: int = 2
     seed: int = 0
@@ -106,9 +107,13 @@ class Sequences:
     poses: list[np.ndarray]  # each (T, 18), standardized
     styles: list[np.ndarray]  # each (T, Nz)
 
-    def sample(self, rng: np.random.Generator, batch: int, p: int, length: int, wrong_prob: float
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Random windows: context (B, p, 18), styles (B, L, Nz), truth (B, L, 18)."""
+    def sample(self, rng: np.random.Generator, batch: int, p: int, length: int, wrong_prob: float,
+               hold_prob: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Random windows: context (B, p, 18), styles (B, L, Nz), truth (B, L, 18).
+
+        With `hold_prob` a window's styles come through a Bernoulli link with a random P(connect) in [0, 1], the last
+        received style filling each loss, so the decoder learns to carry a gesture on from a held style.
+        """
         ok = [k for k, s in enumerate(self.poses) if len(s) > p + length]
         assert ok, f"no take is longer than {p + length} frames"
         ctx, zs, truth = [], [], []
@@ -120,7 +125,12 @@ class Sequences:
                 k2 = int(rng.choice(ok))
                 t2 = int(rng.integers(0, len(self.poses[k2]) - p))
                 ctx[-1] = self.poses[k2][t2 : t2 + p]
-            zs.append(self.styles[k][t0 + p : t0 + p + length])
+            z = self.styles[k][t0 + p : t0 + p + length]
+            if rng.random() < hold_prob:
+                received = rng.random(length) < rng.uniform(0.0, 1.0)
+                received[0] = True
+                z = z[np.maximum.accumulate(np.where(received, np.arange(length), 0))]
+            zs.append(z)
             truth.append(self.poses[k][t0 + p : t0 + p + length])
         return np.stack(ctx), np.stack(zs), np.stack(truth)
 
@@ -155,7 +165,8 @@ def fit_decoder(train: Sequences, val: Sequences, pose_std: Standardizer, cfg: D
     for step in range(cfg.steps):
         length = int(lo + (hi - lo) * min(1.0, 2.0 * step / cfg.steps))  # reach the full length halfway
         ctx, zs, truth = (torch.as_tensor(a, dtype=torch.float32)
-                          for a in train.sample(rng, cfg.batch_size, p, length, cfg.wrong_context_prob))
+                          for a in train.sample(rng, cfg.batch_size, p, length, cfg.wrong_context_prob,
+                                                cfg.hold_style_prob))
         pred = net(ctx, zs)
         loss = dtw_aligned_loss(pred, truth, cfg.band_frames)
         if cfg.raw_mse_weight > 0:

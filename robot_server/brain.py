@@ -1,0 +1,193 @@
+"""The robot's brain: one tick of fill-in, association, decoding, collision search and the safety clamp.
+
+Pure and deterministic: no Zenoh, no wall clock (time is a tick count); the live server and the experiments run the
+same code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shared.associator import Associator
+from shared.boundary import Box
+from shared.data.synth_gestures import GestureSynth, Segment, Subject
+from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize
+from shared.metrics import collision_points
+from shared.models.decoder import Decoder
+from shared.models.encoder import Encoder
+from shared.policies import ReactiveClamp
+from shared.search import CollisionSearch, SearchConfig, SearchResult
+
+SOURCES: tuple[str, ...] = ("fresh", "last", "recalled", "rest")
+
+
+@dataclass(frozen=True)
+class BrainConfig:
+    """Rates, watchdog times and what the brain may do."""
+
+    tick_hz: float = 30.0
+    hold_s: float = 1.0  # without frames for this long the last style is no longer trusted: recall
+    rest_s: float = 4.0  # without frames for this long the robot moves to its rest pose
+    rest_blend_s: float = 1.5  # how long the move to the rest pose takes
+    resume_blend_s: float = 0.3  # how long leaving the rest pose takes
+    learn: bool = True  # the associator learns online from fresh, coupled frames
+    search: bool = True  # run the collision search when the projection leaves the boundary
+    commit_ticks: int = 4  # a found style is kept this many ticks before the projection is checked again
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class StyleInput:
+    """What the brain takes from a received frame."""
+
+    z_g: np.ndarray | None  # gesture style; None while the operator is decoupled
+    z_f: np.ndarray | None  # operator face style
+    decoupled: bool = False
+    pose: np.ndarray | None = None  # the operator's pose, for pose-based baselines only
+
+
+@dataclass
+class TickOutput:
+    """One tick's command and how it came about."""
+
+    pose: np.ndarray  # commanded raw unit limb vectors (18,), inside the boundary
+    style: np.ndarray
+    source: str
+    replanned: bool = False
+    search: SearchResult | None = None
+    clamped: bool = False
+    rest_weight: float = 0.0
+
+
+def rest_pose(seed: int = 0) -> np.ndarray:
+    """The robot's rest pose as raw limb vectors (18,): arms hanging relaxed."""
+    clip = GestureSynth().clip([Segment("rest", 1.0)], Subject(), np.random.default_rng(seed), noisy=False)
+    return renormalize(clip.features().mean(axis=0))
+
+
+def rest_style(encoder: Encoder, seed: int = 0) -> np.ndarray:
+    """The settled style of the rest pose."""
+    clip = GestureSynth().clip([Segment("rest", 3.0)], Subject(), np.random.default_rng(seed), noisy=False)
+    return encoder.encode_sequence(clip.features())[-1]
+
+
+@dataclass
+class BrainCounters:
+    """Ticks by source, replans, clamps."""
+
+    ticks: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SOURCES, 0))
+    replans: int = 0
+    clamped: int = 0
+    learned: int = 0
+
+
+class Brain:
+    """Holds the decoder state, the last style, the associator and the watchdog."""
+
+    def __init__(self, decoder: Decoder, associator: Associator, boundary: Box, rest_z: np.ndarray,
+                 rest: np.ndarray | None = None, cfg: BrainConfig = BrainConfig(),
+                 search_cfg: SearchConfig | None = None, geometry: ArmGeometry = DEFAULT_GEOMETRY,
+                 clock: Callable[[], float] | None = None) -> None:
+        self.cfg = cfg
+        self.dec = decoder
+        self.associator = associator
+        self.boundary = boundary
+        self.geometry = geometry
+        self.rest = rest_pose() if rest is None else np.asarray(rest, dtype=np.float64)
+        self.rest_z = np.asarray(rest_z, dtype=np.float64)
+        self.state = decoder.init_state(decoder.pose_std.apply(self.rest))
+        kwargs = {} if clock is None else {"clock": clock}
+        self.searcher = CollisionSearch(decoder, boundary, geometry, search_cfg or SearchConfig(), **kwargs)
+        self.clamp = ReactiveClamp(boundary, self.rest, geometry)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.counters = BrainCounters()
+        self.tick_count = 0
+        self.last_style: np.ndarray | None = None
+        self.last_face: np.ndarray | None = None
+        self.ticks_since_frame: int | None = None  # None: nothing received yet
+        self.rest_weight = 1.0  # start at rest
+        self.winners: list[np.ndarray] = []
+        self._committed: tuple[np.ndarray, int] | None = None  # (style, ticks left)
+
+    # ------------------------------------------------------------------------------------------------------------
+    def _recall(self, audience_z: np.ndarray | None) -> np.ndarray | None:
+        observed = {}
+        if self.last_face is not None:
+            observed["face_operator"] = self.last_face
+        if audience_z is not None:
+            observed["face_audience"] = audience_z
+        if not observed:
+            return None
+        r = self.associator.recall(observed, "gesture")
+        return None if r is None else r.vector
+
+    def choose(self, frame: StyleInput | None, audience_z: np.ndarray | None) -> tuple[np.ndarray, str]:
+        """The style to decode this tick and its source, per the watchdog rules (DESIGN §1, §7)."""
+        cfg = self.cfg
+        if frame is not None:
+            self.ticks_since_frame = 0
+            if frame.z_f is not None:
+                self.last_face = np.asarray(frame.z_f, dtype=np.float64)
+            if not frame.decoupled and frame.z_g is not None:
+                z = np.asarray(frame.z_g, dtype=np.float64)
+                self.last_style = z
+                if cfg.learn and self.last_face is not None and audience_z is not None:
+                    self.associator.learn([self.last_face, audience_z, z])
+                    self.counters.learned += 1
+                return z, "fresh"
+            recalled = self._recall(audience_z)
+            if recalled is not None:
+                return recalled, "recalled"
+            return (self.last_style, "last") if self.last_style is not None else (self.rest_z, "rest")
+        if self.ticks_since_frame is None or self.last_style is None:
+            return self.rest_z, "rest"
+        self.ticks_since_frame += 1
+        age_s = self.ticks_since_frame / cfg.tick_hz
+        if age_s <= cfg.hold_s:
+            return self.last_style, "last"
+        if age_s <= cfg.rest_s:
+            recalled = self._recall(audience_z)
+            return (recalled, "recalled") if recalled is not None else (self.last_style, "last")
+        return self.rest_z, "rest"
+
+    def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> TickOutput:
+        """One tick: the newest fresh frame (or None) and the audience's face style -> the command."""
+        style, source = self.choose(frame, audience_z)
+        out = TickOutput(pose=self.rest, style=style, source=source)
+        if self.cfg.search and source != "rest":
+            style = self._avoid(style, out)
+        pose = self.dec.pose_std.invert(self.dec.step(self.state, style))
+        # the watchdog's rest: a smooth blend towards the rest pose, and back out when frames return
+        step = 1.0 / (self.cfg.tick_hz * (self.cfg.rest_blend_s if source == "rest" else self.cfg.resume_blend_s))
+        self.rest_weight = float(np.clip(self.rest_weight + (step if source == "rest" else -step), 0.0, 1.0))
+        w = self.rest_weight * self.rest_weight * (3 - 2 * self.rest_weight)
+        if w > 0:
+            pose = renormalize((1 - w) * pose + w * self.rest)
+        out.pose, out.clamped = self.clamp(pose)
+        out.style, out.rest_weight = style, self.rest_weight
+        self.counters.ticks[source] += 1
+        self.counters.clamped += int(out.clamped)
+        self.tick_count += 1
+        return out
+
+    def _avoid(self, style: np.ndarray, out: TickOutput) -> np.ndarray:
+        """Keep a committed winner for a few ticks; otherwise check the projection and search when it collides."""
+        if self._committed is not None:
+            z, left = self._committed
+            self._committed = (z, left - 1) if left > 1 else None
+            return z
+        if self.searcher.collisions(self.state, style) == 0:
+            return style
+        result = self.searcher.search(self.state, style, self.winners, self.rng)
+        self.winners = [*self.winners[-(self.searcher.cfg.previous_winners - 1) :], result.style]
+        self._committed = (result.style, self.cfg.commit_ticks)
+        self.counters.replans += 1
+        out.replanned, out.search = True, result
+        return result.style
+
+    def command_collisions(self, pose: np.ndarray) -> int:
+        """Eq. (32) for one commanded pose."""
+        return collision_points(pose[None], self.boundary, self.geometry)

@@ -1,0 +1,126 @@
+"""Analytic retargeting from the six limb vectors to the PLBM bot's joint angles, and its forward kinematics.
+
+Torso frame (features): x right, y up, z forward. Robot world: x forward, y the robot's left, z up. Each arm is
+shoulder pitch (about y) -> roll (about x) -> yaw (about the upper arm) -> elbow (about -y) -> wrist (about -y);
+at zero every link points straight down.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+TORSO_TO_WORLD = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # world = M @ torso
+ARM_JOINTS: tuple[str, ...] = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist")
+JOINT_NAMES: tuple[str, ...] = ("neck_yaw", "neck_pitch", *(f"{j}_l" for j in ARM_JOINTS),
+                                *(f"{j}_r" for j in ARM_JOINTS))
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+def _rx(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _ry(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rz(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Lower and upper joint limits [rad] in `JOINT_NAMES` order (read from the MuJoCo model)."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def default(cls) -> JointLimits:
+        """The limits written in plbm_bot.xml."""
+        arm_l = [(-3.0, 1.0), (-0.8, 2.8), (-2.8, 2.8), (0.0, 2.6), (-1.2, 1.2)]
+        arm_r = [(-3.0, 1.0), (-2.8, 0.8), (-2.8, 2.8), (0.0, 2.6), (-1.2, 1.2)]
+        lim = np.array([(-1.2, 1.2), (-0.5, 0.6), *arm_l, *arm_r])
+        return cls(lim[:, 0], lim[:, 1])
+
+
+def _wrap(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def shoulder_solutions(u: np.ndarray) -> list[tuple[float, float]]:
+    """The (pitch, roll) pairs that point the upper arm along u: (p, r) and (p + pi, +-pi - r)."""
+    roll = float(np.arcsin(np.clip(u[1], -1.0, 1.0)))
+    pitch = float(np.arctan2(-u[0], -u[2])) if np.hypot(u[0], u[2]) > 1e-6 else 0.0
+    flipped = _wrap(pitch + np.pi)
+    return [(pitch, roll), (flipped, np.pi - roll), (flipped, -np.pi - roll)]
+
+
+def _arm_from_shoulder(pitch: float, roll: float, f: np.ndarray, h: np.ndarray, prev_yaw: float) -> np.ndarray:
+    r_sr = _ry(pitch) @ _rx(roll)
+    f_loc = r_sr.T @ f
+    elbow = float(np.arccos(np.clip(-f_loc[2], -1.0, 1.0)))
+    yaw = float(np.arctan2(f_loc[1], f_loc[0])) if np.sin(elbow) > 0.05 else prev_yaw
+    r_f = r_sr @ _rz(yaw) @ _ry(-elbow)
+    h_loc = r_f.T @ h
+    wrist = float(np.arctan2(h_loc[0], -h_loc[2]))
+    return np.array([pitch, roll, yaw, elbow, wrist])
+
+
+def arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev_yaw: float = 0.0,
+               lower: np.ndarray | None = None, upper: np.ndarray | None = None) -> np.ndarray:
+    """Joint angles (5,) of one arm from unit upper-arm, forearm and hand directions in the world frame.
+
+    Of the shoulder's solutions, the one whose whole arm breaks the joint limits least is taken.
+    """
+    candidates = [_arm_from_shoulder(p, r, f, h, prev_yaw) for p, r in shoulder_solutions(u)]
+    if lower is None or upper is None:
+        return candidates[0]
+    return min(candidates, key=lambda q: float(np.sum(np.maximum(lower - q, 0) + np.maximum(q - upper, 0))))
+
+
+def arm_directions(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Forward kinematics of one arm: unit upper-arm, forearm and hand directions (world) from its 5 angles."""
+    pitch, roll, yaw, elbow, wrist = q
+    r_sr = _ry(pitch) @ _rx(roll)
+    r_f = r_sr @ _rz(yaw) @ _ry(-elbow)
+    r_h = r_f @ _ry(-wrist)
+    return r_sr @ DOWN, r_f @ DOWN, r_h @ DOWN
+
+
+class Retargeter:
+    """Limb vectors (18, torso frame) -> joint targets (12,) within limits; keeps the yaw continuous."""
+
+    def __init__(self, limits: JointLimits | None = None) -> None:
+        self.limits = limits or JointLimits.default()
+        self._yaw = [0.0, 0.0]
+        self.clipped = False  # whether the last call had to clip a joint to its limits (an unreachable pose)
+
+    def __call__(self, features: np.ndarray, head: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+        """Joint targets for the 18 limb-vector values (left arm first) and a (yaw, pitch) for the neck."""
+        v = np.asarray(features, dtype=np.float64).reshape(2, 3, 3) @ TORSO_TO_WORLD.T  # (arm, limb, xyz) world
+        q = np.zeros(len(JOINT_NAMES))
+        q[:2] = head
+        for arm in range(2):
+            sl = slice(2 + 5 * arm, 7 + 5 * arm)
+            angles = arm_angles(v[arm, 0], v[arm, 1], v[arm, 2], self._yaw[arm], self.limits.lower[sl],
+                                self.limits.upper[sl])
+            self._yaw[arm] = float(angles[2])
+            q[sl] = angles
+        out = np.clip(q, self.limits.lower, self.limits.upper)
+        self.clipped = bool(np.any(out != q))
+        return out
+
+
+def forward(q: np.ndarray) -> np.ndarray:
+    """Limb vectors (18, torso frame) of joint angles (12,): the inverse of `Retargeter` within limits."""
+    out = []
+    for arm in range(2):
+        dirs = arm_directions(q[2 + 5 * arm : 7 + 5 * arm])
+        out.extend(d @ TORSO_TO_WORLD for d in dirs)  # world -> torso: M^T d, written as d @ M
+    return np.concatenate(out)

@@ -1,0 +1,118 @@
+"""Pose-based fill-in policies (signal E and the baselines teleoperation stacks use) and the reactive clamp.
+
+Each policy takes the newest received pose or None per tick and returns the pose to command (raw unit limb vectors).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from shared.boundary import Box
+from shared.features import DEFAULT_GEOMETRY, NUM_FEATURES, ArmGeometry, arm_points, renormalize
+
+
+class PosePolicy(ABC):
+    """Fills ticks without a fresh pose."""
+
+    def __init__(self, initial: np.ndarray) -> None:
+        self.initial = np.asarray(initial, dtype=np.float64).copy()
+
+    @abstractmethod
+    def tick(self, pose: np.ndarray | None) -> np.ndarray:
+        """One tick: the fresh pose (18,) or None -> the commanded pose (18,)."""
+
+    def run(self, poses: np.ndarray, received: np.ndarray) -> np.ndarray:
+        """Offline: a pose stream (T, 18) with a received mask (T,) -> commanded poses (T, 18)."""
+        return np.stack([self.tick(p if ok else None) for p, ok in zip(poses, received, strict=True)])
+
+
+class HoldLastPose(PosePolicy):
+    """Signal E: a lost frame repeats the last received pose."""
+
+    def __init__(self, initial: np.ndarray) -> None:
+        super().__init__(initial)
+        self.last = self.initial.copy()
+
+    def tick(self, pose: np.ndarray | None) -> np.ndarray:
+        """Hold."""
+        if pose is not None:
+            self.last = np.asarray(pose, dtype=np.float64).copy()
+        return self.last.copy()
+
+
+class LinearExtrapolation(PosePolicy):
+    """A lost frame continues the last received velocity, for at most `max_ticks`, then holds."""
+
+    def __init__(self, initial: np.ndarray, max_ticks: int = 10) -> None:
+        super().__init__(initial)
+        self.max_ticks = max_ticks
+        self.last = self.initial.copy()
+        self.velocity = np.zeros(NUM_FEATURES)  # per tick
+        self.since = 0
+
+    def tick(self, pose: np.ndarray | None) -> np.ndarray:
+        """Extrapolate."""
+        if pose is not None:
+            pose = np.asarray(pose, dtype=np.float64)
+            self.velocity = (pose - self.last) / (self.since + 1)
+            self.last, self.since = pose.copy(), 0
+            return pose.copy()
+        self.since += 1
+        return renormalize(self.last + self.velocity * min(self.since, self.max_ticks))
+
+
+class ConstantVelocityKalman(PosePolicy):
+    """A constant-velocity Kalman filter per feature: predicts every tick, corrects when a pose arrives."""
+
+    def __init__(self, initial: np.ndarray, process_noise: float = 1e-3, measurement_noise: float = 1e-4) -> None:
+        super().__init__(initial)
+        self.x = np.stack([self.initial, np.zeros(NUM_FEATURES)])  # (2, F): position, velocity per tick
+        self.p = np.tile(np.eye(2)[:, :, None], (1, 1, NUM_FEATURES)) * 1.0  # (2, 2, F)
+        self.q = process_noise * np.array([[0.25, 0.5], [0.5, 1.0]])  # white-acceleration model, dt = 1 tick
+        self.r = measurement_noise
+
+    def tick(self, pose: np.ndarray | None) -> np.ndarray:
+        """Predict, then update with the pose when there is one."""
+        f = np.array([[1.0, 1.0], [0.0, 1.0]])
+        self.x = f @ self.x
+        self.p = np.einsum("ij,jkf,lk->ilf", f, self.p, f) + self.q[:, :, None]
+        if pose is not None:
+            innov = np.asarray(pose, dtype=np.float64) - self.x[0]
+            s = self.p[0, 0] + self.r
+            gain = self.p[:, 0] / s  # (2, F)
+            self.x = self.x + gain * innov
+            self.p = self.p - gain[:, None] * self.p[0][None]
+        return renormalize(self.x[0])
+
+
+POLICIES: dict[str, type[PosePolicy]] = {
+    "hold": HoldLastPose,
+    "extrapolate": LinearExtrapolation,
+    "kalman": ConstantVelocityKalman,
+}
+
+
+class ReactiveClamp:
+    """The reactive safety mechanism: an arm whose points leave the boundary keeps its last in-bound pose."""
+
+    def __init__(self, boundary: Box, initial: np.ndarray, geometry: ArmGeometry = DEFAULT_GEOMETRY) -> None:
+        self.boundary = boundary
+        self.geometry = geometry
+        self.last_inside = np.asarray(initial, dtype=np.float64).copy()
+        assert self.arm_outside(self.last_inside).sum() == 0, "the initial pose must lie inside the boundary"
+
+    def arm_outside(self, pose: np.ndarray) -> np.ndarray:
+        """Per arm (2,), whether any of its elbow, wrist or hand tip is outside."""
+        pts = arm_points(pose, self.geometry)[:, 1:]  # (arm, 3, xyz)
+        return self.boundary.outside(pts).any(axis=(1, 2))
+
+    def __call__(self, pose: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The clamped pose and whether anything was clamped."""
+        out = np.asarray(pose, dtype=np.float64).copy()
+        bad = self.arm_outside(out)
+        for arm in np.nonzero(bad)[0]:
+            out[9 * arm : 9 * arm + 9] = self.last_inside[9 * arm : 9 * arm + 9]
+        self.last_inside = out.copy()
+        return out, bool(bad.any())

@@ -1,0 +1,110 @@
+import warnings
+
+import mujoco
+import numpy as np
+import pytest
+
+from robot_server.brain import rest_pose
+from robot_server.retarget import JOINT_NAMES, JointLimits, Retargeter, forward
+from robot_server.safety import JointSafety
+from robot_server.sim import ASSETS, SimRobot, scene_path
+from shared.data.synth_gestures import STYLES, GestureSynth, Segment, Subject
+from shared.errors import ConfigError
+
+
+def _angles(a, b):
+    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1, 1)))
+
+
+@pytest.mark.parametrize("scene", sorted(p.name for p in ASSETS.iterdir() if (p / "scene.xml").exists()))
+def test_every_scene_steps_one_second_without_warnings(scene):
+    robot = SimRobot(scene)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in range(30):
+            robot.step_tick(robot.data.ctrl.copy())
+    assert all(w.number == 0 for w in robot.data.warning), [w.number for w in robot.data.warning]
+    assert robot.physics_hz >= 500
+    assert np.isfinite(robot.data.qpos).all()
+
+
+def test_model_layout_menagerie_style():
+    robot = SimRobot()
+    assert tuple(robot.actuators) == JOINT_NAMES
+    assert mujoco.mj_name2id(robot.model, mujoco.mjtObj.mjOBJ_KEY, "home") >= 0
+    limits = robot.limits()
+    np.testing.assert_allclose(limits.lower, JointLimits.default().lower)
+    np.testing.assert_allclose(limits.upper, JointLimits.default().upper)
+    for folder in ASSETS.iterdir():
+        if folder.is_dir():
+            assert {"scene.xml", "README.md", "LICENSE"} <= {p.name for p in folder.iterdir()}
+
+
+def test_unknown_robot_and_keyframe_are_clear_errors():
+    with pytest.raises(ConfigError, match="Available robots"):
+        scene_path("r2d2")
+    with pytest.raises(ConfigError, match="Keyframe 'sit' does not exist"):
+        SimRobot(keyframe="sit")
+
+
+@pytest.mark.parametrize("style", STYLES)
+def test_retarget_then_fk_reproduces_reachable_directions(style):
+    feats = GestureSynth().clip([Segment(style, 2.0)], Subject(), np.random.default_rng(0), noisy=False).features()
+    rt = Retargeter()
+    reachable = 0
+    for x in feats[::3]:
+        fk = forward(rt(x)).reshape(2, 3, 3)
+        if rt.clipped:
+            continue
+        reachable += 1
+        v = x.reshape(2, 3, 3)
+        assert _angles(fk[:, :2], v[:, :2]).max() < 2.0  # upper arms and forearms: within 2 degrees
+        # the 1-DOF wrist reaches the hand's component in the elbow's plane: the error is no more than its
+        # out-of-plane angle
+        normal = np.cross(v[:, 0], v[:, 1])
+        normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-9)
+        out_of_plane = np.degrees(np.arcsin(np.abs(np.sum(v[:, 2] * normal, axis=-1))))
+        assert (_angles(fk[:, 2], v[:, 2]) <= out_of_plane + 2.0).all()
+    assert reachable >= 0.7 * len(feats[::3])
+
+
+def test_mujoco_fk_matches_analytic_fk():
+    robot = SimRobot()
+    q = Retargeter()(GestureSynth().clip([Segment("point", 2.0)], Subject(), np.random.default_rng(1),
+                                         noisy=False).features()[40])
+    robot.data.qpos[robot.qpos_adr] = q
+    mujoco.mj_kinematics(robot.model, robot.data)
+    tip = robot.data.site("hand_tip_r").xpos
+    shoulder = robot.data.body("upper_arm_r").xpos
+    v = forward(q).reshape(2, 3, 3)[1] @ np.array([[0, 0, 1], [-1, 0, 0], [0, 1, 0]]).T  # torso -> world
+    expected = shoulder + 0.28 * v[0] + 0.25 * v[1] + 0.07 * v[2]
+    np.testing.assert_allclose(tip, expected, atol=1e-6)
+
+
+def test_rest_pose_touches_nothing_and_tracks_targets():
+    robot = SimRobot()
+    q = Retargeter()(rest_pose())
+    for _ in range(45):
+        robot.step_tick(q)
+    assert robot.contacts.as_dict() == {"table": 0, "audience": 0, "self": 0}
+    assert np.abs(robot.qpos - q).max() < 0.05
+
+
+def test_arm_into_table_counts_contacts():
+    robot = SimRobot()
+    down_forward = np.tile([0.0, -0.55, 0.835], 6)  # reach forward and down into the table top
+    safety = JointSafety(robot.limits(), robot.qpos)
+    for _ in range(60):
+        robot.step_tick(safety(Retargeter()(down_forward)))
+    assert robot.contacts.table > 0
+
+
+def test_joint_safety_limits_and_velocity():
+    lim = JointLimits.default()
+    safety = JointSafety(lim, np.zeros(12))
+    out = safety(np.full(12, 10.0))
+    assert (out <= lim.upper).all()
+    assert np.abs(out).max() <= 4.0 / 30 + 1e-12
+    assert safety.limited == 1
+    nan = safety(np.full(12, np.nan))
+    assert np.isfinite(nan).all()
