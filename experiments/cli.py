@@ -103,10 +103,33 @@ def bench(only: list[str] | None = None, json_out: JsonFlag = False) -> None:
             print(f"{k:32s} {v}")
 
 
+def demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = None, seed: int = 0,
+         video: bool = True, decouple: str = "12-16", json_out: JsonFlag = False) -> None:
+    """Launch robot server, netem and operator client on loopback, run a short session, print the summary.
+
+    Args:
+        duration_s: how long the operator sends frames [s].
+        loss_rate: netem's Bernoulli loss rate.
+        out: the session folder (default runs/demo-<time>/).
+        seed: scenario and loss seed.
+        video: render the robot into <out>/robot.mp4.
+        decouple: the operator's decoupling schedule (seconds), so the session shows recall too.
+        json_out: print the summary as JSON.
+    """
+    from experiments.demo import print_summary, run_demo
+
+    summary = run_demo(duration_s, loss_rate, out, seed, video, decouple, log=print if not json_out else
+                       (lambda *_: None))
+    if json_out:
+        print(json.dumps(summary, indent=2))
+    else:
+        print_summary(summary)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-lab`."""
     np.seterr(all="ignore")
-    commands = {"datastats": datastats, "reconstruct": reconstruct, "bench": bench}
+    commands = {"demo": demo, "datastats": datastats, "reconstruct": reconstruct, "bench": bench}
     try:
         tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab")
     except PlbmError as exc:

@@ -60,6 +60,7 @@ class SimRobot:
         self.contacts = ContactCounts()
         self._body_of_geom = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, int(b))
                               for b in self.model.geom_bodyid]
+        self._arm_of_geom = np.array([("lr".index(n[-1]) if n in ARM_BODIES else -1) for n in self._body_of_geom])
         self._renderer: mujoco.Renderer | None = None
 
     @property
@@ -95,14 +96,18 @@ class SimRobot:
 
     def _arm_contacts(self) -> set[tuple[str, str]]:
         """(arm body, other body) pairs in contact now; links of the same arm touching each other do not count."""
+        n = self.data.ncon
+        if n == 0:
+            return set()
+        geoms = self.data.contact.geom[:n]  # (n, 2)
+        a, b = self._arm_of_geom[geoms[:, 0]], self._arm_of_geom[geoms[:, 1]]  # arm id per side: -1 none, 0 l, 1 r
+        keep = ((a >= 0) | (b >= 0)) & (a != b)
         out = set()
-        for c in self.data.contact[: self.data.ncon]:
-            a, b = self._body_of_geom[c.geom1], self._body_of_geom[c.geom2]
-            for arm, other in ((a, b), (b, a)):
-                if arm not in ARM_BODIES or other == "world" or (other in ARM_BODIES and other[-1] == arm[-1]):
-                    continue
+        for g1, g2 in geoms[keep]:
+            n1, n2 = self._body_of_geom[g1], self._body_of_geom[g2]
+            arm, other = (n1, n2) if n1 in ARM_BODIES else (n2, n1)
+            if other != "world":
                 out.add((arm, other))
-                break
         return out
 
     def render(self, camera: str = "front", width: int = 320, height: int = 240) -> np.ndarray:

@@ -24,8 +24,8 @@ class AssociatorConfig:
 
     channels: tuple[str, ...] = CHANNELS
     sizes: tuple[int, ...] = (16, 16, 30)  # elements per channel
-    vigilance: tuple[float, ...] = (0.55, 0.55, 0.45)
-    prune_hits: int = 3  # tau of eq. (22): nodes seen fewer times are dropped from recall
+    vigilance: tuple[float, ...] = (0.75, 0.75, 0.65)
+    prune_hits: int = 15  # tau of eq. (22): nodes seen fewer times (half a second of frames) do not recall
     max_nodes: int = 50_000  # past this, learning only recodes (memory stays bounded)
 
     def __post_init__(self) -> None:

@@ -77,32 +77,37 @@ class Decoder:
         c = self.config
         assert self.w_gates.shape == (4 * c.hidden, c.n_input), f"w_gates {self.w_gates.shape}"
         assert self.w_out.shape == (c.n_pose, c.hidden), f"w_out {self.w_out.shape}"
-        # split once so the hot path does no slicing of the weight matrix
+        # split once so the hot path does no slicing; inference runs in float32 (twice the BLAS speed of float64)
         p18 = c.context_frames * c.n_pose
-        self._w_ctx = np.ascontiguousarray(self.w_gates[:, :p18].T)  # (p*18, 4H)
-        self._w_z = np.ascontiguousarray(self.w_gates[:, p18 : p18 + c.n_style].T)  # (Nz, 4H)
-        self._w_h = np.ascontiguousarray(self.w_gates[:, p18 + c.n_style :].T)  # (H, 4H)
-        self._w_out_t = np.ascontiguousarray(self.w_out.T)  # (H, 18)
+        f32 = np.float32
+        self._w_in = np.ascontiguousarray(self.w_gates[:, : p18 + c.n_style].T, dtype=f32)  # (p*18 + Nz, 4H)
+        self._w_h = np.ascontiguousarray(self.w_gates[:, p18 + c.n_style :].T, dtype=f32)  # (H, 4H)
+        self._b_gates = self.b_gates.astype(f32)
+        self._w_out_t = np.ascontiguousarray(self.w_out.T, dtype=f32)  # (H, 18)
+        self._b_out = self.b_out.astype(f32)
+        self._mean = self.pose_std.mean.astype(f32)
+        self._std = self.pose_std.std.astype(f32)
 
     # the equations ----------------------------------------------------------------------------------------------
     def normalize(self, y_hat: np.ndarray) -> np.ndarray:
         """Eq. (11)-(12) and back through (27): standardized (..., 18) -> unit limb vectors, standardized again."""
-        v = self.pose_std.invert(y_hat).reshape(*y_hat.shape[:-1], 6, 3)
-        v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
-        return self.pose_std.apply(v.reshape(y_hat.shape))
+        v = (y_hat * self._std + self._mean).reshape(*y_hat.shape[:-1], 6, 3)
+        v = v / np.maximum(np.sqrt(np.einsum("...k,...k->...", v, v))[..., None], 1e-9)
+        return (v.reshape(y_hat.shape) - self._mean) / self._std
 
     def cell(self, state: DecoderState, z: np.ndarray) -> np.ndarray:
         """One step of eq. (5)-(13) for a batch: advances `state` in place, returns the new poses (B, 18)."""
         c = self.config
         b = state.context.shape[0]
-        pre = state.context.reshape(b, -1) @ self._w_ctx + z @ self._w_z + state.h @ self._w_h + self.b_gates
+        x = np.concatenate([state.context.reshape(b, -1), z.astype(np.float32, copy=False)], axis=1)
+        pre = x @ self._w_in + state.h @ self._w_h + self._b_gates
         hdim = c.hidden
         y_in = glogistic(pre[:, :hdim], -c.alpha_in, c.alpha_in)  # eq. (6)
         gates = 1.0 / (1.0 + np.exp(-pre[:, hdim:]))  # eq. (7), input, forget and output gates
         g_in, g_for, g_out = gates[:, :hdim], gates[:, hdim : 2 * hdim], gates[:, 2 * hdim :]
         state.s = y_in * g_in + g_for * state.s  # eq. (8)
         state.h = g_out * glogistic(state.s, -c.alpha_cell, c.alpha_cell)  # eq. (9)
-        y_out = glogistic(state.h @ self._w_out_t + self.b_out, -c.alpha_out, c.alpha_out)  # eq. (10)
+        y_out = glogistic(state.h @ self._w_out_t + self._b_out, -c.alpha_out, c.alpha_out)  # eq. (10)
         pose = self.normalize(y_out)  # eq. (11)-(12), then (27)
         state.context = np.concatenate([state.context[:, 1:], pose[:, None]], axis=1)
         return pose
@@ -111,20 +116,21 @@ class Decoder:
     def init_state(self, context: np.ndarray) -> DecoderState:
         """A fresh batch-1 state whose boundary condition is p standardized poses (p, 18) (or one pose (18,))."""
         c = self.config
-        ctx = np.broadcast_to(np.asarray(context, dtype=np.float64).reshape(-1, c.n_pose)[-c.context_frames :],
+        ctx = np.broadcast_to(np.asarray(context, dtype=np.float32).reshape(-1, c.n_pose)[-c.context_frames :],
                               (c.context_frames, c.n_pose))
-        return DecoderState(ctx[None].copy(), np.zeros((1, c.hidden)), np.zeros((1, c.hidden)))
+        zeros = np.zeros((1, c.hidden), dtype=np.float32)
+        return DecoderState(ctx[None].copy(), zeros, zeros.copy())
 
     def step(self, state: DecoderState, z: np.ndarray) -> np.ndarray:
         """One tick, batch 1: style z (Nz,) -> the next standardized pose (18,); `state` advances."""
-        return self.cell(state, np.asarray(z, dtype=np.float64).reshape(1, -1))[0]
+        return self.cell(state, np.asarray(z, dtype=np.float32).reshape(1, -1))[0].astype(np.float64)
 
     def rollout(self, state: DecoderState, z: np.ndarray, horizon: int) -> np.ndarray:
         """Project `horizon` frames ahead for M styles from a copy of a batch-1 state: (M, Nz) -> (M, horizon, 18).
 
         z may also be (M, horizon, Nz), a style per frame. `state` is not changed.
         """
-        z = np.asarray(z, dtype=np.float64)
+        z = np.asarray(z, dtype=np.float32)
         m = z.shape[0]
         st = state.repeat(m) if state.context.shape[0] == 1 else state.copy()
         out = np.empty((m, horizon, self.config.n_pose))

@@ -21,15 +21,15 @@ class DecoderTrainConfig:
     """Decoder training schedule."""
 
     decoder: DecoderConfig = DecoderConfig()
-    steps: int = 2500  # optimizer steps
+    steps: int = 4000  # optimizer steps
     batch_size: int = 32  # sequences per step
-    rollout_frames: tuple[int, int] = (20, 90)  # free-running length, growing from the first to the second
+    rollout_frames: tuple[int, int] = (20, 120)  # free-running length, growing from the first to the second
     lr: float = 3e-3
     lr_final_frac: float = 0.1  # cosine decay to this fraction of lr
     band_frames: int = 25  # Sakoe-Chiba band of the DTW alignment (T)
-    raw_mse_weight: float = 0.2  # a little unaligned MSE keeps the phase from drifting freely
+    raw_mse_weight: float = 0.0  # unaligned MSE on top (0: the paper's eq. 29 alone; more damps the motion)
     wrong_context_prob: float = 0.25  # start some rollouts from another clip's poses: learn to settle into a style
-    hold_style_prob: float = 0.5  # rollouts whose styles arrive over a lossy link (last style held): signal D
+    hold_style_prob: float = 0.7  # rollouts whose styles arrive over a lossy link (last style held): signal D
     grad_clip: float = 1.0
     threads: int = 2
     seed: int = 0

@@ -33,7 +33,7 @@ def test_outputs_are_unit_limb_vectors(net):
     dec = net.export()
     out = dec.decode(np.zeros((20, 8)), np.zeros((5, 18)))
     v = dec.pose_std.invert(out).reshape(20, 6, 3)
-    np.testing.assert_allclose(np.linalg.norm(v, axis=-1), 1.0, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(v, axis=-1), 1.0, atol=1e-5)  # float32 inference
 
 
 def test_step_and_rollout_agree_and_rollout_leaves_state(net):
@@ -46,7 +46,7 @@ def test_step_and_rollout_agree_and_rollout_leaves_state(net):
     np.testing.assert_array_equal(state.h, before.h)
     assert rolled.shape == (4, 6, 18)
     steps = np.stack([dec.step(state, zs[2]) for _ in range(6)])
-    np.testing.assert_allclose(steps, rolled[2], atol=1e-12)
+    np.testing.assert_allclose(steps, rolled[2], atol=1e-5)
 
 
 def test_dtw_loss_is_zero_for_a_time_warp_and_has_gradient():

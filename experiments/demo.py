@@ -1,0 +1,71 @@
+"""The local demo: robot server, netem and operator client as three processes on loopback, then a summary."""
+
+from __future__ import annotations
+
+import json
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from experiments.launch import free_port, launched
+from shared.errors import PlbmError
+
+
+def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = None, seed: int = 0,
+             video: bool = True, decouple: str = "", robot_args: tuple[str, ...] = (),
+             log: Any = print) -> dict[str, Any]:
+    """Launch the three processes, run `duration_s` of operator frames, stop them cleanly, return the summary.
+
+    The robot's summary JSON gains the operator's and netem's exit summaries and the exit codes.
+    """
+    out = out or Path("runs") / f"demo-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    out = out.resolve()
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    summary_path = out / "summary.json"
+    with launched(out) as launcher:
+        robot = launcher.start(
+            "robot", "robot_server.main", "--via-netem", "--zenoh.listen", endpoint, "--out", str(out),
+            "--associator", str(out / "associator.npz"), "--summary", str(summary_path), "--seed", str(seed),
+            *(("--video", str(out / "robot.mp4")) if video else ()), *robot_args)
+        robot.wait_for("robot: listening", 60.0)
+        netem = launcher.start("netem", "netem.main", "--loss-rate", str(loss_rate), "--seed", str(seed),
+                               "--zenoh.connect", endpoint, "--summary", str(out / "netem.json"))
+        netem.wait_for("netem:", 30.0)
+        time.sleep(0.5)  # let the routes form: frames put before a subscriber's route exists are lost
+        operator = launcher.start("operator", "operator_client.main", "--duration-s", str(duration_s), "--seed",
+                                  str(seed), "--zenoh.connect", endpoint, "--summary", str(out / "operator.json"),
+                                  "--no-keyboard", *(("--decouple", decouple) if decouple else ()))
+        log(f"demo: robot, netem (loss {loss_rate:g}) and operator running on {endpoint}; {duration_s:g} s ...")
+        operator.popen.wait(duration_s + 60.0)
+        time.sleep(0.5)
+        codes = {"operator": operator.popen.returncode, "netem": netem.stop(), "robot": robot.stop(timeout_s=120.0)}
+    if not summary_path.exists():
+        raise PlbmError(f"the robot wrote no summary; its log:\n{robot.text()}")
+    summary = json.loads(summary_path.read_text())
+    for name in ("operator", "netem"):
+        p = out / f"{name}.json"
+        summary[name] = json.loads(p.read_text()) if p.exists() else None
+    summary["exit_codes"] = codes
+    summary["loss_rate"] = loss_rate
+    summary_path.write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    """The human-readable summary."""
+    t = s["ticks"]
+    total = max(sum(t.values()), 1)
+    print(f"\nPLBM demo: {s['seconds']:.1f} s, netem loss {s['loss_rate']:g}")
+    print(f"  frames: received {s['received']}, accepted {s['accepted']}, rejected {sum(s['rejected'].values())}"
+          f" {s['rejected'] or ''}")
+    print("  ticks:  " + ", ".join(f"{k} {v} ({100 * v / total:.0f}%)" for k, v in t.items()))
+    print(f"  safety: collision points {s['collision_points']}, contacts {s['contacts']}, replans {s['replans']}")
+    print(f"  motion: jerk index {s['jerk']:.3f}")
+    print(f"  timing: latency p50 {s['latency_ms']['p50']:.2f} ms p99 {s['latency_ms']['p99']:.2f} ms; tick p50 "
+          f"{s['tick_ms']['p50']:.2f} ms p99 {s['tick_ms']['p99']:.2f} ms")
+    print(f"  associator: {s['associator']}")
+    print(f"  exit codes: {s['exit_codes']}")
+    for k, v in s["artifacts"].items():
+        print(f"  {k:8s} {v}")

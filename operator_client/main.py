@@ -1,0 +1,236 @@
+"""`plbm-operator`: encode the operator's skeleton and face into styles and publish one StyleFrame per frame."""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tyro
+
+from operator_client.sources import FACE_SOURCES, SKELETON_SOURCES, FaceSource, SkeletonSource, make_source
+from shared.data.playback import Playback, ScenarioKind
+from shared.errors import ConfigError, PlbmError
+from shared.face_features import face_features
+from shared.models.bundle import Models
+from shared.process import RateTimer, StopFlag
+from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
+from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config
+
+
+@dataclass
+class OperatorConfig:
+    """The operator client."""
+
+    session: str = "default"  # Zenoh session name in the key expressions
+    skeleton: str = "synthetic"  # synthetic | file:PATH (BVH, MSRC-12 CSV, npz) | zenoh[:KEY] (an external tracker)
+    face: str = "synthetic"  # synthetic | file:PATH (OpenFace CSV) | none
+    scenario: ScenarioKind = "identity"  # the synthetic scenario (the robot's synthetic audience plays the same)
+    scenario_sequences: int = 2  # scenes of the scenario played back to back, looped
+    seed: int = 0  # scenario seed (give the robot the same)
+    fps: float = 30.0  # capture and publish rate [Hz]
+    duration_s: float | None = None  # stop after this long; None runs until SIGINT/SIGTERM
+    decouple: str = ""  # decoupling schedule in seconds from start, e.g. "10-15,30-40"
+    keyboard: bool = True  # in a terminal, 'd' toggles decoupling and 'q' quits
+    publish_pose: bool = True  # also send the newest pose (for pose-based baselines and evaluation)
+    models: str = "default"  # gesture checkpoint name or path prefix
+    face_models: str = "default"  # face encoder checkpoint name or path
+    status_every_s: float = 5.0  # one status line this often
+    summary: Path | None = None  # write the exit summary here as JSON
+    zenoh: ZenohArgs = field(default_factory=ZenohArgs)
+
+
+def parse_schedule(text: str) -> list[tuple[float, float]]:
+    """`"10-15,30-40"` -> [(10, 15), (30, 40)] seconds."""
+    out = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        try:
+            a, b = (float(x) for x in part.split("-"))
+        except ValueError as exc:
+            raise ConfigError(f"--decouple {text!r}: each part reads START-END in seconds, e.g. 10-15") from exc
+        if not 0 <= a < b:
+            raise ConfigError(f"--decouple {part!r}: need 0 <= start < end")
+        out.append((a, b))
+    return out
+
+
+class Decoupling:
+    """Whether the operator is decoupled now: the schedule, flipped by each keyboard or Zenoh toggle."""
+
+    def __init__(self, schedule: list[tuple[float, float]]) -> None:
+        self.schedule = schedule
+        self.toggled = False
+        self.toggles = 0
+
+    def toggle(self, value: bool | None = None) -> None:
+        """Flip (or set) the manual override."""
+        self.toggled = (not self.toggled) if value is None else value
+        self.toggles += 1
+
+    def __call__(self, t_s: float) -> bool:
+        scheduled = any(a <= t_s < b for a, b in self.schedule)
+        return scheduled != self.toggled
+
+
+@dataclass
+class OperatorStats:
+    """What the client did."""
+
+    frames_sent: int = 0
+    frames_decoupled: int = 0
+    frames_without_skeleton: int = 0
+    encode_us: list[float] = field(default_factory=list)
+    late_ms: list[float] = field(default_factory=list)
+
+    def summary(self, run: int, seconds: float) -> dict[str, Any]:
+        """The exit summary."""
+        enc = np.asarray(self.encode_us or [0.0])
+        late = np.asarray(self.late_ms or [0.0])
+        return {"run": f"{run:016x}", "seconds": round(seconds, 2), "frames_sent": self.frames_sent,
+                "frames_decoupled": self.frames_decoupled, "frames_without_skeleton": self.frames_without_skeleton,
+                "rate_hz": round(self.frames_sent / max(seconds, 1e-9), 2),
+                "encode_us_p50": round(float(np.percentile(enc, 50)), 1),
+                "encode_us_p99": round(float(np.percentile(enc, 99)), 1),
+                "late_ms_p99": round(float(np.percentile(late, 99)), 2)}
+
+
+def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSource, models: Models, publish: Any,
+                  decoupling: Decoupling, stop: StopFlag, run: int, log: Any = print) -> OperatorStats:
+    """Capture, encode and publish at a fixed rate until stopped; `publish(bytes)` sends one frame."""
+    gesture_stream = models.gesture_encoder.stream()
+    face_stream = models.face_encoder.stream()
+    stats = OperatorStats()
+    timer = RateTimer(cfg.fps)
+    t0 = time.monotonic()
+    last_status = t0
+    seq = 0
+    z_f: np.ndarray | None = None
+    while not stop:
+        now = time.monotonic()
+        t_s = now - t0
+        if cfg.duration_s is not None and t_s >= cfg.duration_s:
+            break
+        t_start = time.perf_counter_ns()
+        feats = skeleton.read()
+        landmarks = face.read()
+        z_g = None
+        if feats is not None:
+            z_g = gesture_stream.push(feats)
+        else:
+            stats.frames_without_skeleton += 1
+        if landmarks is not None:
+            z_f = face_stream.push(face_features(landmarks[None])[0])
+        decoupled = decoupling(t_s)
+        if z_g is not None or decoupled:
+            frame = StyleFrame(session=cfg.session, run=run, seq=seq, t_ns=time.time_ns(),
+                               z_g=None if decoupled else z_g, z_f=z_f,
+                               pose=feats if cfg.publish_pose and feats is not None and not decoupled else None,
+                               decoupled=decoupled)
+            stats.encode_us.append((time.perf_counter_ns() - t_start) / 1e3)
+            publish(frame.encode())
+            seq += 1
+            stats.frames_sent += 1
+            stats.frames_decoupled += int(decoupled)
+        if now - last_status >= cfg.status_every_s:
+            last_status = now
+            log(f"operator: {stats.frames_sent} frames sent ({stats.frames_sent / max(t_s, 1e-9):.1f} Hz), "
+                f"{'DECOUPLED' if decoupled else 'coupled'}, encode p50 "
+                f"{np.percentile(stats.encode_us[-300:] or [0], 50):.0f} µs")
+        stats.late_ms.append(timer.wait(stop) * 1e3)
+    return stats
+
+
+def _keyboard(decoupling: Decoupling, stop: StopFlag, log: Any) -> None:
+    """'d' toggles decoupling, 'q' quits (cbreak mode, restored on exit)."""
+    import termios
+    import tty
+
+    fd = sys.stdin.fileno()
+    old = termios.tcgetattr(fd)
+    try:
+        tty.setcbreak(fd)
+        while not stop:
+            import select
+
+            ready, _, _ = select.select([sys.stdin], [], [], 0.2)
+            if not ready:
+                continue
+            key = sys.stdin.read(1)
+            if key == "d":
+                decoupling.toggle()
+                log(f"operator: decoupling toggled ({'on' if decoupling.toggled else 'off'})")
+            elif key == "q":
+                stop.set()
+    finally:
+        termios.tcsetattr(fd, termios.TCSADRAIN, old)
+
+
+def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> dict[str, Any]:
+    """Build, connect, loop, and always disconnect; returns the exit summary."""
+    import zenoh
+
+    stop = stop if stop is not None else StopFlag()
+    models = Models.load(cfg.models, cfg.face_models)
+    decoupling = Decoupling(parse_schedule(cfg.decouple))
+    run_id = secrets.randbits(64)
+    conf = build_config(cfg.zenoh, default_listen=[EPHEMERAL_LOOPBACK], default_connect=[ROBOT_ENDPOINT])
+    t_start = time.monotonic()
+    with zenoh.open(conf) as session:
+        playback = None
+        if "synthetic" in (cfg.skeleton.split(":")[0], cfg.face.split(":")[0]):
+            playback = Playback.build(cfg.scenario, cfg.seed, cfg.scenario_sequences, cfg.fps)
+        ctx = {"playback": playback, "fps": cfg.fps, "session": session,
+               "tracker_key": key_tracker_skeleton(cfg.session)}
+        skeleton = make_source(cfg.skeleton, SKELETON_SOURCES, ctx)
+        face = make_source(cfg.face, FACE_SOURCES, ctx)
+        publisher = session.declare_publisher(key_operator_style(cfg.session),
+                                              congestion_control=zenoh.CongestionControl.DROP,
+                                              priority=zenoh.Priority.REAL_TIME, express=True)
+
+        def on_control(sample: Any) -> None:
+            word = sample.payload.to_bytes().decode(errors="replace").strip()
+            if word in ("decouple", "couple", "toggle"):
+                decoupling.toggle({"decouple": True, "couple": False, "toggle": None}[word])
+                log(f"operator: control {word!r}")
+
+        control = session.declare_subscriber(key_operator_control(cfg.session), on_control)
+        if cfg.keyboard and sys.stdin.isatty() and os.name == "posix":
+            threading.Thread(target=_keyboard, args=(decoupling, stop, log), daemon=True).start()
+            log("operator: press 'd' to toggle decoupling, 'q' to quit")
+        log(f"operator: run {run_id:016x} publishing on {key_operator_style(cfg.session)} at {cfg.fps:g} Hz")
+        try:
+            stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log)
+        finally:
+            control.undeclare()
+            publisher.undeclare()
+            skeleton.close()
+            face.close()
+    summary = stats.summary(run_id, time.monotonic() - t_start)
+    summary["toggles"] = decoupling.toggles
+    if cfg.summary is not None:
+        cfg.summary.parent.mkdir(parents=True, exist_ok=True)
+        cfg.summary.write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `plbm-operator`."""
+    cfg = tyro.cli(OperatorConfig, args=argv, prog="plbm-operator", description=__doc__)
+    try:
+        summary = run(cfg)
+    except PlbmError as exc:
+        print(f"plbm-operator: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

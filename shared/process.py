@@ -1,0 +1,64 @@
+"""What every long-running process needs: a stop flag for SIGINT/SIGTERM and a fixed-rate timer."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable
+from types import FrameType
+
+
+class StopFlag:
+    """Set by SIGINT or SIGTERM (or by `set`); the loops poll it."""
+
+    def __init__(self, install: bool = True) -> None:
+        self._event = threading.Event()
+        self.signal: int | None = None
+        if install and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, self._handle)
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        self.signal = signum
+        self._event.set()
+
+    def set(self) -> None:
+        """Ask the loops to stop."""
+        self._event.set()
+
+    def __bool__(self) -> bool:
+        return self._event.is_set()
+
+    def wait(self, timeout_s: float) -> bool:
+        """Sleep up to `timeout_s`, waking early when stopped; True if stopped."""
+        return self._event.wait(timeout_s)
+
+
+class RateTimer:
+    """Deadlines at a fixed rate on the monotonic clock; a late tick does not shift the ones after it."""
+
+    def __init__(self, rate_hz: float, clock: Callable[[], float] = time.monotonic) -> None:
+        if rate_hz <= 0:
+            raise ValueError(f"rate must be positive, got {rate_hz} Hz")
+        self.period_s = 1.0 / rate_hz
+        self.clock = clock
+        self.start = clock()
+        self.ticks = 0
+
+    def wait(self, stop: StopFlag | None = None) -> float:
+        """Sleep until the next deadline; returns how late we woke [s] (0 when on time)."""
+        self.ticks += 1
+        deadline = self.start + self.ticks * self.period_s
+        now = self.clock()
+        if now > deadline + self.period_s:  # far behind (a stall): skip the missed deadlines rather than burst
+            missed = int((now - deadline) / self.period_s)
+            self.ticks += missed
+            deadline += missed * self.period_s
+        delay = deadline - self.clock()
+        if delay > 0:
+            if stop is not None:
+                stop.wait(delay)
+            else:
+                time.sleep(delay)
+        return max(0.0, self.clock() - deadline)

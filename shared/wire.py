@@ -1,0 +1,264 @@
+"""The wire format (DESIGN §3): versioned msgpack StyleFrames, validated on decode, and the Zenoh key expressions.
+
+Decoding untrusted bytes raises `WireError` (with a short `reason` the server counts by) and nothing else.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from shared.errors import PlbmError
+
+SCHEMA_VERSION = 1
+MAX_FRAME_BYTES = 8192  # a frame is about 300 bytes; anything this large is hostile
+MAX_VECTOR = 512  # the largest style or pose vector we accept
+SESSION_DEFAULT = "default"
+
+# Key expressions: the only place they are spelled.
+_KEY_OPERATOR_STYLE = "plbm/{session}/operator/style"
+_KEY_NETEM_STYLE = "plbm/{session}/netem/style"
+_KEY_ROBOT_STATE = "plbm/{session}/robot/state"
+_KEY_OPERATOR_CONTROL = "plbm/{session}/operator/control"
+_KEY_TRACKER_SKELETON = "plbm/{session}/tracker/skeleton"
+
+
+def key_operator_style(session: str = SESSION_DEFAULT) -> str:
+    """Where the operator publishes StyleFrames."""
+    return _KEY_OPERATOR_STYLE.format(session=_check_session(session))
+
+
+def key_netem_style(session: str = SESSION_DEFAULT) -> str:
+    """Where netem republishes them (`plbm-robot --via-netem` listens here)."""
+    return _KEY_NETEM_STYLE.format(session=_check_session(session))
+
+
+def key_robot_state(session: str = SESSION_DEFAULT) -> str:
+    """Where the robot publishes its status."""
+    return _KEY_ROBOT_STATE.format(session=_check_session(session))
+
+
+def key_operator_control(session: str = SESSION_DEFAULT) -> str:
+    """Control messages to the operator client (decouple / couple)."""
+    return _KEY_OPERATOR_CONTROL.format(session=_check_session(session))
+
+
+def key_tracker_skeleton(session: str = SESSION_DEFAULT) -> str:
+    """The default key an external tracker publishes raw skeleton frames on (see `SkeletonFrame`)."""
+    return _KEY_TRACKER_SKELETON.format(session=_check_session(session))
+
+
+def _check_session(session: str) -> str:
+    if not session or any(c in session for c in "/*$?#") or len(session) > 64:
+        raise WireError("bad_session", f"session name {session!r} must be 1-64 characters without / * $ ? #")
+    return session
+
+
+class WireError(PlbmError):
+    """Bytes that are not a valid frame; `reason` is a short counter name."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        self.reason = reason
+        super().__init__(f"{reason}: {message}")
+
+
+def _vector(d: dict[str, Any], key: str, size: int | None, required: bool) -> np.ndarray | None:
+    raw = d.get(key)
+    if raw is None:
+        if required:
+            raise WireError("missing_field", f"{key!r} is required")
+        return None
+    if not isinstance(raw, bytes | bytearray):
+        raise WireError("bad_type", f"{key!r} must be float32 bytes, got {type(raw).__name__}")
+    if len(raw) % 4 or len(raw) // 4 > MAX_VECTOR:
+        raise WireError("bad_size", f"{key!r} has {len(raw)} bytes")
+    v = np.frombuffer(bytes(raw), dtype="<f4").astype(np.float64)
+    if size is not None and len(v) != size:
+        raise WireError("bad_size", f"{key!r} has {len(v)} values, expected {size}")
+    if not np.isfinite(v).all():
+        raise WireError("non_finite", f"{key!r} holds NaN or Inf")
+    if np.abs(v).max(initial=0.0) > 1e4:
+        raise WireError("out_of_range", f"{key!r} holds a magnitude of {np.abs(v).max():.3g}")
+    return v
+
+
+def _int(d: dict[str, Any], key: str, lo: int, hi: int) -> int:
+    v = d.get(key)
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise WireError("bad_type" if v is not None else "missing_field", f"{key!r} must be an integer, got {v!r}")
+    if not lo <= v <= hi:
+        raise WireError("out_of_range", f"{key!r} = {v} outside [{lo}, {hi}]")
+    return v
+
+
+@dataclass(frozen=True)
+class StyleFrame:
+    """One frame from the operator: the styles of the newest window, and optionally the newest pose."""
+
+    session: str
+    run: int  # random 64-bit id of the client run
+    seq: int  # +1 per frame within a run
+    t_ns: int  # capture time, client clock [ns]
+    z_g: np.ndarray | None  # gesture style; None while decoupled
+    z_f: np.ndarray | None  # operator face style
+    pose: np.ndarray | None = None  # the 18 limb-vector values of the newest frame
+    decoupled: bool = False
+
+    def encode(self) -> bytes:
+        """The msgpack bytes."""
+        d: dict[str, Any] = {"v": SCHEMA_VERSION, "session": self.session, "run": self.run, "seq": self.seq,
+                             "t_ns": self.t_ns, "decoupled": self.decoupled}
+        for key in ("z_g", "z_f", "pose"):
+            value = getattr(self, key)
+            if value is not None:
+                d[key] = np.asarray(value, dtype="<f4").tobytes()
+        return msgpack.packb(d, use_bin_type=True)
+
+    @classmethod
+    def decode(cls, data: bytes | bytearray | memoryview, session: str | None = None,
+               sizes: dict[str, int] | None = None) -> StyleFrame:
+        """Validate untrusted bytes into a frame, or raise `WireError`.
+
+        Args:
+            data: the payload.
+            session: the expected session; another session's frame is rejected.
+            sizes: expected vector lengths by field (`z_g`, `z_f`, `pose`).
+        """
+        sizes = sizes or {}
+        if len(data) > MAX_FRAME_BYTES:
+            raise WireError("too_large", f"{len(data)} bytes > {MAX_FRAME_BYTES}")
+        try:
+            d = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, max_bin_len=MAX_FRAME_BYTES,
+                                max_str_len=256, max_array_len=64, max_map_len=32)
+        except Exception as exc:  # msgpack raises many types on garbage: all are one kind of reject
+            raise WireError("malformed", f"not msgpack ({type(exc).__name__})") from None
+        if not isinstance(d, dict):
+            raise WireError("malformed", f"a frame is a map, got {type(d).__name__}")
+        version = d.get("v")
+        if version != SCHEMA_VERSION:
+            raise WireError("version", f"schema version {version!r}, expected {SCHEMA_VERSION}")
+        sess = d.get("session")
+        if not isinstance(sess, str):
+            raise WireError("bad_type", "'session' must be a string")
+        if session is not None and sess != session:
+            raise WireError("wrong_session", f"frame for session {sess!r}, this is {session!r}")
+        decoupled = d.get("decoupled", False)
+        if not isinstance(decoupled, bool):
+            raise WireError("bad_type", "'decoupled' must be a bool")
+        z_g = _vector(d, "z_g", sizes.get("z_g"), required=False)
+        if z_g is None and not decoupled:
+            raise WireError("missing_field", "'z_g' is required unless the operator is decoupled")
+        return cls(
+            session=sess,
+            run=_int(d, "run", 0, 2**64 - 1),
+            seq=_int(d, "seq", 0, 2**64 - 1),
+            t_ns=_int(d, "t_ns", 0, 2**63 - 1),
+            z_g=z_g,
+            z_f=_vector(d, "z_f", sizes.get("z_f"), required=False),
+            pose=_vector(d, "pose", sizes.get("pose", 18), required=False),
+            decoupled=decoupled,
+        )
+
+
+@dataclass
+class SeqFilter:
+    """Accepts each run's frames in order; stale and duplicate frames are dropped.
+
+    Takeover rule: a frame of another run takes over when the current run has been silent for `takeover_ns`
+    (a restarted client resumes); while the current run is live, other runs are rejected as `other_run`.
+    """
+
+    takeover_ns: int = 300_000_000
+    run: int | None = None
+    last_seq: int = -1
+    last_seen_ns: int = 0
+    runs_seen: set[int] = field(default_factory=set)
+
+    def accept(self, frame: StyleFrame, now_ns: int) -> str | None:
+        """None when accepted, else the reason it was not."""
+        if self.run is None or (frame.run != self.run and now_ns - self.last_seen_ns >= self.takeover_ns):
+            if frame.run in self.runs_seen and frame.run != self.run:
+                return "old_run"  # a replay of a run that already ended
+            self.run, self.last_seq = frame.run, frame.seq - 1
+            self.runs_seen.add(frame.run)
+        if frame.run != self.run:
+            return "other_run"
+        if frame.seq == self.last_seq:
+            return "duplicate"
+        if frame.seq < self.last_seq:
+            return "stale"
+        self.last_seq = frame.seq
+        self.last_seen_ns = now_ns
+        return None
+
+
+def encode_state(state: dict[str, Any]) -> bytes:
+    """The robot's status as msgpack (floats rounded; NaN becomes None)."""
+    def clean(v: Any) -> Any:
+        if isinstance(v, float):
+            return None if math.isnan(v) else round(v, 6)
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        if isinstance(v, np.generic):
+            return clean(v.item())
+        return v
+
+    return msgpack.packb({"v": SCHEMA_VERSION, **clean(state)}, use_bin_type=True)
+
+
+def decode_state(data: bytes) -> dict[str, Any]:
+    """Inverse of `encode_state` (for tools and tests; trusted input)."""
+    out = msgpack.unpackb(bytes(data), raw=False)
+    if not isinstance(out, dict):
+        raise WireError("malformed", "state is a map")
+    return out
+
+
+@dataclass(frozen=True)
+class SkeletonFrame:
+    """A raw skeleton from an external tracker (`zenoh:KEY` source): msgpack {v, t_ns, joints, names?}.
+
+    `joints` is float32 bytes of J x 3 positions [m], in `names` order (default: the Kinect v1 order of 20 joints).
+    """
+
+    t_ns: int
+    joints: np.ndarray  # (J, 3)
+    names: tuple[str, ...] | None = None
+
+    def encode(self) -> bytes:
+        """The msgpack bytes."""
+        d: dict[str, Any] = {"v": SCHEMA_VERSION, "t_ns": self.t_ns,
+                             "joints": np.asarray(self.joints, dtype="<f4").tobytes()}
+        if self.names:
+            d["names"] = list(self.names)
+        return msgpack.packb(d, use_bin_type=True)
+
+    @classmethod
+    def decode(cls, data: bytes | bytearray | memoryview) -> SkeletonFrame:
+        """Validate untrusted bytes, or raise `WireError`."""
+        if len(data) > MAX_FRAME_BYTES:
+            raise WireError("too_large", f"{len(data)} bytes > {MAX_FRAME_BYTES}")
+        try:
+            d = msgpack.unpackb(bytes(data), raw=False, max_bin_len=MAX_FRAME_BYTES, max_str_len=64,
+                                max_array_len=64, max_map_len=16)
+        except Exception:
+            raise WireError("malformed", "not msgpack") from None
+        if not isinstance(d, dict) or d.get("v") != SCHEMA_VERSION:
+            raise WireError("version", "not a version-1 skeleton frame")
+        raw = d.get("joints")
+        if not isinstance(raw, bytes) or len(raw) % 12 or not 0 < len(raw) // 12 <= 64:
+            raise WireError("bad_size", "'joints' must be float32 bytes of J x 3")
+        joints = np.frombuffer(raw, dtype="<f4").astype(np.float64).reshape(-1, 3)
+        names = d.get("names")
+        if names is not None and (not isinstance(names, list) or len(names) != len(joints)
+                                  or not all(isinstance(n, str) for n in names)):
+            raise WireError("bad_type", "'names' must list one string per joint")
+        if not np.isfinite(joints).all():
+            raise WireError("non_finite", "'joints' holds NaN or Inf")
+        return cls(_int(d, "t_ns", 0, 2**63 - 1), joints, tuple(names) if names else None)

@@ -1,0 +1,52 @@
+"""The one place a `zenoh.Config` is built (DESIGN §2): loopback endpoints, peer mode, multicast scouting off."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from shared.errors import ConfigError
+
+ROBOT_ENDPOINT = "tcp/127.0.0.1:7447"  # where plbm-robot listens by default
+EPHEMERAL_LOOPBACK = "tcp/127.0.0.1:0"  # the others listen here, so gossip can mesh them on loopback only
+
+
+@dataclass
+class ZenohArgs:
+    """The Zenoh flags every process takes."""
+
+    mode: Literal["peer", "client", "router"] = "peer"  # Zenoh session mode
+    connect: list[str] = field(default_factory=list)  # endpoints to connect to, e.g. tcp/127.0.0.1:7447
+    listen: list[str] = field(default_factory=list)  # endpoints to listen on
+    zenoh_config: Path | None = None  # a JSON5 Zenoh config file (routers, TLS, user/password); flags override it
+
+
+def build_config(args: ZenohArgs, default_listen: list[str] | None = None, default_connect: list[str] | None = None):
+    """A zenoh.Config from the flags; multicast scouting stays off unless the config file itself turns it on."""
+    import zenoh
+
+    if args.zenoh_config is not None:
+        path = Path(args.zenoh_config)
+        if not path.is_file():
+            raise ConfigError(f"--zenoh-config {path}: no such file")
+        try:
+            conf = zenoh.Config.from_file(str(path))
+        except Exception as exc:  # zenoh raises its own error type for a bad file
+            raise ConfigError(f"--zenoh-config {path}: {exc}") from exc
+        text = path.read_text()
+        explicit_multicast = "multicast" in text
+    else:
+        conf = zenoh.Config()
+        explicit_multicast = False
+    if not explicit_multicast:
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("mode", json.dumps(args.mode))
+    listen = args.listen or (default_listen if args.zenoh_config is None else None)
+    connect = args.connect or (default_connect if args.zenoh_config is None else None)
+    if listen is not None:
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
+    if connect is not None:
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+    return conf
