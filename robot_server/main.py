@@ -149,6 +149,17 @@ class TickLog:
     collision_points: int = 0
 
 
+def segments(sources: list[str]) -> list[list[Any]]:
+    """Run-length encoding of the per-tick sources: [[source, first tick, ticks], ...]."""
+    out: list[list[Any]] = []
+    for k, src in enumerate(sources):
+        if out and out[-1][0] == src:
+            out[-1][2] += 1
+        else:
+            out.append([src, k, 1])
+    return out
+
+
 def percentiles(x: list[float]) -> dict[str, float]:
     """p50 and p99 (and max) of a list, rounded; zeros when empty."""
     a = np.asarray(x if x else [0.0])
@@ -329,6 +340,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
         "timer_late_ms": percentiles(ticks.late_ms),
         "search_ms": percentiles(ticks.search_ms),
         "associator": associator.stats(),
+        "source_segments": segments(ticks.sources),
         "artifacts": {"rrd": str(rrd) if cfg.rerun == "file" else None, "video": str(video) if video else None,
                       "summary": str(summary_path)},
     }

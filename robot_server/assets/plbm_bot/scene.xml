@@ -16,8 +16,8 @@
   <worldbody>
     <light pos="1 -1 3" dir="-0.3 0.3 -1" directional="true" diffuse="0.7 0.7 0.7"/>
     <geom name="floor" type="plane" size="4 4 0.05" material="floor"/>
-    <camera name="front" pos="1.45 -0.95 1.55" mode="targetbody" target="torso" fovy="55"/>
-    <camera name="side" pos="0.35 -1.8 1.35" mode="targetbody" target="torso" fovy="55"/>
+    <camera name="front" pos="1.5 -0.9 1.6" mode="targetbody" target="neck" fovy="50"/>
+    <camera name="side" pos="0.1 -1.7 1.4" mode="targetbody" target="neck" fovy="50"/>
     <!-- the table's front edge is 0.45 m in front of the shoulders, its top 0.30 m below them (elbow height) -->
     <body name="table" pos="0.83 0 0">
       <geom name="table" type="box" size="0.38 0.6 0.02" pos="0 0 0.93" material="wood"/>
