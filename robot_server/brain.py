@@ -111,6 +111,16 @@ class Brain:
         self.rest_weight = 1.0  # start at rest
         self.winners: list[np.ndarray] = []
         self._committed: tuple[np.ndarray, int] | None = None  # (style, ticks left)
+        self.search_ms: list[float] = []  # wall time of every replan
+
+    def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
+        """Begin mid-motion (offline experiments): p raw poses as the boundary condition, no rest blend."""
+        self.state = self.dec.init_state(self.dec.pose_std.apply(np.asarray(context_raw)))
+        self.clamp.last_inside = self.clamp.clamp_start(np.asarray(context_raw)[-1])
+        self.rest_weight = 0.0
+        if style is not None:
+            self.last_style = np.asarray(style, dtype=np.float64)
+            self.ticks_since_frame = 0
 
     # ------------------------------------------------------------------------------------------------------------
     def _recall(self, audience_z: np.ndarray | None) -> np.ndarray | None:
@@ -182,6 +192,7 @@ class Brain:
         if self.searcher.collisions(self.state, style) == 0:
             return style
         result = self.searcher.search(self.state, style, self.winners, self.rng)
+        self.search_ms.append(result.elapsed_ms)
         self.winners = [*self.winners[-(self.searcher.cfg.previous_winners - 1) :], result.style]
         self._committed = (result.style, self.cfg.commit_ticks)
         self.counters.replans += 1

@@ -62,6 +62,9 @@ class Box(Boundary):
 # Chosen so that unconstrained waving, pointing and presenting really cross it (DESIGN §6).
 DEFAULT_BOUNDARY = Box(lower_m=(-0.65, -0.62, -0.30), upper_m=(0.65, 0.30, 0.42))
 
+# No constraint within reach: for experiments where the boundary is not the question (dropout, association).
+UNBOUNDED = Box(lower_m=(-10.0, -10.0, -10.0), upper_m=(10.0, 10.0, 10.0))
+
 BOUNDARIES: dict[str, type[Boundary]] = {"box": Box}
 
 

@@ -108,6 +108,13 @@ class ReactiveClamp:
         pts = arm_points(pose, self.geometry)[:, 1:]  # (arm, 3, xyz)
         return self.boundary.outside(pts).any(axis=(1, 2))
 
+    def clamp_start(self, pose: np.ndarray) -> np.ndarray:
+        """A starting pose for `last_inside`: the pose where each arm is inside, the current one where not."""
+        out = np.asarray(pose, dtype=np.float64).copy()
+        for arm in np.nonzero(self.arm_outside(out))[0]:
+            out[9 * arm : 9 * arm + 9] = self.last_inside[9 * arm : 9 * arm + 9]
+        return out
+
     def __call__(self, pose: np.ndarray) -> tuple[np.ndarray, bool]:
         """The clamped pose and whether anything was clamped."""
         out = np.asarray(pose, dtype=np.float64).copy()

@@ -40,7 +40,7 @@ class DecoderConfig:
 
 def glogistic(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """The generalized logistic of eq. (7): lo + (hi - lo) / (1 + exp(-x))."""
-    return lo + (hi - lo) / (1.0 + np.exp(-x))
+    return lo + (hi - lo) / (1.0 + np.exp(-np.clip(x, -60.0, 60.0)))
 
 
 @dataclass
@@ -103,7 +103,7 @@ class Decoder:
         pre = x @ self._w_in + state.h @ self._w_h + self._b_gates
         hdim = c.hidden
         y_in = glogistic(pre[:, :hdim], -c.alpha_in, c.alpha_in)  # eq. (6)
-        gates = 1.0 / (1.0 + np.exp(-pre[:, hdim:]))  # eq. (7), input, forget and output gates
+        gates = glogistic(pre[:, hdim:], 0.0, 1.0)  # eq. (7), input, forget and output gates
         g_in, g_for, g_out = gates[:, :hdim], gates[:, hdim : 2 * hdim], gates[:, 2 * hdim :]
         state.s = y_in * g_in + g_for * state.s  # eq. (8)
         state.h = g_out * glogistic(state.s, -c.alpha_cell, c.alpha_cell)  # eq. (9)
