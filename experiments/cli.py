@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 import tyro
@@ -126,10 +126,109 @@ def demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = No
         print_summary(summary)
 
 
+def _table(results: dict[str, Any], metrics: tuple[str, ...], key: str | None = None) -> None:
+    head = f"{'signal':14s}" + (f"{key:>8s}" if key else "") + "".join(f"{m:>28s}" for m in metrics)
+    print(head + "\n" + "-" * len(head))
+    for name, per in results.items():
+        groups = per.items() if key else [("", per)]
+        for k, stats in groups:
+            cells = "".join(f"{stats[m]['median']:.4g} [{stats[m]['q1']:.3g}, {stats[m]['q3']:.3g}]".rjust(28)
+                            for m in metrics if m in stats)
+            print(f"{name:14s}" + (f"{k:>8s}" if key else "") + cells)
+
+
+def _sequences(data: tuple[Path, ...], sequences: int, seconds: float | None, seed: int, models: str) -> Any:
+    from experiments.paper import test_sequences
+    from shared.models.bundle import Models
+
+    m = Models.load(models)
+    return m, test_sequences(m, list(data) or None, n=sequences, seconds=seconds, seed=seed)
+
+
+def dropout(data: tuple[Path, ...] = (), p_connect: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9),
+            replicas: int = 5, seed: int = 0, out: Path = Path("runs/dropout"), sequences: int = 15,
+            seconds: float | None = None, models: str = "default", json_out: JsonFlag = False) -> None:
+    """§4.3: signals A-E, linear extrapolation and a Kalman filter against P(connect) (Fig. 14-15).
+
+    Args:
+        data: clips to use instead of the built-in test sequences (they have no faces, so no signal C).
+        p_connect: the connection probabilities.
+        replicas: seeded Bernoulli masks per sequence and P.
+        seed: seed of the masks and the synthetic sequences.
+        out: folder for JSON, CSV and PNG.
+        sequences: how many test sequences.
+        seconds: trim each sequence (reduced runs).
+        models: checkpoint name or path prefix.
+        json_out: print the result as JSON.
+    """
+    from experiments.dropout import run_dropout
+
+    m, seqs = _sequences(data, sequences, seconds, seed, models)
+    result = run_dropout(m, seqs, tuple(p_connect), replicas, seed, out, progress=not json_out)
+    if json_out:
+        print(json.dumps(result, indent=2))
+        return
+    _table(result["results"], ("mse_dtw", "jerk", "ldlj", "sparc"), key="P")
+    print(json.dumps(result["checks"]), "\nfiles:", json.dumps(result["files"]))
+
+
+def collision(data: tuple[Path, ...] = (), replicas: int = 5, seed: int = 0, out: Path = Path("runs/collision"),
+              sequences: int = 15, seconds: float | None = None, models: str = "default",
+              json_out: JsonFlag = False) -> None:
+    """§4.4: PLBM unconstrained, PLBM + EA search, imitation + reactive clamp with the default boundary (Fig. 16-17).
+
+    Args:
+        data: clips to use instead of the built-in test sequences.
+        replicas: search seeds per sequence.
+        seed: base seed.
+        out: folder for JSON, CSV and PNG.
+        sequences: how many test sequences.
+        seconds: trim each sequence (reduced runs).
+        models: checkpoint name or path prefix.
+        json_out: print the result as JSON.
+    """
+    from experiments.collision import run_collision
+
+    m, seqs = _sequences(data, sequences, seconds, seed, models)
+    result = run_collision(m, seqs, replicas, seed, out=out, progress=not json_out)
+    if json_out:
+        print(json.dumps(result, indent=2))
+        return
+    _table(result["results"], ("jerk", "mse_dtw", "collision_points", "contacts_table"))
+    print(json.dumps(result["search"]), json.dumps(result["checks"]), "\nfiles:", json.dumps(result["files"]))
+
+
+def associator(replicas: int = 5, seed: int = 0, out: Path = Path("runs/associator"), sequences: int = 15,
+               seconds: float | None = None, models: str = "default", json_out: JsonFlag = False) -> None:
+    """§4.2: learn the identity and expression sets, prune, recall the gesture from the faces (Fig. 12-13).
+
+    Args:
+        replicas: random-node baselines per sequence.
+        seed: base seed.
+        out: folder for JSON, CSV and PNG.
+        sequences: how many test sequences.
+        seconds: trim each sequence (reduced runs).
+        models: checkpoint name or path prefix.
+        json_out: print the result as JSON.
+    """
+    from experiments.association import run_association
+
+    m, seqs = _sequences((), sequences, seconds, seed, models)
+    result = run_association(m, seqs, replicas, seed, out, progress=not json_out)
+    if json_out:
+        print(json.dumps(result, indent=2))
+        return
+    _table(result["results"], ("mse_dtw", "mse_dtw_vs_B", "jerk"))
+    pr = result["pruning"]
+    print(f"nodes {pr['nodes_before']} -> {pr['nodes_after']} after pruning ({pr['fewer_pct']}% fewer; paper 55.6%)")
+    print(json.dumps(result["checks"]), "\nfiles:", json.dumps(result["files"]))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-lab`."""
     np.seterr(all="ignore")
-    commands = {"demo": demo, "datastats": datastats, "reconstruct": reconstruct, "bench": bench}
+    commands = {"demo": demo, "dropout": dropout, "collision": collision, "associator": associator,
+                "datastats": datastats, "reconstruct": reconstruct, "bench": bench}
     try:
         tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab")
     except PlbmError as exc:

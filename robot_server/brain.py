@@ -36,6 +36,8 @@ class BrainConfig:
     learn: bool = True  # the associator learns online from fresh, coupled frames
     search: bool = True  # run the collision search when the projection leaves the boundary
     commit_ticks: int = 4  # a found style is kept this many ticks before the projection is checked again
+    style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a switch of source (a held
+    # style replaced by a fresh one, a recalled node by another) glides instead of jumping; 0 turns it off
     seed: int = 0
 
 
@@ -112,6 +114,7 @@ class Brain:
         self.winners: list[np.ndarray] = []
         self._committed: tuple[np.ndarray, int] | None = None  # (style, ticks left)
         self.search_ms: list[float] = []  # wall time of every replan
+        self._smoothed: np.ndarray | None = None
 
     def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
         """Begin mid-motion (offline experiments): p raw poses as the boundary condition, no rest blend."""
@@ -119,7 +122,7 @@ class Brain:
         self.clamp.last_inside = self.clamp.clamp_start(np.asarray(context_raw)[-1])
         self.rest_weight = 0.0
         if style is not None:
-            self.last_style = np.asarray(style, dtype=np.float64)
+            self.last_style = self._smoothed = np.asarray(style, dtype=np.float64)
             self.ticks_since_frame = 0
 
     # ------------------------------------------------------------------------------------------------------------
@@ -166,6 +169,10 @@ class Brain:
     def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> TickOutput:
         """One tick: the newest fresh frame (or None) and the audience's face style -> the command."""
         style, source = self.choose(frame, audience_z)
+        if self.cfg.style_smoothing_s > 0 and self._smoothed is not None:
+            alpha = 1.0 - np.exp(-1.0 / (self.cfg.tick_hz * self.cfg.style_smoothing_s))
+            style = self._smoothed + alpha * (style - self._smoothed)
+        self._smoothed = style
         out = TickOutput(pose=self.rest, style=style, source=source)
         if self.cfg.search and source != "rest":
             style = self._avoid(style, out)
