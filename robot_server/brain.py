@@ -14,7 +14,7 @@ import numpy as np
 from shared.associator import Associator
 from shared.boundary import Box
 from shared.data.synth_gestures import GestureSynth, Segment, Subject
-from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize
+from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize, slerp
 from shared.metrics import collision_points
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
@@ -36,8 +36,9 @@ class BrainConfig:
     learn: bool = True  # the associator learns online from fresh, coupled frames
     search: bool = True  # run the collision search when the projection leaves the boundary
     commit_ticks: int = 4  # a found style is kept this many ticks before the projection is checked again
-    style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a switch of source (a held
-    # style replaced by a fresh one, a recalled node by another) glides instead of jumping; 0 turns it off
+    style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a held style replaced by a
+    # fresh one glides instead of jumping; 0 turns it off
+    recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
     seed: int = 0
 
 
@@ -169,20 +170,24 @@ class Brain:
     def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> TickOutput:
         """One tick: the newest fresh frame (or None) and the audience's face style -> the command."""
         style, source = self.choose(frame, audience_z)
-        if self.cfg.style_smoothing_s > 0 and self._smoothed is not None:
-            alpha = 1.0 - np.exp(-1.0 / (self.cfg.tick_hz * self.cfg.style_smoothing_s))
-            style = self._smoothed + alpha * (style - self._smoothed)
-        self._smoothed = style
         out = TickOutput(pose=self.rest, style=style, source=source)
-        if self.cfg.search and source != "rest":
+        if source == "rest" and self._smoothed is not None:
+            style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
+        elif self.cfg.search:
             style = self._avoid(style, out)
+        # the style fed to the decoder glides towards the chosen one: a fresh style after a hold, a recalled node
+        # after another, a search winner after the original would otherwise jump
+        tau = self.cfg.recall_smoothing_s if source == "recalled" else self.cfg.style_smoothing_s
+        if tau > 0 and self._smoothed is not None:
+            style = self._smoothed + (1.0 - np.exp(-1.0 / (self.cfg.tick_hz * tau))) * (style - self._smoothed)
+        self._smoothed = style
         pose = self.dec.pose_std.invert(self.dec.step(self.state, style))
         # the watchdog's rest: a smooth blend towards the rest pose, and back out when frames return
         step = 1.0 / (self.cfg.tick_hz * (self.cfg.rest_blend_s if source == "rest" else self.cfg.resume_blend_s))
         self.rest_weight = float(np.clip(self.rest_weight + (step if source == "rest" else -step), 0.0, 1.0))
         w = self.rest_weight * self.rest_weight * (3 - 2 * self.rest_weight)
         if w > 0:
-            pose = renormalize((1 - w) * pose + w * self.rest)
+            pose = slerp(pose, self.rest, w)
         out.pose, out.clamped = self.clamp(pose)
         out.style, out.rest_weight = style, self.rest_weight
         self.counters.ticks[source] += 1

@@ -86,6 +86,27 @@ def renormalize(features: np.ndarray) -> np.ndarray:
     return v.reshape(features.shape)
 
 
+def slerp(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
+    """Spherical interpolation of each of the six limb vectors from a (w = 0) to b (w = 1); (..., 18).
+
+    Unlike a renormalized linear blend it moves at an even angular rate, also between nearly opposite directions.
+    """
+    va = a.reshape(*a.shape[:-1], NUM_LIMBS, 3)
+    vb = b.reshape(*b.shape[:-1], NUM_LIMBS, 3)
+    cos = np.clip(np.sum(va * vb, axis=-1, keepdims=True), -1.0, 1.0)
+    angle = np.arccos(cos)
+    # the part of b orthogonal to a gives the rotation plane; for (anti)parallel vectors pick any orthogonal axis
+    ortho = vb - cos * va
+    norm = np.linalg.norm(ortho, axis=-1, keepdims=True)
+    fallback = np.cross(va, np.array([0.0, 0.0, 1.0]))
+    degenerate = np.linalg.norm(fallback, axis=-1, keepdims=True) < 1e-6
+    fallback = np.where(degenerate, np.cross(va, [1.0, 0.0, 0.0]), fallback)
+    ortho = np.where(norm > 1e-9, ortho / np.maximum(norm, 1e-12),
+                     fallback / np.linalg.norm(fallback, axis=-1, keepdims=True))
+    out = np.cos(w * angle) * va + np.sin(w * angle) * ortho
+    return out.reshape(a.shape)
+
+
 def mirror(features: np.ndarray) -> np.ndarray:
     """Mirror limb-vector features: swap the left and right arm and flip x. (..., 18) -> (..., 18)."""
     v = features.reshape(*features.shape[:-1], 2, 3, 3).copy()  # (..., arm, limb, xyz)

@@ -104,8 +104,11 @@ class CollisionSearch:
             if best_f < cfg.gamma:
                 converged = True
                 break
-            if cfg.budget_ms is not None and (self.clock() - t0) * 1e3 >= cfg.budget_ms:
-                break
+            if cfg.budget_ms is not None:
+                elapsed_ms = (self.clock() - t0) * 1e3
+                # stop when another generation (about as long as the average one so far) would overrun the budget
+                if elapsed_ms * (iterations + 1) / iterations >= cfg.budget_ms:
+                    break
         return SearchResult(best_z.copy(), best_f, best_s, best_c, original_collisions, iterations, evaluations,
                             (self.clock() - t0) * 1e3, converged)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,7 +59,7 @@ def load_corpus(path: str | Path) -> Corpus:
         with np.load(path, allow_pickle=False) as z:
             header = json.loads(str(z["header"]))
             data = {k: z[k] for k in z.files if k != "header"}
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise DataError(f"not a PLBM corpus file: {exc}", path) from exc
     if header.get("version") != FORMAT_VERSION:
         raise DataError(f"corpus version {header.get('version')}, expected {FORMAT_VERSION}", path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +47,7 @@ def load_npz(path: str | Path, kind: str) -> tuple[dict[str, Any], dict[str, np.
             arrays = {k: z[k] for k in z.files if k != "__header__"}
     except FileNotFoundError as exc:
         raise CheckpointError(f"{path}: no such checkpoint") from exc
-    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise CheckpointError(f"{path}: not a readable checkpoint ({exc})") from exc
     if header.get("kind") != kind:
         raise CheckpointError(f"{path}: a {header.get('kind')!r} checkpoint, expected {kind!r}")

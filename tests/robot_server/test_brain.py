@@ -1,0 +1,79 @@
+import numpy as np
+import pytest
+
+from robot_server.brain import Brain, BrainConfig, StyleInput, rest_pose, rest_style
+from shared.associator import Associator, AssociatorConfig
+from shared.boundary import DEFAULT_BOUNDARY
+from shared.data.playback import Playback
+from shared.face_features import face_features
+from shared.metrics import collision_points
+from shared.models.bundle import Models
+
+
+@pytest.fixture(scope="module")
+def setup():
+    m = Models.load()
+    pb = Playback.build("identity", seed=3, sequences=1, part_s=(4.0, 5.0))
+    z_g = m.gesture_encoder.encode_sequence(pb.features)
+    z_f = m.face_encoder.encode_sequence(face_features(pb.face_operator))
+    z_a = m.face_encoder.encode_sequence(face_features(pb.face_audience))
+    return m, pb, z_g, z_f, z_a
+
+
+def _brain(m, **cfg):
+    a = Associator(AssociatorConfig(sizes=(m.face_encoder.style_size,) * 2 + (m.gesture_encoder.style_size,)))
+    return Brain(m.decoder, a, DEFAULT_BOUNDARY, rest_style(m.gesture_encoder), cfg=BrainConfig(**cfg))
+
+
+def test_sources_follow_the_watchdog(setup):
+    m, _, z_g, z_f, z_a = setup
+    brain = _brain(m, hold_s=1.0, rest_s=3.0)
+    sources = []
+    assert brain.tick(None, z_a[0]).source == "rest"  # nothing received yet
+    for t in range(90):
+        sources.append(brain.tick(StyleInput(z_g[t], z_f[t]), z_a[t]).source)
+    assert set(sources) == {"fresh"} and brain.counters.learned == 90
+    gap = [brain.tick(None, z_a[90 + k]).source for k in range(150)]
+    assert gap[:30] == ["last"] * 30  # up to hold_s
+    assert set(gap[30:90]) == {"recalled"}  # up to rest_s
+    assert set(gap[90:]) == {"rest"}
+    out = brain.tick(StyleInput(z_g[240], z_f[240]), z_a[240])
+    assert out.source == "fresh" and out.rest_weight < 1.0  # resumes at once, leaves the rest pose smoothly
+    assert sum(brain.counters.ticks.values()) == 1 + 90 + 150 + 1
+
+
+def test_decoupled_frames_recall_from_the_faces(setup):
+    m, _, z_g, z_f, z_a = setup
+    brain = _brain(m)
+    for t in range(150):
+        brain.tick(StyleInput(z_g[t], z_f[t]), z_a[t])
+    out = brain.tick(StyleInput(None, z_f[150], decoupled=True), z_a[150])
+    assert out.source == "recalled"
+
+
+def test_rest_is_reached_smoothly(setup):
+    m, _, z_g, z_f, z_a = setup
+    brain = _brain(m, hold_s=0.1, rest_s=0.2, rest_blend_s=1.0)
+    for t in range(60):
+        brain.tick(StyleInput(z_g[t], z_f[t]), z_a[t])
+    poses = np.array([brain.tick(None, None).pose for _ in range(90)])
+    assert np.abs(np.diff(poses, axis=0)).max() < 0.15
+    np.testing.assert_allclose(poses[-1], rest_pose(), atol=1e-6)
+
+
+def test_every_command_is_inside_the_boundary(setup):
+    m, _, z_g, z_f, z_a = setup
+    brain = _brain(m, search=True)
+    rng = np.random.default_rng(0)
+    total = 0
+    for t in range(len(z_g)):
+        frame = StyleInput(z_g[t], z_f[t]) if rng.random() < 0.6 else None
+        total += collision_points(brain.tick(frame, z_a[t]).pose[None], DEFAULT_BOUNDARY)
+    assert total == 0
+
+
+def test_hostile_style_values_do_not_break_the_brain(setup):
+    m, _, z_g, z_f, z_a = setup
+    brain = _brain(m)
+    out = brain.tick(StyleInput(np.full(z_g.shape[1], 1e3), z_f[0]), z_a[0])
+    assert np.isfinite(out.pose).all()

@@ -1,0 +1,41 @@
+import numpy as np
+import pytest
+
+from shared.boundary import DEFAULT_BOUNDARY
+from shared.data.synth_gestures import GestureSynth, Segment, Subject
+from shared.models.bundle import Models
+from shared.search import CollisionSearch, SearchConfig
+
+
+@pytest.fixture(scope="module")
+def models():
+    return Models.load()
+
+
+def _waving_state(models):
+    f = GestureSynth().clip([Segment("wave_both", 4.0)], Subject(), np.random.default_rng(0), noisy=False).features()
+    z = models.gesture_encoder.encode_sequence(f)
+    dec = models.decoder
+    state = dec.init_state(dec.pose_std.apply(f[55:60]))
+    return state, z[59]
+
+
+def test_search_finds_an_inside_style_deterministically(models):
+    state, z = _waving_state(models)
+    cfg = SearchConfig(budget_ms=None, max_iterations=12)
+    s = CollisionSearch(models.decoder, DEFAULT_BOUNDARY, cfg=cfg)
+    assert s.collisions(state, z) > 0  # waving overhead crosses the ceiling
+    a = s.search(state, z, [], np.random.default_rng(5))
+    b = s.search(state, z, [], np.random.default_rng(5))
+    np.testing.assert_array_equal(a.style, b.style)
+    assert a.collisions < a.original_collisions
+    assert a.evaluations == a.iterations * cfg.population
+
+
+def test_budget_stops_the_search(models):
+    state, z = _waving_state(models)
+    ticks = iter(np.arange(0, 1, 0.004))  # a fake clock: 4 ms per reading
+    s = CollisionSearch(models.decoder, DEFAULT_BOUNDARY, cfg=SearchConfig(budget_ms=10.0, gamma=-1.0),
+                        clock=lambda: float(next(ticks)))
+    r = s.search(state, z, [], np.random.default_rng(0))
+    assert r.iterations <= 3 and not r.converged
