@@ -72,14 +72,16 @@ def run_association(models: Models, seqs: list[Sequence], replicas: int = 5, see
     after = sum(n["nodes_after_pruning"] for n in nodes)
     pruning = {"nodes_before": before, "nodes_after": after, "fewer_pct": round(100 * (1 - after / max(before, 1)), 1),
                "per_sequence": nodes}
-    files = write_outputs(out, "associator", {"results": results, "pruning": pruning}, rows)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {}
     if example is not None:
         files["fig12"] = str(fig12(*example[:2], out / "fig12_associator.png"))
         files["fig13"] = str(fig13(example[0], example[2], out / "fig13_recalled.png"))
     med = {s: results[s]["mse_dtw"]["median"] for s in SIGNALS}
-    return {"results": results, "pruning": pruning, "sequences": [s.name for s in seqs], "files": files,
-            "checks": {"recalled_beats_random_node": med["recalled"] < med["random_node"],
-                       "pruning_removes_nodes": after < before}}
+    return write_outputs(out, "associator", {
+        "results": results, "pruning": pruning, "replicas": replicas, "sequences": [s.name for s in seqs],
+        "files": files, "checks": {"recalled_beats_random_node": med["recalled"] < med["random_node"],
+                                   "pruning_removes_nodes": after < before}}, rows)
 
 
 def _pca2(x: np.ndarray, basis: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

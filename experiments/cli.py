@@ -138,11 +138,11 @@ def _table(results: dict[str, Any], metrics: tuple[str, ...], key: str | None = 
 
 
 def _sequences(data: tuple[Path, ...], sequences: int, seconds: float | None, seed: int, models: str) -> Any:
-    from experiments.paper import test_sequences
+    from experiments.paper import paper_sequences
     from shared.models.bundle import Models
 
     m = Models.load(models)
-    return m, test_sequences(m, list(data) or None, n=sequences, seconds=seconds, seed=seed)
+    return m, paper_sequences(m, list(data) or None, n=sequences, seconds=seconds, seed=seed)
 
 
 def dropout(data: tuple[Path, ...] = (), p_connect: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9),
@@ -224,11 +224,30 @@ def associator(replicas: int = 5, seed: int = 0, out: Path = Path("runs/associat
     print(json.dumps(result["checks"]), "\nfiles:", json.dumps(result["files"]))
 
 
+def report(synthetic: Path = Path("runs/paper/synthetic"), bandai: Path | None = Path("runs/paper/bandai"),
+           out: Path = Path("experiments/RESULTS.md"), notes: Path | None = Path("experiments/NOTES.md")) -> None:
+    """Write RESULTS.md from experiment folders (each holding dropout/, collision/, associator/).
+
+    Args:
+        synthetic: the runs on the built-in test sequences.
+        bandai: the runs on the Bandai development takes (tables only: its figures are not copied).
+        out: the report.
+        notes: a hand-written discussion to include (agreements, disagreements, why).
+    """
+    from experiments.report import write_report
+
+    runs = {"synthetic": synthetic}
+    if bandai is not None and bandai.exists():
+        runs["bandai"] = bandai
+    text = notes.read_text() if notes is not None and notes.exists() else ""
+    print(write_report(runs, out, notes=text))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-lab`."""
     np.seterr(all="ignore")
     commands = {"demo": demo, "dropout": dropout, "collision": collision, "associator": associator,
-                "datastats": datastats, "reconstruct": reconstruct, "bench": bench}
+                "datastats": datastats, "reconstruct": reconstruct, "bench": bench, "report": report}
     try:
         tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab")
     except PlbmError as exc:

@@ -83,12 +83,13 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
     t = np.asarray(search_ms or [0.0])
     timing = {"replans": len(search_ms), "search_ms_p50": round(float(np.percentile(t, 50)), 3),
               "search_ms_p99": round(float(np.percentile(t, 99)), 3), "search_ms_max": round(float(t.max()), 3)}
-    files = write_outputs(out, "collision", {"results": results, "search": timing}, rows)
     assert example is not None
-    files["fig16"] = str(fig16(example, boundary, out / "fig16_wrists.png"))
-    files["fig17"] = str(fig17(rows, out / "fig17_collision.png"))
-    return {"results": results, "search": timing, "boundary": boundary.to_dict(), "replicas": replicas,
-            "sequences": [s.name for s in seqs], "files": files, "checks": checks(results)}
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"fig16": str(fig16(example, boundary, out / "fig16_wrists.png")),
+             "fig17": str(fig17(rows, out / "fig17_collision.png"))}
+    return write_outputs(out, "collision", {"results": results, "search": timing, "boundary": boundary.to_dict(),
+                                            "replicas": replicas, "sequences": [s.name for s in seqs],
+                                            "files": files, "checks": checks(results)}, rows)
 
 
 def checks(results: dict[str, Any]) -> dict[str, bool]:

@@ -56,12 +56,13 @@ def run_dropout(models: Models, seqs: list[Sequence], p_values: tuple[float, ...
             continue
         results[name] = {f"{p:g}": {m: five_numbers([r[m] for r in mine if r["p_connect"] == p]) for m in METRICS}
                          for p in p_values}
-    files = write_outputs(out, "dropout", {"results": results}, rows)
-    files["fig15"] = str(fig15(results, p_values, out / "fig15_dropout.png"))
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"fig15": str(fig15(results, p_values, out / "fig15_dropout.png"))}
     if example is not None:
         files["fig14"] = str(fig14(example, models, out / "fig14_segment.png"))
-    return {"results": results, "p_connect": list(p_values), "replicas": replicas, "sequences": [s.name for s in seqs],
-            "files": files, "checks": checks(results)}
+    return write_outputs(out, "dropout", {"results": results, "p_connect": list(p_values), "replicas": replicas,
+                                          "sequences": [s.name for s in seqs], "files": files,
+                                          "checks": checks(results)}, rows)
 
 
 def checks(results: dict[str, Any]) -> dict[str, bool]:

@@ -39,7 +39,7 @@ class Sequence:
     z_a: np.ndarray | None  # (T, Nf) audience face styles
 
 
-def test_sequences(models: Models, data: list[Path] | None = None, n: int = 15, seconds: float | None = None,
+def paper_sequences(models: Models, data: list[Path] | None = None, n: int = 15, seconds: float | None = None,
                    seed: int = 0) -> list[Sequence]:
     """The paper's 15 test sequences: the identity and expression sets (8 + 7), or clips from `data` (no faces).
 
@@ -123,15 +123,16 @@ def five_numbers(values: list[float]) -> dict[str, float]:
     return {k: round(float(x), 6) for k, x in zip(STATS, q, strict=True)}
 
 
-def write_outputs(out: Path, name: str, result: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, str]:
-    """`<name>.json` (the result) and `<name>.csv` (one row per run); returns their paths."""
+def write_outputs(out: Path, name: str, result: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Write `<name>.csv` (one row per run) and `<name>.json` (the result, with the paths of every file)."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"{name}.json").write_text(json.dumps(result, indent=2))
     with (out / f"{name}.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    return {"json": str(out / f"{name}.json"), "csv": str(out / f"{name}.csv")}
+    result["files"] = {**result.get("files", {}), "json": str(out / f"{name}.json"), "csv": str(out / f"{name}.csv")}
+    (out / f"{name}.json").write_text(json.dumps(result, indent=2))
+    return result
 
 
 def box_plot(ax: plt.Axes, groups: list[list[float]], labels: list[str], positions: np.ndarray | None = None,

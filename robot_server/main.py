@@ -70,6 +70,7 @@ class RobotConfig:
     summary: Path | None = None  # write the exit summary here (default <out>/summary.json)
     state_hz: float = 5.0  # robot/state publish rate
     status_every_s: float = 5.0
+    log_seqs: bool = False  # list every accepted (run, seq) in the summary (to compare with offline loss masks)
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 
 
@@ -101,6 +102,7 @@ class Receiver:
         self.overwritten = 0
         self.latency_ms: list[float] = []
         self.events: list[str] = []
+        self.accepted_ids: list[tuple[int, int]] = []
 
     def on_bytes(self, data: bytes, recv_ns: int | None = None) -> None:
         """Handle one payload."""
@@ -123,6 +125,7 @@ class Receiver:
             if previous_run is not None and frame.run != previous_run:
                 self.events.append(f"run {frame.run:016x} took over from {previous_run:016x}")
             self.accepted += 1
+            self.accepted_ids.append((frame.run, frame.seq))
             self.latency_ms.append((recv_ns - frame.t_ns) / 1e6)
             if self._slot is not None:
                 self.overwritten += 1
@@ -341,6 +344,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
         "search_ms": percentiles(ticks.search_ms),
         "associator": associator.stats(),
         "source_segments": segments(ticks.sources),
+        **({"accepted_seqs": [[f"{r:016x}", q] for r, q in receiver.accepted_ids]} if cfg.log_seqs else {}),
         "artifacts": {"rrd": str(rrd) if cfg.rerun == "file" else None, "video": str(video) if video else None,
                       "summary": str(summary_path)},
     }

@@ -117,3 +117,27 @@ def test_hostile_frames_are_counted_and_ignored(launcher, endpoint, tmp_path, co
         assert s["rejected"].get(reason) == 3, s["rejected"]
     assert s["accepted"] >= 15
     pub.undeclare()
+
+
+def test_live_fill_decisions_match_the_offline_masks(launcher, endpoint, tmp_path):
+    """One dropout condition through the three real processes finds the frames the offline experiment drops."""
+    from experiments.dropout import reception_mask
+
+    robot = _robot(launcher, endpoint, tmp_path, "--via-netem", "--log-seqs")
+    robot.wait_for("robot: listening", 60)
+    netem = launcher.start("netem", "netem.main", "--loss-rate", "0.5", "--seed", "11", "--zenoh.connect", endpoint)
+    netem.wait_for("netem:", 30)
+    time.sleep(0.5)
+    op = _operator(launcher, endpoint, tmp_path, "operator", "--duration-s", "5")
+    assert op.popen.wait(60) == 0
+    time.sleep(0.3)
+    netem.stop()
+    robot.stop(60)
+    run = int(json.loads((tmp_path / "operator.json").read_text())["run"], 16)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    got = sorted(q for r, q in s["accepted_seqs"] if int(r, 16) == run)
+    sent = json.loads((tmp_path / "operator.json").read_text())["frames_sent"]
+    mask = reception_mask(0.5, seed=11, replica=run, frames=sent)
+    first = got[0]  # frames put before the route existed never reached netem (the mask's forced frame 0 with them)
+    expected = [q for q in range(first, sent) if mask[q]]
+    assert got == expected
