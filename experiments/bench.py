@@ -69,7 +69,111 @@ def bench_train() -> dict[str, float]:
             "train_minutes": float(m.decoder.meta.get("train_minutes", float("nan")))}
 
 
-GROUPS: dict[str, Bench] = {"models": bench_models, "train": bench_train}
+def bench_search() -> dict[str, float]:
+    """One collision replan (waving over the ceiling), and a brain tick without replan."""
+    from robot_server.brain import Brain, BrainConfig, StyleInput, rest_style
+    from shared.associator import Associator, AssociatorConfig
+    from shared.boundary import DEFAULT_BOUNDARY
+    from shared.data.synth_gestures import GestureSynth, Segment, Subject
+    from shared.models.bundle import Models
+    from shared.search import CollisionSearch
+
+    m = Models.load()
+    rng = np.random.default_rng(0)
+    feats = GestureSynth().clip([Segment("wave_both", 6.0)], Subject(), rng, noisy=False).features()
+    z = m.gesture_encoder.encode_sequence(feats)
+    dec = m.decoder
+    search = CollisionSearch(dec, DEFAULT_BOUNDARY)
+    times = []
+    for t in range(30, 170, 2):
+        state = dec.init_state(dec.pose_std.apply(feats[t - 5 : t]))
+        if search.collisions(state, z[t]) > 0:
+            times.append(search.search(state, z[t], [], rng).elapsed_ms)
+    # brain ticks that do not replan: a gesture inside the boundary, all frames fresh
+    calm = GestureSynth().clip([Segment("beat", 6.0)], Subject(), rng, noisy=False).features()
+    zc = m.gesture_encoder.encode_sequence(calm)
+    brain = Brain(dec, Associator(AssociatorConfig(sizes=(16, 16, zc.shape[1]))), DEFAULT_BOUNDARY,
+                  rest_style(m.gesture_encoder), cfg=BrainConfig(learn=False))
+    ticks = []
+    for t in range(len(zc)):
+        t0 = time.perf_counter_ns()
+        out = brain.tick(StyleInput(zc[t], None))
+        if not out.replanned:
+            ticks.append((time.perf_counter_ns() - t0) / 1e6)
+    t_arr, k_arr = np.asarray(times), np.asarray(ticks[30:])
+    return {"search_ms_p50": pct(t_arr, 50), "search_ms_p99": pct(t_arr, 99),
+            "search_ms_max": round(float(t_arr.max()), 3), "search_replans": float(len(times)),
+            "tick_ms_p50": pct(k_arr, 50), "tick_ms_p99": pct(k_arr, 99)}
+
+
+def bench_assoc() -> dict[str, float]:
+    """Associator learn and recall per tick with 1k and 10k nodes; artlib's FusionART on the same recall task."""
+    from shared.associator import Associator, AssociatorConfig
+
+    out: dict[str, float] = {}
+    rng = np.random.default_rng(0)
+    for n in (1000, 10000):
+        a = Associator(AssociatorConfig(sizes=(16, 16, 30), max_nodes=n))
+        while a.n < n:  # far-apart random inputs: each one a new node
+            a.learn([rng.normal(0, 5, 16), rng.normal(0, 5, 16), rng.normal(0, 5, 30)])
+        x = [rng.normal(0, 5, 16), rng.normal(0, 5, 16), rng.normal(0, 5, 30)]
+        learn = timeit_us(lambda a=a, x=x: a.learn(x), 300)
+        # without pruning every node competes: the worst case
+        recall = timeit_us(lambda a=a, x=x: a.recall({"face_operator": x[0], "face_audience": x[1]}, prune=False), 300)
+        out[f"assoc_learn_us_{n // 1000}k"] = pct(learn, 50)
+        out[f"assoc_recall_us_{n // 1000}k"] = pct(recall, 50)
+    out.update(fusionart_comparison())
+    return out
+
+
+def fusionart_comparison() -> dict[str, float]:
+    """Our ARAM against artlib's FusionART (Fuzzy ART channels) on the identity-set recall task, if artlib is here."""
+    try:
+        from artlib import FusionART, FuzzyART
+    except ImportError:
+        return {"fusionart_available": 0.0}
+    from experiments.paper import learned_associator, paper_sequences
+    from shared.models.bundle import Models
+
+    m = Models.load()
+    seqs = paper_sequences(m, n=2, seconds=30)
+    ours_err, theirs_err, ours_us, theirs_us, ours_nodes, theirs_nodes = [], [], [], [], [], []
+    for s in seqs:
+        assert s.z_f is not None and s.z_a is not None
+        t0 = time.perf_counter()
+        a = learned_associator(m, s)
+        rec = np.stack([a.recall({"face_operator": s.z_f[t], "face_audience": s.z_a[t]}).vector  # type: ignore[union-attr]
+                        for t in range(len(s.z_g))])
+        ours_us.append((time.perf_counter() - t0) / len(s.z_g) * 1e6)
+        ours_err.append(float(np.sqrt(np.mean((rec - s.z_g) ** 2))))
+        ours_nodes.append(a.n)
+        modules = [FuzzyART(rho=0.8, alpha=1e-3, beta=1.0) for _ in range(3)]
+        fa = FusionART(modules, gamma_values=[1 / 3] * 3, channel_dims=[2 * s.z_f.shape[1], 2 * s.z_a.shape[1],
+                                                                           2 * s.z_g.shape[1]])
+        data = fa.prepare_data([s.z_f, s.z_a, s.z_g])
+        t0 = time.perf_counter()
+        fa.fit(data, max_iter=1, verbose=False)
+        pred = np.asarray(fa.predict_regression(fa.prepare_data([s.z_f, s.z_a, s.z_g]), target_channels=[2]))
+        theirs_us.append((time.perf_counter() - t0) / len(s.z_g) * 1e6)
+        # FusionART's cluster centres are restored to the data's own scale (restore_data undoes prepare_data)
+        theirs_err.append(float(np.sqrt(np.mean((pred[:, : s.z_g.shape[1]] - s.z_g) ** 2))))
+        theirs_nodes.append(fa.n_clusters)
+    return {"fusionart_available": 1.0, "aram_recall_rmse": round(float(np.mean(ours_err)), 4),
+            "fusionart_recall_rmse": round(float(np.mean(theirs_err)), 4),
+            "aram_learn_recall_us_per_frame": round(float(np.mean(ours_us)), 1),
+            "fusionart_learn_recall_us_per_frame": round(float(np.mean(theirs_us)), 1),
+            "aram_nodes": float(np.mean(ours_nodes)), "fusionart_nodes": float(np.mean(theirs_nodes))}
+
+
+def bench_transport() -> dict[str, float]:
+    """Operator publish -> robot use through the real processes, beside raw Zenoh ping-pong in this run."""
+    from experiments.transport import measure_transport
+
+    return measure_transport()
+
+
+GROUPS: dict[str, Bench] = {"models": bench_models, "train": bench_train, "search": bench_search,
+                            "assoc": bench_assoc, "transport": bench_transport}
 
 
 def run(only: list[str] | None = None) -> dict[str, float]:

@@ -51,7 +51,7 @@ class Associator:
     def __init__(self, cfg: AssociatorConfig = AssociatorConfig()) -> None:
         self.cfg = cfg
         self._offsets = np.concatenate([[0], np.cumsum(cfg.sizes)])
-        self._w = np.zeros((64, int(self._offsets[-1])))  # capacity grows by doubling
+        self._w = np.zeros((64, int(self._offsets[-1])), dtype=np.float32)  # capacity grows by doubling
         self._hits = np.zeros(64, dtype=np.int64)
         self.n = 0
         self.created = 0  # nodes ever created (the "initial" size before pruning)
@@ -71,6 +71,13 @@ class Associator:
         w = self._w[: self.n][rows, self._block(k)]
         return np.exp(-np.sqrt(np.mean((w - x) ** 2, axis=1)))
 
+    def closeness_all(self, x: np.ndarray) -> np.ndarray:
+        """Eq. (18) for every channel at once: (K, N), one pass over the weights."""
+        d = self._w[: self.n] - x.astype(np.float32)  # (N, sum M_k)
+        sums = np.stack([np.einsum("ij,ij->i", d[:, self._block(k)], d[:, self._block(k)])
+                         for k in range(len(self.cfg.sizes))])  # (K, N)
+        return np.exp(-np.sqrt(sums / np.asarray(self.cfg.sizes, dtype=np.float32)[:, None]))
+
     @property
     def hits(self) -> np.ndarray:
         """phi of every node (N,)."""
@@ -78,7 +85,7 @@ class Associator:
 
     def weights(self, channel: str) -> np.ndarray:
         """Every node's weights for one channel (N, M_k)."""
-        return self._w[: self.n, self._block(self._index(channel))]
+        return self._w[: self.n, self._block(self._index(channel))].astype(np.float64)
 
     def pruned_count(self) -> int:
         """Nodes that survive pruning by hit count (eq. 22)."""
@@ -89,7 +96,7 @@ class Associator:
         """One step of eq. (17)-(21) with every channel present. Returns (node, created)."""
         x = self._assemble(inputs)
         if self.n:
-            y = np.stack([self.closeness(x[self._block(k)], k) for k in range(len(self.cfg.sizes))])  # (K, N)
+            y = self.closeness_all(x)  # (K, N)
             resonant = np.all(y >= np.asarray(self.cfg.vigilance)[:, None], axis=0)
             if resonant.any() or self.n >= self.cfg.max_nodes:
                 score = np.prod(y, axis=0)  # eq. (19)
@@ -117,19 +124,21 @@ class Associator:
         """
         if self.n == 0:
             return None
-        rows = np.arange(self.n)
-        if prune:
-            keep = np.nonzero(self.hits >= self.cfg.prune_hits)[0]
-            if len(keep):
-                rows = keep
-        score = np.ones(len(rows))
+        score = np.ones(self.n, dtype=np.float32)
         for channel, value in observed.items():
             k = self._index(channel)
-            score *= self.closeness(self._check(value, k), k, rows)  # eq. (23)
-        best = int(np.argmax(score))
-        j = int(rows[best])
+            x = self._check(value, k).astype(np.float32)
+            d = self._w[: self.n, self._block(k)] - x  # a view of the weights, no copy of them
+            score *= np.exp(-np.sqrt(np.einsum("ij,ij->i", d, d) / self.cfg.sizes[k]))  # eq. (18), (23)
+        candidates = self.n
+        if prune:
+            keep = self.hits >= self.cfg.prune_hits
+            if keep.any():  # unless no node has been seen that often
+                score = np.where(keep, score, -1.0)
+                candidates = int(keep.sum())
+        j = int(np.argmax(score))
         m = self._index(missing)
-        return Recall(self._w[j, self._block(m)].copy(), j, float(score[best]), len(rows))
+        return Recall(self._w[j, self._block(m)].astype(np.float64), j, float(score[j]), candidates)
 
     def prune(self) -> int:
         """Drop the nodes seen fewer than tau times for good; returns how many remain."""
@@ -177,7 +186,7 @@ class Associator:
         w, hits = arrays["weights"], arrays["hits"]
         if w.shape != (n, int(a._offsets[-1])) or hits.shape != (n,):
             raise CheckpointError(f"{path}: weights {w.shape} and hits {hits.shape} do not match {n} nodes")
-        a._w = np.concatenate([w, np.zeros((max(64, n), w.shape[1]))])
+        a._w = np.concatenate([w.astype(np.float32), np.zeros((max(64, n), w.shape[1]), dtype=np.float32)])
         a._hits = np.concatenate([hits, np.zeros(max(64, n), dtype=np.int64)])
         a.n, a.created = n, int(header.get("created", n))
         return a

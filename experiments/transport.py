@@ -1,0 +1,113 @@
+"""Transport figures: raw Zenoh ping-pong between two processes, and operator -> robot through the real processes."""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from experiments.launch import free_port, launched
+from shared.zenoh_config import EPHEMERAL_LOOPBACK, ZenohArgs, build_config
+
+ECHO = """
+import sys, time, zenoh
+sys.path.insert(0, {root!r})
+from shared.zenoh_config import ZenohArgs, build_config
+conf = build_config(ZenohArgs(), default_listen=[{endpoint!r}], default_connect=[])
+with zenoh.open(conf) as s:
+    pub = s.declare_publisher("bench/pong", congestion_control=zenoh.CongestionControl.DROP, express=True)
+    sub = s.declare_subscriber("bench/ping", lambda x: pub.put(x.payload))
+    print("echo ready", flush=True)
+    time.sleep(120)
+"""
+
+
+def zenoh_ping(n: int = 2000, payload_bytes: int = 200) -> np.ndarray:
+    """One-way latency [ms] = round trip / 2, to an echo in another process, `n` pings."""
+    import zenoh
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with launched(Path(tempfile.mkdtemp(prefix="plbm-ping-"))) as launcher:
+        script = Path(launcher.out) / "echo.py"
+        script.write_text(ECHO.format(root=str(Path(__file__).resolve().parents[1]), endpoint=endpoint))
+        echo = _start_script(launcher, script)
+        echo.wait_for("echo ready", 30)
+        conf = build_config(ZenohArgs(), default_listen=[EPHEMERAL_LOOPBACK], default_connect=[endpoint])
+        with zenoh.open(conf) as s:
+            got: list[int] = []
+            sub = s.declare_subscriber("bench/pong", lambda x: got.append(time.perf_counter_ns()))
+            pub = s.declare_publisher("bench/ping", congestion_control=zenoh.CongestionControl.DROP, express=True)
+            deadline = time.monotonic() + 10
+            while not pub.matching_status.matching and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(0.5)
+            rtt = []
+            data = b"x" * payload_bytes
+            for _ in range(n):
+                before = len(got)
+                t0 = time.perf_counter_ns()
+                pub.put(data)
+                while len(got) == before and time.perf_counter_ns() - t0 < 50_000_000:
+                    time.sleep(0)
+                if len(got) > before:
+                    rtt.append((got[-1] - t0) / 1e6)
+                time.sleep(0.002)
+            sub.undeclare()
+            pub.undeclare()
+    return np.asarray(rtt) / 2.0
+
+
+def _start_script(launcher, script: Path):
+    """Run a Python file as a launched process."""
+    import subprocess
+
+    from experiments.launch import Proc
+
+    log = launcher.out / "echo.log"
+    with log.open("wb") as f:
+        popen = subprocess.Popen([sys.executable, str(script)], stdout=f, stderr=subprocess.STDOUT,
+                                 stdin=subprocess.DEVNULL)
+    proc = Proc("echo", popen, log)
+    launcher.procs.append(proc)
+    return proc
+
+
+def rss_mb(pid: int) -> float:
+    """Resident memory of a process [MB] (Linux)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return float(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def measure_transport(seconds: float = 60.0) -> dict[str, float]:
+    """Run robot and operator for `seconds`; transport latency, age at use, timer lateness, robot RSS."""
+    ping = zenoh_ping()
+    out = Path(tempfile.mkdtemp(prefix="plbm-transport-"))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with launched(out) as launcher:
+        robot = launcher.start("robot", "robot_server.main", "--zenoh.listen", endpoint, "--out", str(out),
+                               "--rerun", "off", "--associator", str(out / "assoc.npz"),
+                               "--summary", str(out / "summary.json"))
+        robot.wait_for("robot: listening", 60)
+        op = launcher.start("operator", "operator_client.main", "--zenoh.connect", endpoint, "--no-keyboard",
+                            "--duration-s", str(seconds))
+        op.wait_for("publishing", 60)
+        time.sleep(seconds - 1.0)
+        rss = rss_mb(robot.popen.pid)
+        op.popen.wait(30)
+        robot.stop(60)
+    s = json.loads((out / "summary.json").read_text())
+    p50 = float(np.percentile(ping, 50))
+    return {
+        "zenoh_ping_ms_p50": round(p50, 3), "zenoh_ping_ms_p99": round(float(np.percentile(ping, 99)), 3),
+        "transport_ms_p50": s["latency_ms"]["p50"], "transport_ms_p99": s["latency_ms"]["p99"],
+        "transport_over_ping_p50": round(s["latency_ms"]["p50"] / max(p50, 1e-9), 3),
+        "age_at_use_ms_p50": s["age_at_use_ms"]["p50"], "age_at_use_ms_p99": s["age_at_use_ms"]["p99"],
+        "timer_jitter_ms_p99": s["timer_late_ms"]["p99"], "robot_rss_mb": round(rss, 1),
+        "robot_tick_ms_p99_live": s["tick_ms"]["p99"],
+    }
