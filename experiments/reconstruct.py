@@ -21,20 +21,33 @@ def reconstruct(features: np.ndarray, enc: Encoder, dec: Decoder, band_frames: i
                                                                                                     dict[str, float]]:
     """Signal B against truth A for one clip (T, 18) of raw limb vectors.
 
-    Every window is encoded; the decoder starts from the first p true frames and then runs free on its own output,
-    driven by the style of each frame. Returns the decoded standardized signal (T, 18) and the metrics.
+    Every window is encoded; the robot's brain (the live server's code, without a boundary) starts from the first p
+    true frames and then decodes free-running on its own output, driven by the style of each frame. Returns the
+    decoded standardized signal (T, 18) and the metrics.
     """
+    from robot_server.brain import Brain, BrainConfig, StyleInput, rest_style
+    from shared.associator import Associator, AssociatorConfig
+    from shared.boundary import UNBOUNDED
+
     truth = dec.pose_std.apply(features)
     z = enc.encode_sequence(features)
     p = dec.config.context_frames
-    decoded = np.concatenate([truth[:p], dec.decode(z[p:], truth[:p])])
+    brain = Brain(dec, Associator(AssociatorConfig(sizes=(16, 16, z.shape[1]))), UNBOUNDED, rest_style(enc),
+                  cfg=BrainConfig(learn=False, search=False, hold_s=1e9, rest_s=1e9))
+    brain.start(features[:p], z[p - 1])
+    decoded = dec.pose_std.apply(np.concatenate([features[:p], [brain.tick(StyleInput(zt, None)).pose
+                                                                for zt in z[p:]]]))
+    # scored once the first window is full: before that the style describes a padded window, and the decoder is
+    # still settling from its boundary condition (paper Fig. 11c); clips shorter than two windows are scored whole
+    k = enc.config.window_frames if len(truth) >= 2 * enc.config.window_frames else 0
+    a, b = truth[k:], decoded[k:]
     metrics = {
         "frames": len(truth),
-        "mse": mse(decoded, truth),
-        "mse_dtw": mse_dtw(decoded, truth, band_frames),
-        "mse_dtw_mean_pose": mse_dtw(np.zeros_like(truth), truth, band_frames),
-        "jerk_truth": jerk_index(truth),
-        "jerk_decoded": jerk_index(decoded),
+        "mse": mse(b, a),
+        "mse_dtw": mse_dtw(b, a, band_frames),
+        "mse_dtw_mean_pose": mse_dtw(np.zeros_like(a), a, band_frames),
+        "jerk_truth": jerk_index(a),
+        "jerk_decoded": jerk_index(b),
     }
     return decoded, metrics
 
