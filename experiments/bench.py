@@ -172,10 +172,6 @@ def bench_transport() -> dict[str, float]:
     return measure_transport()
 
 
-GROUPS: dict[str, Bench] = {"models": bench_models, "train": bench_train, "search": bench_search,
-                            "assoc": bench_assoc, "transport": bench_transport}
-
-
 def run(only: list[str] | None = None) -> dict[str, float]:
     """Run the benchmark groups (all, or the named ones); one flat dict of figures."""
     unknown = set(only or []) - set(GROUPS)
@@ -188,3 +184,33 @@ def run(only: list[str] | None = None) -> dict[str, float]:
         if not only or name in only:
             out.update(fn())
     return out
+
+
+def bench_fuzz(n: int = 100_000) -> dict[str, float]:
+    """The wire decoder against random bytes and mutations of valid frames: only WireError may come out."""
+    from shared.wire import StyleFrame, WireError
+
+    rng = np.random.default_rng(0)
+    good = StyleFrame("default", 1, 5, 123, rng.normal(size=30), rng.normal(size=16), rng.normal(size=18)).encode()
+    accepted = rejected = 0
+    t0 = time.perf_counter()
+    for k in range(n):
+        if k % 2:
+            data = rng.integers(0, 256, int(rng.integers(0, 400)), dtype=np.uint8).tobytes()
+        else:
+            raw = bytearray(good)
+            for _ in range(int(rng.integers(1, 9))):
+                raw[int(rng.integers(len(raw)))] = int(rng.integers(256))
+            data = bytes(raw[: int(rng.integers(1, len(raw) + 1))]) if rng.random() < 0.3 else bytes(raw)
+        try:
+            StyleFrame.decode(data, "default", {"z_g": 30, "z_f": 16})
+            accepted += 1
+        except WireError:
+            rejected += 1
+    seconds = time.perf_counter() - t0
+    return {"fuzz_inputs": float(n), "fuzz_rejected": float(rejected), "fuzz_accepted": float(accepted),
+            "fuzz_us_per_input": round(seconds / n * 1e6, 2)}
+
+
+GROUPS: dict[str, Bench] = {"models": bench_models, "train": bench_train, "search": bench_search,
+                            "assoc": bench_assoc, "transport": bench_transport, "fuzz": bench_fuzz}

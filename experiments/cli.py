@@ -243,11 +243,51 @@ def report(synthetic: Path = Path("runs/paper/synthetic"), bandai: Path | None =
     print(write_report(runs, out, notes=text))
 
 
+def faults(short: bool = False, out: Path | None = None, json_out: JsonFlag = False) -> None:
+    """The fault campaign against the real processes: kill -9 and restarts, heavy and bursty loss, hostile frames.
+
+    Args:
+        short: the quick version (the test suite runs it).
+        out: folder for the processes' logs and summaries.
+        json_out: print the table as JSON.
+    """
+    from experiments.faults import run_faults
+
+    cases = run_faults(short, out)
+    if json_out:
+        print(json.dumps([c.as_dict() for c in cases], indent=2))
+    else:
+        print(f"{'case':34s} {'expected':62s} {'pass':5s} observed")
+        for c in cases:
+            print(f"{c.case:34s} {c.expected:62s} {'yes' if c.passed else 'NO':5s} {c.observed}")
+    if not all(c.passed for c in cases):
+        raise SystemExit(1)
+
+
+def soak(minutes: float = 30.0, loss_rate: float = 0.3, out: Path | None = None, json_out: JsonFlag = False) -> None:
+    """Demo traffic at 30 Hz for a long time: the robot's RSS growth, tick p99 and counters (a benchmark, not CI).
+
+    Args:
+        minutes: how long.
+        loss_rate: netem's loss.
+        out: the session folder (default runs/soak-<time>/).
+        json_out: print the result as JSON.
+    """
+    from experiments.soak import run_soak
+
+    result = run_soak(minutes, loss_rate, out)
+    if json_out:
+        print(json.dumps(result, indent=2))
+    else:
+        print(json.dumps({k: v for k, v in result.items() if k != "rss_samples"}, indent=2))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-lab`."""
     np.seterr(all="ignore")
     commands = {"demo": demo, "dropout": dropout, "collision": collision, "associator": associator,
-                "datastats": datastats, "reconstruct": reconstruct, "bench": bench, "report": report}
+                "datastats": datastats, "reconstruct": reconstruct, "bench": bench, "report": report,
+                "faults": faults, "soak": soak}
     try:
         tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab")
     except PlbmError as exc:

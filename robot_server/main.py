@@ -28,6 +28,7 @@ from shared.loss import LossModel, make_loss
 from shared.metrics import collision_points, jerk_index
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
+from shared.policies import HoldLastPose, ReactiveClamp
 from shared.process import RateTimer, StopFlag
 from shared.search import SearchConfig
 from shared.wire import (
@@ -150,6 +151,9 @@ class TickLog:
     age_ms: list[float] = field(default_factory=list)
     search_ms: list[float] = field(default_factory=list)
     collision_points: int = 0
+    shadow: list[np.ndarray] = field(default_factory=list)  # imitation + reactive clamp on the same frames
+    max_joint_speed_rad_s: float = 0.0  # of the commanded joint targets
+    joint_limit_violations: int = 0  # ticks with a joint of the simulated robot beyond its limits
 
 
 def segments(sources: list[str]) -> list[list[Any]]:
@@ -173,8 +177,12 @@ def percentiles(x: list[float]) -> dict[str, float]:
 def robot_loop(cfg: RobotConfig, receiver: Receiver, brain: Brain, robot: SimRobot, audience: Any, face_stream: Any,
                recorder: Any, stop: StopFlag, publish_state: Any = None, log: Any = print) -> TickLog:
     """Tick at `cfg.tick_hz` until stopped or `cfg.duration_s` passes."""
-    retarget = Retargeter(robot.limits())
-    safety = JointSafety(robot.limits(), robot.qpos, JointSafetyConfig(cfg.max_joint_speed_rad_s, cfg.tick_hz))
+    limits = robot.limits()
+    retarget = Retargeter(limits)
+    safety = JointSafety(limits, robot.qpos, JointSafetyConfig(cfg.max_joint_speed_rad_s, cfg.tick_hz))
+    # a shadow of the reactive baseline on the same frames, for comparing smoothness live (it commands nothing)
+    shadow_hold = HoldLastPose(brain.rest)
+    shadow_clamp = ReactiveClamp(brain.boundary, brain.rest, brain.geometry)
     out = TickLog()
     timer = RateTimer(cfg.tick_hz)
     t0 = time.monotonic()
@@ -202,8 +210,13 @@ def robot_loop(cfg: RobotConfig, receiver: Receiver, brain: Brain, robot: SimRob
         landmarks = audience.read(operator_frame)
         z_a = None if landmarks is None else face_stream.push(landmarks)
         result = brain.tick(frame, z_a)
+        previous_q = safety.last
         q = safety(retarget(result.pose))
         robot.step_tick(q)
+        out.max_joint_speed_rad_s = max(out.max_joint_speed_rad_s, float(np.abs(q - previous_q).max()) * cfg.tick_hz)
+        qpos = robot.qpos
+        out.joint_limit_violations += int(np.any(qpos < limits.lower - 0.02) or np.any(qpos > limits.upper + 0.02))
+        out.shadow.append(shadow_clamp(shadow_hold.tick(None if frame is None else frame.pose))[0])
         compute_ms = (time.perf_counter_ns() - t_tick) / 1e6
         out.tick_ms.append(compute_ms)
         out.sources.append(result.source)
@@ -337,6 +350,10 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
         "collision_points": ticks.collision_points,
         "contacts": robot.contacts.as_dict(),
         "jerk": round(jerk_index(commanded), 5),
+        "jerk_reactive_shadow": round(jerk_index(models.decoder.pose_std.apply(np.asarray(ticks.shadow))), 5)
+        if ticks.shadow else 0.0,
+        "max_joint_speed_rad_s": round(ticks.max_joint_speed_rad_s, 3),
+        "joint_limit_violations": ticks.joint_limit_violations,
         "latency_ms": percentiles(receiver.latency_ms),
         "age_at_use_ms": percentiles(ticks.age_ms),
         "tick_ms": percentiles(ticks.tick_ms),
