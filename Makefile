@@ -17,6 +17,7 @@ venv: $(STAMP)
 
 test: venv
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 	$(VENV)/bin/pytest
 
 lint: venv

@@ -117,9 +117,14 @@ def bench_assoc() -> dict[str, float]:
         while a.n < n:  # far-apart random inputs: each one a new node
             a.learn([rng.normal(0, 5, 16), rng.normal(0, 5, 16), rng.normal(0, 5, 30)])
         x = [rng.normal(0, 5, 16), rng.normal(0, 5, 16), rng.normal(0, 5, 30)]
-        learn = timeit_us(lambda a=a, x=x: a.learn(x), 300)
-        # without pruning every node competes: the worst case
-        recall = timeit_us(lambda a=a, x=x: a.recall({"face_operator": x[0], "face_audience": x[1]}, prune=False), 300)
+        def learn_once(a: Associator = a, x: list[np.ndarray] = x) -> None:
+            a.learn(x)
+
+        def recall_once(a: Associator = a, x: list[np.ndarray] = x) -> None:
+            a.recall({"face_operator": x[0], "face_audience": x[1]}, prune=False)  # every node competes: worst case
+
+        learn = timeit_us(learn_once, 300)
+        recall = timeit_us(recall_once, 300)
         out[f"assoc_learn_us_{n // 1000}k"] = pct(learn, 50)
         out[f"assoc_recall_us_{n // 1000}k"] = pct(recall, 50)
     out.update(fusionart_comparison())

@@ -71,9 +71,9 @@ def reconstruct(paths: Annotated[tuple[Path, ...], tyro.conf.Positional] = (), m
     for name, feats in named:
         _, metrics = reconstruct(feats, m.gesture_encoder, m.decoder)
         rows.append({"file": name, **metrics})
-    figs = {**transition_figure(m.gesture_encoder, out / "fig11b_transition.png", seed=seed)}
+    figs: dict[str, Any] = {**transition_figure(m.gesture_encoder, out / "fig11b_transition.png", seed=seed)}
     decoded_styles_figure(m.gesture_encoder, m.decoder, out / "fig11c_decoded_styles.png", seed=seed)
-    result = {"clips": rows, "mean": summarize(rows), **figs,
+    result: dict[str, Any] = {"clips": rows, "mean": summarize(rows), **figs,
               "figures": [str(out / "fig11b_transition.png"), str(out / "fig11c_decoded_styles.png")]}
     if json_out:
         print(json.dumps(result, indent=2))
@@ -289,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
                 "datastats": datastats, "reconstruct": reconstruct, "bench": bench, "report": report,
                 "faults": faults, "soak": soak}
     try:
-        tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab")
+        tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab")  # type: ignore[arg-type]
     except PlbmError as exc:
         print(f"plbm-lab: error: {exc}", file=sys.stderr)
         return 2

@@ -68,7 +68,7 @@ def motion_stats(name: str, clips: list[Clip]) -> MotionStats:
 def speed_histogram(stats: list[MotionStats], path: Path) -> Path:
     """Overlaid wrist-speed densities."""
     fig, ax = plt.subplots(figsize=(5, 3))
-    bins = np.linspace(0, 3.0, 61)
+    bins = list(np.linspace(0, 3.0, 61))
     for s in stats:
         ax.hist(np.clip(s.wrist_speeds, 0, 3.0), bins=bins, density=True, histtype="step", lw=1.5, label=s.name)
     ax.set_xlabel("wrist speed [m/s]")

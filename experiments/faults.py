@@ -198,7 +198,7 @@ def case_hostile(out: Path) -> list[Case]:
         with zenoh.open(conf) as session:
             pub = session.declare_publisher(key_operator_style())
             deadline = time.monotonic() + 10
-            while not pub.matching_status.matching and time.monotonic() < deadline:
+            while not pub.matching_status.matching and time.monotonic() < deadline:  # type: ignore[attr-defined]
                 time.sleep(0.05)
             for payload in hostile.values():
                 pub.put(payload)

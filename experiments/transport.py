@@ -42,7 +42,7 @@ def zenoh_ping(n: int = 2000, payload_bytes: int = 200) -> np.ndarray:
             sub = s.declare_subscriber("bench/pong", lambda x: got.append(time.perf_counter_ns()))
             pub = s.declare_publisher("bench/ping", congestion_control=zenoh.CongestionControl.DROP, express=True)
             deadline = time.monotonic() + 10
-            while not pub.matching_status.matching and time.monotonic() < deadline:
+            while not pub.matching_status.matching and time.monotonic() < deadline:  # type: ignore[attr-defined]
                 time.sleep(0.05)
             time.sleep(0.5)
             rtt = []

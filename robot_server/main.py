@@ -265,7 +265,8 @@ def render_video(qpos: list[np.ndarray], path: Path, tick_hz: float, every: int 
 
     sim = SimRobot(robot_name, tick_hz)
     path.parent.mkdir(parents=True, exist_ok=True)
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), tick_hz / every, (640, 240))
+    fourcc = cv2.VideoWriter_fourcc(*"mp4v")  # type: ignore[attr-defined]
+    writer = cv2.VideoWriter(str(path), fourcc, tick_hz / every, (640, 240))
     try:
         for q in qpos[::every]:
             sim.data.qpos[sim.qpos_adr] = q

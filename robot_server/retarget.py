@@ -119,7 +119,7 @@ class Retargeter:
 
 def forward(q: np.ndarray) -> np.ndarray:
     """Limb vectors (18, torso frame) of joint angles (12,): the inverse of `Retargeter` within limits."""
-    out = []
+    out: list[np.ndarray] = []
     for arm in range(2):
         dirs = arm_directions(q[2 + 5 * arm : 7 + 5 * arm])
         out.extend(d @ TORSO_TO_WORLD for d in dirs)  # world -> torso: M^T d, written as d @ M

@@ -180,7 +180,8 @@ class Associator:
         header, arrays = load_npz(path, KIND)
         if header.get("version") != VERSION:
             raise CheckpointError(f"{path}: associator version {header.get('version')}, expected {VERSION}")
-        cfg = AssociatorConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in header["config"].items()})
+        cfg = AssociatorConfig(**{k: tuple(v) if isinstance(v, list) else v  # type: ignore[arg-type]
+                                  for k, v in header["config"].items()})
         a = cls(cfg)
         n = int(header["n"])
         w, hits = arrays["weights"], arrays["hits"]

@@ -106,7 +106,7 @@ class ReactiveClamp:
     def arm_outside(self, pose: np.ndarray) -> np.ndarray:
         """Per arm (2,), whether any of its elbow, wrist or hand tip is outside."""
         pts = arm_points(pose, self.geometry)[:, 1:]  # (arm, 3, xyz)
-        return self.boundary.outside(pts).any(axis=(1, 2))
+        return np.asarray(self.boundary.outside(pts).any(axis=(1, 2)))
 
     def clamp_start(self, pose: np.ndarray) -> np.ndarray:
         """A starting pose for `last_inside`: the pose where each arm is inside, the current one where not."""

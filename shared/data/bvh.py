@@ -149,8 +149,8 @@ def parse_bvh(text: str, path: str | Path = "<bvh>") -> BvhMotion:
         raise DataError("frame values are not all numbers", path, i + 1)
     data = data.reshape(n_frames, n_channels)
     if not np.isfinite(data).all():
-        row = int(np.argwhere(~np.isfinite(data))[0, 0])
-        raise DataError("non-finite value (NaN or Inf) in a frame", path, i + row + 1)
+        bad_row = int(np.argwhere(~np.isfinite(data))[0, 0])
+        raise DataError("non-finite value (NaN or Inf) in a frame", path, i + bad_row + 1)
     return BvhMotion(joints, frame_time, data)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import tyro
@@ -29,7 +29,7 @@ def inspect(paths: Annotated[list[Path], tyro.conf.Positional], json_out: Annota
         units: BVH units (m, cm, mm, in, cmu); detected from the skeleton's size when omitted.
         fps: resample to this rate first [Hz]; the file's own rate when omitted.
     """
-    reports = []
+    reports: list[dict[str, Any]] = []
     for path in expand_paths(list(paths)):
         if path.suffix.lower() == ".csv" and _is_openface(path):
             face = load_openface(path, fps=fps or 30.0)

@@ -48,7 +48,7 @@ def save_corpus(path: str | Path, clips: list[Clip], scenes: list[Scene] | None 
     header = {"version": FORMAT_VERSION, "fps": float(fps.pop()), "names": [c.name for c in clips],
               "formats": [c.format for c in clips], "style_names": list(style_names)}
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, header=np.array(json.dumps(header)), **arrays)
+    np.savez_compressed(path, header=np.array(json.dumps(header)), **arrays)  # type: ignore[arg-type]
     return path
 
 

@@ -27,7 +27,7 @@ def save_npz(path: str | Path, header: dict[str, Any], arrays: dict[str, np.ndar
     fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, __header__=np.array(json.dumps(header)), **arrays)
+            np.savez(f, __header__=np.array(json.dumps(header)), **arrays)  # type: ignore[arg-type]
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)

@@ -38,6 +38,9 @@ class DecoderTrainConfig:
 class DecoderNet(nn.Module):
     """Eq. (5)-(13) in torch, batch-first; `export` gives the numpy `Decoder`."""
 
+    mean: torch.Tensor  # buffers: the pose statistics of eq. (11) and (27)
+    std: torch.Tensor
+
     def __init__(self, cfg: DecoderConfig, pose_std: Standardizer) -> None:
         super().__init__()
         self.cfg = cfg
