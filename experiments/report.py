@@ -80,7 +80,8 @@ def write_report(runs: dict[str, Path], out: Path, figures_from: str = "syntheti
         for name in ("associator", "dropout", "collision"):
             path = folder / name / f"{name}.json"
             if not path.exists():
-                parts.append(f"\n(no {name} run in {folder})\n")
+                parts.append(f"\n({name}: not run on {data}" + (", whose clips have no faces)\n"
+                                                                  if name == "associator" else ")\n"))
                 continue
             r = json.loads(path.read_text())
             if data != figures_from:
