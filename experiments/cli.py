@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
 import tyro
 
-from shared.errors import PlbmError
+from shared.process import cli_main
 
 JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
 
@@ -285,15 +284,11 @@ def soak(minutes: float = 30.0, loss_rate: float = 0.3, out: Path | None = None,
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-lab`."""
     np.seterr(all="ignore")
-    commands = {"demo": demo, "dropout": dropout, "collision": collision, "associator": associator,
-                "datastats": datastats, "reconstruct": reconstruct, "bench": bench, "report": report,
-                "faults": faults, "soak": soak}
-    try:
-        tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab")  # type: ignore[arg-type]
-    except PlbmError as exc:
-        print(f"plbm-lab: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+    commands: dict[str, Any] = {"demo": demo, "dropout": dropout, "collision": collision,
+                                "associator": associator,
+                                "datastats": datastats, "reconstruct": reconstruct, "bench": bench,
+                                "report": report, "faults": faults, "soak": soak}
+    return cli_main("plbm-lab", lambda: tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab"))
 
 
 if __name__ == "__main__":

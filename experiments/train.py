@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -26,6 +25,7 @@ from shared.models.encoder import Encoder
 from shared.models.fit_decoder import DecoderTrainConfig, Sequences, fit_decoder
 from shared.models.fit_encoder import EncoderTrainConfig, fit_encoder, objective
 from shared.models.rbm import RBMConfig
+from shared.process import cli_main
 
 
 @dataclass
@@ -218,16 +218,14 @@ def _plot_curves(curve: list[dict[str, float]], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-train`."""
-    cfg = tyro.cli(TrainConfig, args=argv, prog="plbm-train", description=__doc__)
-    try:
+    def body() -> None:
+        cfg = tyro.cli(TrainConfig, args=argv, prog="plbm-train", description=__doc__)
         report = run(cfg)
-    except PlbmError as exc:
-        print(f"plbm-train: error: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps({k: report[k] for k in ("data", "train_minutes", "train_windows_per_s", "decoder_final",
-                                              "encoder_objective")}, indent=2))
-    print(f"wrote {cfg.out}/{cfg.name}.encoder.npz, {cfg.name}.decoder.npz, report.json, curves.png")
-    return 0
+        print(json.dumps({k: report[k] for k in ("data", "train_minutes", "train_windows_per_s", "decoder_final",
+                                                  "encoder_objective")}, indent=2))
+        print(f"wrote {cfg.out}/{cfg.name}.encoder.npz, {cfg.name}.decoder.npz, report.json, curves.png")
+
+    return cli_main("plbm-train", body)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,6 @@ from __future__ import annotations
 import heapq
 import itertools
 import json
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -16,9 +15,8 @@ from typing import Any
 import msgpack
 import tyro
 
-from shared.errors import PlbmError
 from shared.loss import Delivery, LossModel, make_loss
-from shared.process import StopFlag
+from shared.process import StopFlag, cli_main, write_json
 from shared.wire import MAX_FRAME_BYTES, key_netem_style, key_operator_style
 from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config
 
@@ -163,22 +161,17 @@ def run(cfg: NetemConfig, stop: StopFlag | None = None, log: Any = print) -> dic
             pub.undeclare()
     summary = {"seconds": round(time.monotonic() - t0, 2), **relay.counts.as_dict(),
                "loss_rate_observed": round(relay.counts.dropped / max(relay.counts.received, 1), 4)}
-    if cfg.summary is not None:
-        cfg.summary.parent.mkdir(parents=True, exist_ok=True)
-        cfg.summary.write_text(json.dumps(summary, indent=2))
+    write_json(cfg.summary, summary)
     return summary
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of `plbm-netem`."""
-    cfg = tyro.cli(NetemConfig, args=argv, prog="plbm-netem", description=__doc__)
-    try:
-        summary = run(cfg)
-    except PlbmError as exc:
-        print(f"plbm-netem: error: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps(summary))
-    return 0
+    """Entry point of `plbm-netem`: run, then print the exit summary as one JSON line."""
+    def body() -> None:
+        cfg = tyro.cli(NetemConfig, args=argv, prog="plbm-netem", description=__doc__)
+        print(json.dumps(run(cfg)))
+
+    return cli_main("plbm-netem", body)
 
 
 if __name__ == "__main__":

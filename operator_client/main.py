@@ -17,10 +17,10 @@ import tyro
 
 from operator_client.sources import FACE_SOURCES, SKELETON_SOURCES, FaceSource, SkeletonSource, make_source
 from shared.data.playback import Playback, ScenarioKind
-from shared.errors import ConfigError, PlbmError
+from shared.errors import ConfigError
 from shared.face_features import face_features
 from shared.models.bundle import Models
-from shared.process import RateTimer, StopFlag
+from shared.process import RateTimer, StopFlag, cli_main, write_json
 from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
 from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config
 
@@ -214,22 +214,17 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
             face.close()
     summary = stats.summary(run_id, time.monotonic() - t_start)
     summary["toggles"] = decoupling.toggles
-    if cfg.summary is not None:
-        cfg.summary.parent.mkdir(parents=True, exist_ok=True)
-        cfg.summary.write_text(json.dumps(summary, indent=2))
+    write_json(cfg.summary, summary)
     return summary
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of `plbm-operator`."""
-    cfg = tyro.cli(OperatorConfig, args=argv, prog="plbm-operator", description=__doc__)
-    try:
-        summary = run(cfg)
-    except PlbmError as exc:
-        print(f"plbm-operator: error: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps(summary))
-    return 0
+    """Entry point of `plbm-operator`: run, then print the exit summary as one JSON line."""
+    def body() -> None:
+        cfg = tyro.cli(OperatorConfig, args=argv, prog="plbm-operator", description=__doc__)
+        print(json.dumps(run(cfg)))
+
+    return cli_main("plbm-operator", body)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -23,13 +22,12 @@ from robot_server.sim import SimRobot
 from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY
 from shared.data.playback import ScenarioKind
-from shared.errors import PlbmError
 from shared.loss import LossModel, make_loss
 from shared.metrics import collision_points, jerk_index
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
 from shared.policies import HoldLastPose, ReactiveClamp
-from shared.process import RateTimer, StopFlag
+from shared.process import RateTimer, StopFlag, cli_main, write_json
 from shared.search import SearchConfig
 from shared.wire import (
     SeqFilter,
@@ -366,21 +364,17 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
         "artifacts": {"rrd": str(rrd) if cfg.rerun == "file" else None, "video": str(video) if video else None,
                       "summary": str(summary_path)},
     }
-    summary_path.parent.mkdir(parents=True, exist_ok=True)
-    summary_path.write_text(json.dumps(summary, indent=2))
+    write_json(summary_path, summary)
     return summary
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of `plbm-robot`."""
-    cfg = tyro.cli(RobotConfig, args=argv, prog="plbm-robot", description=__doc__)
-    try:
-        summary = run(cfg)
-    except PlbmError as exc:
-        print(f"plbm-robot: error: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps(summary))
-    return 0
+    """Entry point of `plbm-robot`: run, then print the exit summary as one JSON line."""
+    def body() -> None:
+        cfg = tyro.cli(RobotConfig, args=argv, prog="plbm-robot", description=__doc__)
+        print(json.dumps(run(cfg)))
+
+    return cli_main("plbm-robot", body)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from types import FrameType
 
 
@@ -62,3 +63,35 @@ class RateTimer:
             else:
                 time.sleep(delay)
         return max(0.0, self.clock() - deadline)
+
+
+def cli_main(prog: str, body: Callable[[], object]) -> int:
+    """Run a command's body (parse flags, do the work) with the one error policy of every entry point.
+
+    A project error or a failure of the environment (a port in use, a missing file) is one line on stderr and exit
+    code 2 or 1, never a traceback; bad flags are reported by the flag parser itself.
+    """
+    import sys
+
+    from shared.errors import PlbmError
+
+    try:
+        body()
+    except PlbmError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:  # a process edge: say what went wrong and exit cleanly
+        print(f"{prog}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def write_json(path: Path | None, data: object) -> None:
+    """Write `data` as indented JSON to `path` (folders made as needed); nothing when `path` is None."""
+    import json
+
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=2))

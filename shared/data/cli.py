@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -15,8 +14,8 @@ from shared.data.load import expand_paths, load_clips
 from shared.data.openface import load_openface
 from shared.data.scenarios import SCENARIO_SETS
 from shared.data.synth_gestures import gesture_corpus
-from shared.errors import PlbmError
 from shared.face_features import face_features
+from shared.process import cli_main
 
 
 def inspect(paths: Annotated[list[Path], tyro.conf.Positional], json_out: Annotated[bool, tyro.conf.arg(name="json")]
@@ -97,13 +96,8 @@ def synth(kind: Literal["gestures", "identity", "expression"] = "gestures", seed
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-data`."""
     np.seterr(all="ignore")
-    try:
-        tyro.extras.subcommand_cli_from_dict({"inspect": inspect, "convert": convert, "synth": synth},
-                                             args=argv, prog="plbm-data")
-    except PlbmError as exc:
-        print(f"plbm-data: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+    commands: dict[str, Any] = {"inspect": inspect, "convert": convert, "synth": synth}
+    return cli_main("plbm-data", lambda: tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-data"))
 
 
 if __name__ == "__main__":

@@ -80,7 +80,8 @@ class Decoder:
         # split once so the hot path does no slicing; inference runs in float32 (twice the BLAS speed of float64)
         p18 = c.context_frames * c.n_pose
         f32 = np.float32
-        self._w_in = np.ascontiguousarray(self.w_gates[:, : p18 + c.n_style].T, dtype=f32)  # (p*18 + Nz, 4H)
+        self._w_ctx = np.ascontiguousarray(self.w_gates[:, :p18].T, dtype=f32)  # (p*18, 4H)
+        self._w_z = np.ascontiguousarray(self.w_gates[:, p18 : p18 + c.n_style].T, dtype=f32)  # (Nz, 4H)
         self._w_h = np.ascontiguousarray(self.w_gates[:, p18 + c.n_style :].T, dtype=f32)  # (H, 4H)
         self._b_gates = self.b_gates.astype(f32)
         self._w_out_t = np.ascontiguousarray(self.w_out.T, dtype=f32)  # (H, 18)
@@ -95,22 +96,38 @@ class Decoder:
         v = v / np.maximum(np.sqrt(np.einsum("...k,...k->...", v, v))[..., None], 1e-9)
         return (v.reshape(y_hat.shape) - self._mean) / self._std
 
-    def cell(self, state: DecoderState, z: np.ndarray) -> np.ndarray:
-        """One step of eq. (5)-(13) for a batch: advances `state` in place, returns the new poses (B, 18)."""
+    def cell(self, state: DecoderState, z: np.ndarray, z_term: np.ndarray | None = None) -> np.ndarray:
+        """One step of eq. (5)-(13) for a batch: advances `state` in place, returns the new poses (B, 18).
+
+        `z_term` is z's contribution to the gates (z @ W_z + b), when the caller has it already (a rollout with a
+        constant style per candidate computes it once).
+        """
         c = self.config
         b = state.context.shape[0]
-        x = np.concatenate([state.context.reshape(b, -1), z.astype(np.float32, copy=False)], axis=1)
-        pre = x @ self._w_in + state.h @ self._w_h + self._b_gates
+        if z_term is None:
+            z_term = self.style_term(z)
+        pre = state.context.reshape(b, -1) @ self._w_ctx
+        pre += state.h @ self._w_h
+        pre += z_term
         hdim = c.hidden
-        y_in = glogistic(pre[:, :hdim], -c.alpha_in, c.alpha_in)  # eq. (6)
-        gates = glogistic(pre[:, hdim:], 0.0, 1.0)  # eq. (7), input, forget and output gates
-        g_in, g_for, g_out = gates[:, :hdim], gates[:, hdim : 2 * hdim], gates[:, 2 * hdim :]
+        # one logistic over the input and the three gates, in place (exp may overflow to inf: the logistic is then 0)
+        with np.errstate(over="ignore"):
+            np.negative(pre, out=pre)
+            np.exp(pre, out=pre)
+        pre += 1.0
+        np.reciprocal(pre, out=pre)  # sigma_[0,1] of every pre-activation
+        y_in = (2.0 * c.alpha_in) * pre[:, :hdim] - c.alpha_in  # eq. (6): sigma_[-a, a] = -a + 2a sigma_[0,1]
+        g_in, g_for, g_out = pre[:, hdim : 2 * hdim], pre[:, 2 * hdim : 3 * hdim], pre[:, 3 * hdim :]  # eq. (7)
         state.s = y_in * g_in + g_for * state.s  # eq. (8)
         state.h = g_out * glogistic(state.s, -c.alpha_cell, c.alpha_cell)  # eq. (9)
         y_out = glogistic(state.h @ self._w_out_t + self._b_out, -c.alpha_out, c.alpha_out)  # eq. (10)
         pose = self.normalize(y_out)  # eq. (11)-(12), then (27)
         state.context = np.concatenate([state.context[:, 1:], pose[:, None]], axis=1)
         return pose
+
+    def style_term(self, z: np.ndarray) -> np.ndarray:
+        """z's contribution to the gate pre-activations, with the gate biases: (B, Nz) -> (B, 4H)."""
+        return z.astype(np.float32, copy=False) @ self._w_z + self._b_gates
 
     # the APIs the robot uses -------------------------------------------------------------------------------------
     def init_state(self, context: np.ndarray) -> DecoderState:
@@ -134,8 +151,9 @@ class Decoder:
         m = z.shape[0]
         st = state.repeat(m) if state.context.shape[0] == 1 else state.copy()
         out = np.empty((m, horizon, self.config.n_pose))
+        constant = self.style_term(z) if z.ndim == 2 else None
         for k in range(horizon):
-            out[:, k] = self.cell(st, z if z.ndim == 2 else z[:, k])
+            out[:, k] = self.cell(st, z if z.ndim == 2 else z[:, k], constant)
         return out
 
     def decode(self, styles: np.ndarray, context: np.ndarray) -> np.ndarray:
