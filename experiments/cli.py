@@ -136,6 +136,18 @@ def _table(results: dict[str, Any], metrics: tuple[str, ...], key: str | None = 
             print(f"{name:14s}" + (f"{k:>8s}" if key else "") + cells)
 
 
+def _emit(result: dict[str, Any], json_out: bool, metrics: tuple[str, ...], key: str | None = None,
+          extra: tuple[str, ...] = ()) -> None:
+    """An experiment's result: all of it as JSON, or its table, its checks and its files."""
+    if json_out:
+        print(json.dumps(result, indent=2))
+        return
+    _table(result["results"], metrics, key)
+    for line in extra:
+        print(line)
+    print(json.dumps(result["checks"]), "\nfiles:", json.dumps(result["files"]))
+
+
 def _sequences(data: tuple[Path, ...], sequences: int, seconds: float | None, seed: int, models: str) -> Any:
     from experiments.paper import paper_sequences
     from shared.models.bundle import Models
@@ -164,11 +176,7 @@ def dropout(data: tuple[Path, ...] = (), p_connect: tuple[float, ...] = (0.1, 0.
 
     m, seqs = _sequences(data, sequences, seconds, seed, models)
     result = run_dropout(m, seqs, tuple(p_connect), replicas, seed, out, progress=not json_out)
-    if json_out:
-        print(json.dumps(result, indent=2))
-        return
-    _table(result["results"], ("mse_dtw", "jerk", "ldlj", "sparc"), key="P")
-    print(json.dumps(result["checks"]), "\nfiles:", json.dumps(result["files"]))
+    _emit(result, json_out, ("mse_dtw", "jerk", "ldlj", "sparc"), key="P")
 
 
 def collision(data: tuple[Path, ...] = (), replicas: int = 5, seed: int = 0, out: Path = Path("runs/collision"),
@@ -190,11 +198,8 @@ def collision(data: tuple[Path, ...] = (), replicas: int = 5, seed: int = 0, out
 
     m, seqs = _sequences(data, sequences, seconds, seed, models)
     result = run_collision(m, seqs, replicas, seed, out=out, progress=not json_out)
-    if json_out:
-        print(json.dumps(result, indent=2))
-        return
-    _table(result["results"], ("jerk", "mse_dtw", "collision_points", "contacts_table"))
-    print(json.dumps(result["search"]), json.dumps(result["checks"]), "\nfiles:", json.dumps(result["files"]))
+    _emit(result, json_out, ("jerk", "mse_dtw", "collision_points", "contacts_table"),
+          extra=(json.dumps(result["search"]),))
 
 
 def associator(replicas: int = 5, seed: int = 0, out: Path = Path("runs/associator"), sequences: int = 15,
@@ -214,13 +219,10 @@ def associator(replicas: int = 5, seed: int = 0, out: Path = Path("runs/associat
 
     m, seqs = _sequences((), sequences, seconds, seed, models)
     result = run_association(m, seqs, replicas, seed, out, progress=not json_out)
-    if json_out:
-        print(json.dumps(result, indent=2))
-        return
-    _table(result["results"], ("mse_dtw", "mse_dtw_vs_B", "jerk"))
     pr = result["pruning"]
-    print(f"nodes {pr['nodes_before']} -> {pr['nodes_after']} after pruning ({pr['fewer_pct']}% fewer; paper 55.6%)")
-    print(json.dumps(result["checks"]), "\nfiles:", json.dumps(result["files"]))
+    _emit(result, json_out, ("mse_dtw", "mse_dtw_vs_B", "jerk"),
+          extra=(f"nodes {pr['nodes_before']} -> {pr['nodes_after']} after pruning ({pr['fewer_pct']}% fewer; "
+                 "paper 55.6%)",))
 
 
 def report(synthetic: Path = Path("runs/paper/synthetic"), bandai: Path | None = Path("runs/paper/bandai"),
