@@ -51,7 +51,7 @@ def collision_signals(models: Models, seq: Sequence, boundary: Box, search: Sear
     clamp = ReactiveClamp(boundary, brain.rest)
     clamp.last_inside = clamp.clamp_start(seq.features[0])
     reactive = np.stack([clamp(p)[0] for p in seq.features])
-    return {"plbm": plbm, "plbm_ea": ea, "reactive": reactive}, brain.search_ms
+    return {"plbm": plbm, "plbm_ea": ea, "reactive": reactive}, list(brain.search_ms)
 
 
 def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed: int = 0,

@@ -19,6 +19,7 @@ from operator_client.sources import FACE_SOURCES, SKELETON_SOURCES, FaceSource, 
 from shared.data.playback import Playback, ScenarioKind
 from shared.errors import ConfigError
 from shared.face_features import face_features
+from shared.metrics import Window
 from shared.models.bundle import Models
 from shared.process import RateTimer, StopFlag, cli_main, write_json
 from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
@@ -86,13 +87,13 @@ class OperatorStats:
     frames_sent: int = 0
     frames_decoupled: int = 0
     frames_without_skeleton: int = 0
-    encode_us: list[float] = field(default_factory=list)
-    late_ms: list[float] = field(default_factory=list)
+    encode_us: Window = field(default_factory=Window)  # the last hour
+    late_ms: Window = field(default_factory=Window)
 
     def summary(self, run: int, seconds: float) -> dict[str, Any]:
         """The exit summary."""
-        enc = np.asarray(self.encode_us or [0.0])
-        late = np.asarray(self.late_ms or [0.0])
+        enc = self.encode_us.values() if len(self.encode_us) else np.zeros(1)
+        late = self.late_ms.values() if len(self.late_ms) else np.zeros(1)
         return {"run": f"{run:016x}", "seconds": round(seconds, 2), "frames_sent": self.frames_sent,
                 "frames_decoupled": self.frames_decoupled, "frames_without_skeleton": self.frames_without_skeleton,
                 "rate_hz": round(self.frames_sent / max(seconds, 1e-9), 2),
@@ -133,7 +134,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
                                z_g=None if decoupled else z_g, z_f=z_f,
                                pose=feats if cfg.publish_pose and feats is not None and not decoupled else None,
                                decoupled=decoupled)
-            stats.encode_us.append((time.perf_counter_ns() - t_start) / 1e3)
+            stats.encode_us.add((time.perf_counter_ns() - t_start) / 1e3)
             publish(frame.encode())
             seq += 1
             stats.frames_sent += 1
@@ -142,8 +143,8 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             last_status = now
             log(f"operator: {stats.frames_sent} frames sent ({stats.frames_sent / max(t_s, 1e-9):.1f} Hz), "
                 f"{'DECOUPLED' if decoupled else 'coupled'}, encode p50 "
-                f"{np.percentile(stats.encode_us[-300:] or [0], 50):.0f} µs")
-        stats.late_ms.append(timer.wait(stop) * 1e3)
+                f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs")
+        stats.late_ms.add(timer.wait(stop) * 1e3)
     return stats
 
 

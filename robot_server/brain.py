@@ -6,6 +6,7 @@ same code.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -114,7 +115,7 @@ class Brain:
         self.rest_weight = 1.0  # start at rest
         self.winners: list[np.ndarray] = []
         self._committed: tuple[np.ndarray, int] | None = None  # (style, ticks left)
-        self.search_ms: list[float] = []  # wall time of every replan
+        self.search_ms: deque[float] = deque(maxlen=100_000)  # wall time of the recent replans
         self._smoothed: np.ndarray | None = None
 
     def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:

@@ -23,7 +23,7 @@ from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY
 from shared.data.playback import ScenarioKind
 from shared.loss import LossModel, make_loss
-from shared.metrics import collision_points, jerk_index
+from shared.metrics import RunningJerk, Window, collision_points
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
 from shared.policies import HoldLastPose, ReactiveClamp
@@ -87,8 +87,9 @@ class Receiver:
     Never blocks Zenoh's thread for long: the work is a decode and a few comparisons under a lock.
     """
 
-    def __init__(self, session: str, sizes: dict[str, int], loss: LossModel) -> None:
+    def __init__(self, session: str, sizes: dict[str, int], loss: LossModel, log_seqs: bool = False) -> None:
         self.session = session
+        self.log_seqs = log_seqs
         self.sizes = sizes
         self.loss = loss
         self.filter = SeqFilter()
@@ -99,7 +100,7 @@ class Receiver:
         self.rejected: dict[str, int] = {}
         self.shim_dropped = 0
         self.overwritten = 0
-        self.latency_ms: list[float] = []
+        self.latency_ms = Window()
         self.events: list[str] = []
         self.accepted_ids: list[tuple[int, int]] = []
 
@@ -124,8 +125,9 @@ class Receiver:
             if previous_run is not None and frame.run != previous_run:
                 self.events.append(f"run {frame.run:016x} took over from {previous_run:016x}")
             self.accepted += 1
-            self.accepted_ids.append((frame.run, frame.seq))
-            self.latency_ms.append((recv_ns - frame.t_ns) / 1e6)
+            if self.log_seqs:
+                self.accepted_ids.append((frame.run, frame.seq))
+            self.latency_ms.add((recv_ns - frame.t_ns) / 1e6)
             if self._slot is not None:
                 self.overwritten += 1
             self._slot = Received(frame, recv_ns)
@@ -139,35 +141,38 @@ class Receiver:
 
 @dataclass
 class TickLog:
-    """Per-tick records kept for the summary and the video."""
+    """What the loop keeps for the summary, in bounded memory (the server may run for days)."""
 
-    sources: list[str] = field(default_factory=list)
-    poses: list[np.ndarray] = field(default_factory=list)
+    keep_qpos: bool = False  # joint angles of every tick, for the video (only when one is asked for)
     qpos: list[np.ndarray] = field(default_factory=list)
-    tick_ms: list[float] = field(default_factory=list)
-    late_ms: list[float] = field(default_factory=list)
-    age_ms: list[float] = field(default_factory=list)
-    search_ms: list[float] = field(default_factory=list)
+    tick_ms: Window = field(default_factory=Window)  # the last hour of each figure
+    late_ms: Window = field(default_factory=Window)
+    age_ms: Window = field(default_factory=Window)
+    search_ms: Window = field(default_factory=Window)
+    segments: list[list[Any]] = field(default_factory=list)  # the last MAX_SEGMENTS runs of one source
+    jerk: RunningJerk = field(default_factory=RunningJerk)  # of the commanded, standardized poses
+    shadow_jerk: RunningJerk = field(default_factory=RunningJerk)  # imitation + reactive clamp on the same frames
     collision_points: int = 0
-    shadow: list[np.ndarray] = field(default_factory=list)  # imitation + reactive clamp on the same frames
     max_joint_speed_rad_s: float = 0.0  # of the commanded joint targets
     joint_limit_violations: int = 0  # ticks with a joint of the simulated robot beyond its limits
 
-
-def segments(sources: list[str]) -> list[list[Any]]:
-    """Run-length encoding of the per-tick sources: [[source, first tick, ticks], ...]."""
-    out: list[list[Any]] = []
-    for k, src in enumerate(sources):
-        if out and out[-1][0] == src:
-            out[-1][2] += 1
+    def add_source(self, tick: int, source: str) -> None:
+        """Extend the run-length record of sources."""
+        if self.segments and self.segments[-1][0] == source:
+            self.segments[-1][2] += 1
         else:
-            out.append([src, k, 1])
-    return out
+            self.segments.append([source, tick, 1])
+            if len(self.segments) > MAX_SEGMENTS:
+                del self.segments[: len(self.segments) - MAX_SEGMENTS]
 
 
-def percentiles(x: list[float]) -> dict[str, float]:
-    """p50 and p99 (and max) of a list, rounded; zeros when empty."""
-    a = np.asarray(x if x else [0.0])
+MAX_SEGMENTS = 20_000
+
+
+def percentiles(x: list[float] | Window) -> dict[str, float]:
+    """p50 and p99 (and max) of a list or a window, rounded; zeros when empty."""
+    values = x.values() if isinstance(x, Window) else np.asarray(x)
+    a = values if len(values) else np.zeros(1)
     return {"p50": round(float(np.percentile(a, 50)), 3), "p99": round(float(np.percentile(a, 99)), 3),
             "max": round(float(a.max()), 3)}
 
@@ -181,7 +186,8 @@ def robot_loop(cfg: RobotConfig, receiver: Receiver, brain: Brain, robot: SimRob
     # a shadow of the reactive baseline on the same frames, for comparing smoothness live (it commands nothing)
     shadow_hold = HoldLastPose(brain.rest)
     shadow_clamp = ReactiveClamp(brain.boundary, brain.rest, brain.geometry)
-    out = TickLog()
+    out = TickLog(keep_qpos=cfg.video is not None)
+    std = brain.dec.pose_std
     timer = RateTimer(cfg.tick_hz)
     t0 = time.monotonic()
     last_status = last_state = last_save = t0
@@ -202,7 +208,7 @@ def robot_loop(cfg: RobotConfig, receiver: Receiver, brain: Brain, robot: SimRob
                 recorder.event(tick, f"new operator run {f.run:016x}")
             operator_frame = f.seq
             frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose)
-            out.age_ms.append((time.time_ns() - f.t_ns) / 1e6)
+            out.age_ms.add((time.time_ns() - f.t_ns) / 1e6)
         else:
             operator_frame += 1
         landmarks = audience.read(operator_frame)
@@ -214,15 +220,16 @@ def robot_loop(cfg: RobotConfig, receiver: Receiver, brain: Brain, robot: SimRob
         out.max_joint_speed_rad_s = max(out.max_joint_speed_rad_s, float(np.abs(q - previous_q).max()) * cfg.tick_hz)
         qpos = robot.qpos
         out.joint_limit_violations += int(np.any(qpos < limits.lower - 0.02) or np.any(qpos > limits.upper + 0.02))
-        out.shadow.append(shadow_clamp(shadow_hold.tick(None if frame is None else frame.pose))[0])
+        out.shadow_jerk.add(std.apply(shadow_clamp(shadow_hold.tick(None if frame is None else frame.pose))[0]))
         compute_ms = (time.perf_counter_ns() - t_tick) / 1e6
-        out.tick_ms.append(compute_ms)
-        out.sources.append(result.source)
-        out.poses.append(result.pose)
-        out.qpos.append(robot.qpos)
+        out.tick_ms.add(compute_ms)
+        out.add_source(tick, result.source)
+        out.jerk.add(std.apply(result.pose))
+        if out.keep_qpos:
+            out.qpos.append(qpos)
         out.collision_points += collision_points(result.pose[None], brain.boundary, brain.geometry)
         if result.search is not None:
-            out.search_ms.append(result.search.elapsed_ms)
+            out.search_ms.add(result.search.elapsed_ms)
         recorder.tick(tick, pose=result.pose, operator_pose=None if frame is None else frame.pose,
                       source=result.source, style=result.style, tick_ms=compute_ms,
                       search_ms=None if result.search is None else result.search.elapsed_ms,
@@ -247,7 +254,7 @@ def robot_loop(cfg: RobotConfig, receiver: Receiver, brain: Brain, robot: SimRob
             log(f"robot: tick {tick}, source {result.source}; fresh {t['fresh']} last {t['last']} recalled "
                 f"{t['recalled']} rest {t['rest']}; rejected {sum(receiver.rejected.values())}; replans "
                 f"{brain.counters.replans}; nodes {brain.associator.n}")
-        out.late_ms.append(timer.wait(stop) * 1e3)
+        out.late_ms.add(timer.wait(stop) * 1e3)
         tick += 1
     return out
 
@@ -309,7 +316,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
                                                                "sequences": cfg.scenario_sequences, "fps": cfg.tick_hz})
     loss = make_loss(cfg.loss_rate, cfg.burst_len, cfg.loss_seed)
     receiver = Receiver(cfg.session, {"z_g": models.gesture_encoder.style_size,
-                                      "z_f": models.face_encoder.style_size}, loss)
+                                      "z_f": models.face_encoder.style_size}, loss, cfg.log_seqs)
     rrd = out_dir / "session.rrd"
     recorder = make_recorder(cfg.rerun, rrd, DEFAULT_BOUNDARY)
     key = key_netem_style(cfg.session) if cfg.via_netem else key_operator_style(cfg.session)
@@ -334,7 +341,6 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
     seconds = time.monotonic() - t_start
     video = render_video(ticks.qpos, cfg.video, cfg.tick_hz) if cfg.video is not None and ticks.qpos else None
     summary_path = cfg.summary or out_dir / "summary.json"
-    commanded = models.decoder.pose_std.apply(np.asarray(ticks.poses)) if ticks.poses else np.zeros((1, 18))
     summary = {
         "seconds": round(seconds, 2),
         "received": receiver.received,
@@ -348,9 +354,8 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
         "clamped": brain.counters.clamped,
         "collision_points": ticks.collision_points,
         "contacts": robot.contacts.as_dict(),
-        "jerk": round(jerk_index(commanded), 5),
-        "jerk_reactive_shadow": round(jerk_index(models.decoder.pose_std.apply(np.asarray(ticks.shadow))), 5)
-        if ticks.shadow else 0.0,
+        "jerk": round(ticks.jerk.value, 5),
+        "jerk_reactive_shadow": round(ticks.shadow_jerk.value, 5),
         "max_joint_speed_rad_s": round(ticks.max_joint_speed_rad_s, 3),
         "joint_limit_violations": ticks.joint_limit_violations,
         "latency_ms": percentiles(receiver.latency_ms),
@@ -359,7 +364,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
         "timer_late_ms": percentiles(ticks.late_ms),
         "search_ms": percentiles(ticks.search_ms),
         "associator": associator.stats(),
-        "source_segments": segments(ticks.sources),
+        "source_segments": ticks.segments,
         **({"accepted_seqs": [[f"{r:016x}", q] for r, q in receiver.accepted_ids]} if cfg.log_seqs else {}),
         "artifacts": {"rrd": str(rrd) if cfg.rerun == "file" else None, "video": str(video) if video else None,
                       "summary": str(summary_path)},

@@ -101,3 +101,46 @@ def smoothness(features: np.ndarray, fps: float, geometry: ArmGeometry = DEFAULT
         "ldlj": float(np.mean([ldlj(speed[:, k], fps) for k in range(2)])),
         "sparc": float(np.mean([sparc(speed[:, k], fps) for k in range(2)])),
     }
+
+
+class RunningJerk:
+    """Eq. (31) over a stream, in constant memory: feed one frame (M,) at a time."""
+
+    def __init__(self) -> None:
+        self._last: list[np.ndarray] = []
+        self._sum = 0.0
+        self._count = 0
+
+    def add(self, y: np.ndarray) -> None:
+        """One more frame."""
+        self._last.append(np.asarray(y, dtype=np.float64))
+        if len(self._last) == 4:
+            a, b, c, d = self._last
+            self._sum += float(np.abs(d - 3.0 * c + 3.0 * b - a).sum())
+            self._count += len(d)
+            self._last.pop(0)
+
+    @property
+    def value(self) -> float:
+        """The jerk index so far (0 before four frames)."""
+        return self._sum / self._count if self._count else 0.0
+
+
+class Window:
+    """The last `size` values of a stream, for percentiles over a long-running process in bounded memory."""
+
+    def __init__(self, size: int = 108_000) -> None:
+        self._buf = np.zeros(size)
+        self._n = 0
+
+    def add(self, x: float) -> None:
+        """One more value."""
+        self._buf[self._n % len(self._buf)] = x
+        self._n += 1
+
+    def values(self) -> np.ndarray:
+        """The kept values (unordered)."""
+        return self._buf[: min(self._n, len(self._buf))].copy()
+
+    def __len__(self) -> int:
+        return min(self._n, len(self._buf))

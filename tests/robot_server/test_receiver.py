@@ -1,6 +1,6 @@
 import numpy as np
 
-from robot_server.main import Receiver, segments
+from robot_server.main import MAX_SEGMENTS, Receiver, TickLog
 from shared.loss import Bernoulli, NoLoss
 from shared.wire import StyleFrame
 
@@ -38,5 +38,11 @@ def test_newest_frame_wins_and_the_shim_drops_by_seed():
     assert shim.shim_dropped == sum(model.dropped(1, k) for k in range(400))
 
 
-def test_segments():
-    assert segments(["rest", "rest", "fresh", "last", "last"]) == [["rest", 0, 2], ["fresh", 2, 1], ["last", 3, 2]]
+def test_source_segments_are_run_length_and_bounded():
+    log = TickLog()
+    for k, s in enumerate(["rest", "rest", "fresh", "last", "last"]):
+        log.add_source(k, s)
+    assert log.segments == [["rest", 0, 2], ["fresh", 2, 1], ["last", 3, 2]]
+    for k in range(2 * MAX_SEGMENTS):
+        log.add_source(10 + k, "fresh" if k % 2 else "last")
+    assert len(log.segments) == MAX_SEGMENTS

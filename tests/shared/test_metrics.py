@@ -4,7 +4,18 @@ import pytest
 from shared.boundary import DEFAULT_BOUNDARY, Box, boundary_from_dict
 from shared.errors import ConfigError
 from shared.features import ArmGeometry, arm_points
-from shared.metrics import collision_points, dtw_align, jerk_index, ldlj, mse, mse_dtw, smoothness, sparc
+from shared.metrics import (
+    RunningJerk,
+    Window,
+    collision_points,
+    dtw_align,
+    jerk_index,
+    ldlj,
+    mse,
+    mse_dtw,
+    smoothness,
+    sparc,
+)
 
 
 def test_jerk_of_a_cubic_is_its_constant_third_difference():
@@ -73,3 +84,15 @@ def test_smoothness_on_limb_vectors():
     v[:, 13] = -np.sqrt(1 - v[:, 12] ** 2)
     s = smoothness(v, 30.0)
     assert set(s) == {"ldlj", "sparc"} and s["sparc"] < 0
+
+
+def test_running_jerk_and_window_match_the_batch_versions():
+    y = np.random.default_rng(0).normal(size=(200, 18))
+    rj = RunningJerk()
+    for row in y:
+        rj.add(row)
+    assert rj.value == pytest.approx(jerk_index(y))
+    w = Window(size=50)
+    for k in range(120):
+        w.add(float(k))
+    assert len(w) == 50 and sorted(w.values()) == list(range(70, 120))
