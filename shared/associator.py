@@ -3,7 +3,6 @@ missing channel (the operator's gesture) from the others (the operator's and the
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -65,11 +64,6 @@ class Associator:
 
     def _block(self, k: int) -> slice:
         return slice(int(self._offsets[k]), int(self._offsets[k + 1]))
-
-    def closeness(self, x: np.ndarray, k: int, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """Eq. (18): exp(-RMS distance) of channel k's input to each node's weights (N,)."""
-        w = self._w[: self.n][rows, self._block(k)]
-        return np.exp(-np.sqrt(np.mean((w - x) ** 2, axis=1)))
 
     def closeness_all(self, x: np.ndarray) -> np.ndarray:
         """Eq. (18) for every channel at once: (K, N), one pass over the weights."""
@@ -191,7 +185,3 @@ class Associator:
         a._hits = np.concatenate([hits, np.zeros(max(64, n), dtype=np.int64)])
         a.n, a.created = n, int(header.get("created", n))
         return a
-
-    def describe(self) -> str:
-        """One line for logs."""
-        return json.dumps(self.stats())
