@@ -86,7 +86,7 @@ def reconstruct(paths: Annotated[tuple[Path, ...], tyro.conf.Positional] = (), m
 
 
 def bench(only: list[str] | None = None, json_out: JsonFlag = False) -> None:
-    """Speed figures of the hot paths (DESIGN §9), with their baselines measured in the same run.
+    """Speed figures of the hot paths (targets: docs/benchmarks.md), with their baselines measured in the same run.
 
     Args:
         only: run only these groups.
