@@ -30,6 +30,7 @@ class DecoderTrainConfig:
     raw_mse_weight: float = 0.0  # unaligned MSE on top (0: the paper's eq. 29 alone; more damps the motion)
     wrong_context_prob: float = 0.25  # start some rollouts from another clip's poses: learn to settle into a style
     hold_style_prob: float = 0.7  # rollouts whose styles arrive over a lossy link (last style held): signal D
+    jerk_weight: float = 0.0  # weight of the output's mean |third difference| (eq. 31) added to the loss
     grad_clip: float = 1.0
     threads: int = 2
     seed: int = 0
@@ -174,6 +175,9 @@ def fit_decoder(train: Sequences, val: Sequences, pose_std: Standardizer, cfg: D
         loss = dtw_aligned_loss(pred, truth, cfg.band_frames)
         if cfg.raw_mse_weight > 0:
             loss = loss + cfg.raw_mse_weight * ((pred - truth) ** 2).mean()
+        if cfg.jerk_weight > 0 and pred.shape[1] > 3:
+            third = pred[:, 3:] - 3 * pred[:, 2:-1] + 3 * pred[:, 1:-2] - pred[:, :-3]
+            loss = loss + cfg.jerk_weight * third.abs().mean()
         opt.zero_grad()
         loss.backward()
         nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
