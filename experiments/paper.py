@@ -9,10 +9,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
 from robot_server.brain import Brain, BrainConfig, StyleInput, rest_style
@@ -133,15 +129,3 @@ def write_outputs(out: Path, name: str, result: dict[str, Any], rows: list[dict[
     result["files"] = {**result.get("files", {}), "json": str(out / f"{name}.json"), "csv": str(out / f"{name}.csv")}
     (out / f"{name}.json").write_text(json.dumps(result, indent=2))
     return result
-
-
-def box_plot(ax: plt.Axes, groups: list[list[float]], labels: list[str], positions: np.ndarray | None = None,
-             color: str | None = None, width: float = 0.6) -> None:
-    """Whiskers at min and max, the box from q1 to q3, the median line (the paper's Fig. 15/17 style)."""
-    pos = np.arange(len(groups)) if positions is None else positions
-    bp = ax.boxplot(groups, positions=pos, whis=(0, 100), widths=width, patch_artist=True, manage_ticks=False)
-    for patch in bp["boxes"]:
-        patch.set_facecolor(color or "0.8")
-        patch.set_alpha(0.6)
-    if positions is None:
-        ax.set_xticks(pos, labels)

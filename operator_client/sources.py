@@ -12,7 +12,6 @@ import numpy as np
 
 from shared.data.load import load_clips
 from shared.data.openface import load_openface
-from shared.data.playback import Playback
 from shared.errors import ConfigError, PlbmError
 from shared.features import limb_vectors
 from shared.skeleton import JOINTS, fill_torso, map_joint_names, place_hand_tips, require_joints, to_canonical
@@ -41,61 +40,28 @@ class FaceSource(ABC):
         """Release what the source holds."""
 
 
-class PlaybackSkeleton(SkeletonSource):
-    """The synthetic scenario's operator gestures, looped."""
+class Looped:
+    """Frames of an array in order, from the start again at the end: what the recorded sources share."""
 
-    def __init__(self, playback: Playback) -> None:
-        self.playback = playback
+    def __init__(self, frames: np.ndarray) -> None:
+        if len(frames) == 0:
+            raise ConfigError("a source with no frames")
+        self.frames = frames
         self.frame = 0
 
     def read(self) -> np.ndarray:
         """Next frame."""
-        out = self.playback.features[self.playback.index(self.frame)]
+        out = self.frames[self.frame % len(self.frames)]
         self.frame += 1
         return out
 
 
-class PlaybackFace(FaceSource):
-    """The synthetic scenario's operator face, looped in step with `PlaybackSkeleton`."""
-
-    def __init__(self, playback: Playback) -> None:
-        self.playback = playback
-        self.frame = 0
-
-    def read(self) -> np.ndarray:
-        """Next frame."""
-        out = self.playback.face_operator[self.playback.index(self.frame)]
-        self.frame += 1
-        return out
+class LoopedSkeleton(Looped, SkeletonSource):
+    """Recorded limb-vector features (T, 18), looped: the synthetic scenario's operator, or a recording."""
 
 
-class FileSkeleton(SkeletonSource):
-    """A recording (BVH, MSRC-12 CSV, converted npz) at the capture rate, looped."""
-
-    def __init__(self, path: str, fps: float) -> None:
-        clips = load_clips([path], fps=fps)
-        self.features = np.concatenate([c.features() for c in clips])
-        self.frame = 0
-
-    def read(self) -> np.ndarray:
-        """Next frame."""
-        out = self.features[self.frame % len(self.features)]
-        self.frame += 1
-        return out
-
-
-class FileFace(FaceSource):
-    """An OpenFace landmark CSV, looped."""
-
-    def __init__(self, path: str, fps: float) -> None:
-        self.landmarks = load_openface(path, fps=fps).landmarks
-        self.frame = 0
-
-    def read(self) -> np.ndarray:
-        """Next frame."""
-        out = self.landmarks[self.frame % len(self.landmarks)]
-        self.frame += 1
-        return out
+class LoopedFace(Looped, FaceSource):
+    """Recorded face landmarks (T, 68, 2), looped: the synthetic scenario's operator face, or an OpenFace CSV."""
 
 
 class NoFace(FaceSource):
@@ -145,13 +111,14 @@ class ZenohSkeleton(SkeletonSource):
 SourceFactory = Callable[[str, dict[str, Any]], Any]
 
 SKELETON_SOURCES: dict[str, SourceFactory] = {
-    "synthetic": lambda arg, ctx: PlaybackSkeleton(ctx["playback"]),
-    "file": lambda arg, ctx: FileSkeleton(arg, ctx["fps"]),
+    # the synthetic operator plays the scenario frame by frame, in step with the robot's synthetic audience
+    "synthetic": lambda arg, ctx: LoopedSkeleton(ctx["playback"].features),
+    "file": lambda arg, ctx: LoopedSkeleton(np.concatenate([c.features() for c in load_clips([arg], fps=ctx["fps"])])),
     "zenoh": lambda arg, ctx: ZenohSkeleton(ctx["session"], arg or ctx["tracker_key"]),
 }
 FACE_SOURCES: dict[str, SourceFactory] = {
-    "synthetic": lambda arg, ctx: PlaybackFace(ctx["playback"]),
-    "file": lambda arg, ctx: FileFace(arg, ctx["fps"]),
+    "synthetic": lambda arg, ctx: LoopedFace(ctx["playback"].face_operator),
+    "file": lambda arg, ctx: LoopedFace(load_openface(arg, fps=ctx["fps"]).landmarks),
     "none": lambda arg, ctx: NoFace(),
 }
 

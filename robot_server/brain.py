@@ -16,7 +16,6 @@ from shared.associator import Associator
 from shared.boundary import Box
 from shared.data.synth_gestures import GestureSynth, Segment, Subject
 from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize, slerp
-from shared.metrics import collision_points
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
 from shared.policies import ReactiveClamp
@@ -108,7 +107,6 @@ class Brain:
         self.clamp = ReactiveClamp(boundary, self.rest, geometry)
         self.rng = np.random.default_rng(cfg.seed)
         self.counters = BrainCounters()
-        self.tick_count = 0
         self.last_style: np.ndarray | None = None
         self.last_face: np.ndarray | None = None
         self.ticks_since_frame: int | None = None  # None: nothing received yet
@@ -193,7 +191,6 @@ class Brain:
         out.style, out.rest_weight = style, self.rest_weight
         self.counters.ticks[source] += 1
         self.counters.clamped += int(out.clamped)
-        self.tick_count += 1
         return out
 
     def _avoid(self, style: np.ndarray, out: TickOutput) -> np.ndarray:
@@ -211,7 +208,3 @@ class Brain:
         self.counters.replans += 1
         out.replanned, out.search = True, result
         return result.style
-
-    def command_collisions(self, pose: np.ndarray) -> int:
-        """Eq. (32) for one commanded pose."""
-        return collision_points(pose[None], self.boundary, self.geometry)
