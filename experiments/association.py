@@ -1,5 +1,9 @@
-"""Coping with decoupling using the associator (§4.2, Fig. 12-13): learn the three channels, prune, recall the
-gesture from the faces alone, decode it, and compare it with the truth and with B."""
+"""Coping with decoupling using the associator (§4.2, Fig. 12-13): recall the gesture from the faces alone, decode
+it, and compare it with the truth, with B and with simple references.
+
+The associator learns the way the live robot does: online, from the frames before the one recalled. A second
+condition learns a whole session and recalls on another session of the same subject in the same situation (new
+motion and faces); the old in-sample condition (learn everything, then recall) is kept as an upper bound."""
 
 from __future__ import annotations
 
@@ -13,60 +17,91 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
-from experiments.paper import Sequence, brain_signal, five_numbers, learned_associator, score, write_outputs
+from experiments.paper import (
+    FOREVER_S,
+    Sequence,
+    five_numbers,
+    learned_associator,
+    new_associator,
+    run_brain,
+    score,
+    write_outputs,
+)
 from robot_server.brain import BrainConfig
 from shared.associator import Associator
 from shared.boundary import UNBOUNDED
 from shared.models.bundle import Models
 
-SIGNALS = ("recalled", "random_node", "B")
+SIGNALS = ("recalled_online", "recalled_cross", "recalled_in_sample", "session_mean", "random_node", "B")
+METRICS = ("mse", "mse_dtw", "lag_frames", "mse_dtw_vs_B", "jerk", "ldlj", "sparc")
 
 
-def recalled_styles(a: Associator, seq: Sequence) -> np.ndarray:
-    """The gesture style recalled at every frame from the operator's and the audience's faces (eq. 22-24)."""
+def recalled_styles(a: Associator, seq: Sequence, learn_online: bool = False) -> np.ndarray:
+    """The gesture style recalled at every frame from the operator's and the audience's faces (eq. 22-24).
+
+    `learn_online`: recall frame t, then learn it, so each recall knows only the frames before it; before any node
+    can recall, the running mean of the styles learned so far stands in (the brain would hold its last style).
+    """
     assert seq.z_f is not None and seq.z_a is not None
     out = []
+    total, count = np.zeros(seq.z_g.shape[1]), 0
     for t in range(len(seq.z_g)):
         r = a.recall({"face_operator": seq.z_f[t], "face_audience": seq.z_a[t]}, "gesture")
-        assert r is not None
-        out.append(r.vector)
+        if r is not None:
+            out.append(r.vector)
+        else:
+            out.append(total / count if count else seq.z_g[0])
+        if learn_online:
+            a.learn([seq.z_f[t], seq.z_a[t], seq.z_g[t]])
+            total, count = total + seq.z_g[t], count + 1
     return np.asarray(out)
+
+
+def running_mean(z: np.ndarray) -> np.ndarray:
+    """The mean style of the session so far, at every frame (causal)."""
+    return np.cumsum(z, axis=0) / np.arange(1, len(z) + 1)[:, None]
 
 
 def decode_styles(models: Models, seq: Sequence, styles: np.ndarray) -> np.ndarray:
     """The brain decoding a given style per frame (all frames 'fresh' with that style), unbounded."""
     forced = Sequence(seq.name, seq.features, styles, None, None)
-    cfg = BrainConfig(learn=False, search=False, hold_s=1e9, rest_s=1e9)
-    return brain_signal(models, forced, np.ones(len(styles), dtype=bool), cfg, boundary=UNBOUNDED)[0]
+    cfg = BrainConfig(learn=False, search=False, hold_s=FOREVER_S, rest_s=FOREVER_S)
+    return run_brain(models, forced, np.ones(len(styles), dtype=bool), cfg, boundary=UNBOUNDED).poses
 
 
-def run_association(models: Models, seqs: list[Sequence], replicas: int = 5, seed: int = 0,
-                    out: Path = Path("runs/associator"), progress: bool = True) -> dict[str, Any]:
-    """The experiment; replicas draw different random nodes for the baseline."""
-    seqs = [s for s in seqs if s.z_f is not None]
+def run_association(models: Models, seqs: list[Sequence], other_sessions: list[Sequence], replicas: int = 5,
+                    seed: int = 0, out: Path = Path("runs/associator"), progress: bool = True) -> dict[str, Any]:
+    """The experiment; `other_sessions[k]` is another session of `seqs[k]`'s subject and situation; replicas draw
+    different random nodes for the baseline."""
+    pairs = [(s, o) for s, o in zip(seqs, other_sessions, strict=True) if s.z_f is not None and o.z_f is not None]
     rows: list[dict[str, Any]] = []
     nodes = []
     example = None
-    for seq in tqdm(seqs, desc="associator", disable=not progress, leave=False):
-        a = learned_associator(models, seq)
+    for seq, other in tqdm(pairs, desc="associator", disable=not progress, leave=False):
+        a = learned_associator(seq)
         st = a.stats()
         nodes.append(st)
-        z_rec = recalled_styles(a, seq)
-        rec = decode_styles(models, seq, z_rec)
+        z_in = recalled_styles(a, seq)
+        z_online = recalled_styles(new_associator(seq), seq, learn_online=True)
+        z_cross = recalled_styles(learned_associator(other), seq)
         b = decode_styles(models, seq, seq.z_g)
+        fixed = {"recalled_online": decode_styles(models, seq, z_online),
+                 "recalled_cross": decode_styles(models, seq, z_cross),
+                 "recalled_in_sample": decode_styles(models, seq, z_in),
+                 "session_mean": decode_styles(models, seq, running_mean(seq.z_g)), "B": b}
         kept = np.nonzero(a.hits >= a.cfg.prune_hits)[0]
         for r in range(replicas):
             rng = np.random.default_rng(seed + r)
             z_rand = np.repeat(a.weights("gesture")[rng.choice(kept)][None], len(seq.z_g), axis=0)
-            signals = {"recalled": rec, "random_node": decode_styles(models, seq, z_rand), "B": b}
+            signals = {**fixed, "random_node": decode_styles(models, seq, z_rand)}
             for name, sig in signals.items():
                 vs_b = score(sig, b, models)
-                rows.append({"sequence": seq.name, "replica": r, "signal": name, **score(sig, seq.features, models),
-                             "mse_dtw_vs_B": vs_b["mse_dtw"], **{k: v for k, v in st.items()}})
+                rows.append({"sequence": seq.name, "replica": r, "signal": name,
+                             **score(sig, seq.features, models, seq.clean), "mse_dtw_vs_B": vs_b["mse_dtw"],
+                             **{k: v for k, v in st.items()}})
         if example is None:
-            example = (seq, a, rec, z_rec)
-    metrics = ("mse_dtw", "mse_dtw_vs_B", "jerk", "ldlj", "sparc")
-    results = {name: {m: five_numbers([r[m] for r in rows if r["signal"] == name]) for m in metrics}
+            example = (seq, a, fixed["recalled_online"], z_online)
+    results = {name: {m: five_numbers([r[m] for r in rows if r["signal"] == name]) for m in METRICS}
                for name in SIGNALS}
     before = sum(n["nodes"] for n in nodes)
     after = sum(n["nodes_after_pruning"] for n in nodes)
@@ -77,11 +112,14 @@ def run_association(models: Models, seqs: list[Sequence], replicas: int = 5, see
     if example is not None:
         files["fig12"] = str(fig12(*example[:2], out / "fig12_associator.png"))
         files["fig13"] = str(fig13(example[0], example[2], out / "fig13_recalled.png"))
-    med = {s: results[s]["mse_dtw"]["median"] for s in SIGNALS}
+    med = {s: results[s]["mse"]["median"] for s in SIGNALS}
     return write_outputs(out, "associator", {
-        "results": results, "pruning": pruning, "replicas": replicas, "sequences": [s.name for s in seqs],
-        "files": files, "checks": {"recalled_beats_random_node": med["recalled"] < med["random_node"],
-                                   "pruning_removes_nodes": after < before}}, rows)
+        "results": results, "pruning": pruning, "replicas": replicas, "sequences": [s.name for s, _ in pairs],
+        "other_sessions": [o.name for _, o in pairs], "files": files,
+        "checks": {"recalled_online_beats_random_node": med["recalled_online"] < med["random_node"],
+                   "recalled_online_beats_session_mean": med["recalled_online"] < med["session_mean"],
+                   "recalled_cross_beats_session_mean": med["recalled_cross"] < med["session_mean"],
+                   "pruning_removes_nodes": after < before}}, rows)
 
 
 def _pca2(x: np.ndarray, basis: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

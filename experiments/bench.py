@@ -141,12 +141,12 @@ def fusionart_comparison() -> dict[str, float]:
     from shared.models.bundle import Models
 
     m = Models.load()
-    seqs = paper_sequences(m, n=2, seconds=30)
+    seqs = paper_sequences(m, max_sequences=2, seconds=30)
     ours_err, theirs_err, ours_us, theirs_us, ours_nodes, theirs_nodes = [], [], [], [], [], []
     for s in seqs:
         assert s.z_f is not None and s.z_a is not None
         t0 = time.perf_counter()
-        a = learned_associator(m, s)
+        a = learned_associator(s)
         rec = np.stack([a.recall({"face_operator": s.z_f[t], "face_audience": s.z_a[t]}).vector  # type: ignore[union-attr]
                         for t in range(len(s.z_g))])
         ours_us.append((time.perf_counter() - t0) / len(s.z_g) * 1e6)

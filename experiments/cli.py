@@ -72,15 +72,18 @@ def reconstruct(paths: Annotated[tuple[Path, ...], tyro.conf.Positional] = (), m
         rows.append({"file": name, **metrics})
     figs: dict[str, Any] = {**transition_figure(m.gesture_encoder, out / "fig11b_transition.png", seed=seed)}
     decoded_styles_figure(m.gesture_encoder, m.decoder, out / "fig11c_decoded_styles.png", seed=seed)
-    result: dict[str, Any] = {"clips": rows, "mean": summarize(rows), **figs,
-              "figures": [str(out / "fig11b_transition.png"), str(out / "fig11c_decoded_styles.png")]}
+    result: dict[str, Any] = {"clips": rows, "mean": summarize(rows), "models": models, **figs,
+                              "files": {"fig11b": str(out / "fig11b_transition.png"),
+                                        "fig11c": str(out / "fig11c_decoded_styles.png")}}
+    (out / "reconstruct.json").write_text(json.dumps(result, indent=2))
     if json_out:
         print(json.dumps(result, indent=2))
         return
-    print(f"{'clip':48s} {'frames':>6s} {'mse':>7s} {'mse_dtw':>8s} {'mean-pose':>9s} {'jerk A':>7s} {'jerk B':>7s}")
+    print(f"{'clip':48s} {'frames':>6s} {'mse':>7s} {'mse_dtw':>8s} {'lag':>5s} {'mean-pose':>9s} {'jerk A':>7s} "
+          f"{'jerk B':>7s}")
     for r in [*rows, {"file": "mean", "frames": 0, **result["mean"]}]:
-        print(f"{r['file'][:48]:48s} {r['frames']:6d} {r['mse']:7.3f} {r['mse_dtw']:8.3f} {r['mse_dtw_mean_pose']:9.3f}"
-              f" {r['jerk_truth']:7.3f} {r['jerk_decoded']:7.3f}")
+        print(f"{r['file'][:48]:48s} {r['frames']:6d} {r['mse']:7.3f} {r['mse_dtw']:8.3f} {r['lag_frames']:5.1f} "
+              f"{r['mse_dtw_mean_pose']:9.3f} {r['jerk_truth']:7.3f} {r['jerk_decoded']:7.3f}")
     print(f"DTW-MSE / mean-pose DTW-MSE = {result['mean']['mse_dtw_over_mean_pose']:.3f}; "
           f"encoder transition delay {figs['transition_delay_frames']} frames; figures in {out}")
 
@@ -148,63 +151,69 @@ def _emit(result: dict[str, Any], json_out: bool, metrics: tuple[str, ...], key:
     print(json.dumps(result["checks"]), "\nfiles:", json.dumps(result["files"]))
 
 
-def _sequences(data: tuple[Path, ...], sequences: int, seconds: float | None, seed: int, models: str) -> Any:
+def _sequences(data: tuple[Path, ...], max_sequences: int | None, seconds: float | None, seed: int, models: str
+               ) -> Any:
     from experiments.paper import paper_sequences
     from shared.models.bundle import Models
 
     m = Models.load(models)
-    return m, paper_sequences(m, list(data) or None, n=sequences, seconds=seconds, seed=seed)
+    return m, paper_sequences(m, list(data) or None, max_sequences=max_sequences, seconds=seconds, seed=seed)
 
 
-def dropout(data: tuple[Path, ...] = (), p_connect: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9),
-            replicas: int = 5, seed: int = 0, out: Path = Path("runs/dropout"), sequences: int = 15,
+def dropout(data: tuple[Path, ...] = (), validation: tuple[Path, ...] = (),
+            p_connect: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9), replicas: int = 5,
+            seed: int = 0, out: Path = Path("runs/dropout"), max_sequences: int | None = None,
             seconds: float | None = None, models: str = "default", json_out: JsonFlag = False) -> None:
-    """§4.3: signals A-E, linear extrapolation and a Kalman filter against P(connect) (Fig. 14-15).
+    """§4.3: signals A-E and the pose-streaming baselines against P(connect) (Fig. 14-15, the frontier).
 
     Args:
-        data: clips to use instead of the built-in test sequences (they have no faces, so no signal C).
+        data: test clips instead of the built-in test sequences (they have no faces, so no signal C); every one is
+            used unless --max-sequences says otherwise.
+        validation: clips the baselines are tuned on (never a test clip); the synthetic validation sets by default.
         p_connect: the connection probabilities.
         replicas: seeded Bernoulli masks per sequence and P.
         seed: seed of the masks and the synthetic sequences.
         out: folder for JSON, CSV and PNG.
-        sequences: how many test sequences.
+        max_sequences: use only the first N test sequences.
         seconds: trim each sequence (reduced runs).
         models: checkpoint name or path prefix.
         json_out: print the result as JSON.
     """
     from experiments.dropout import run_dropout
+    from experiments.paper import validation_sequences
 
-    m, seqs = _sequences(data, sequences, seconds, seed, models)
-    result = run_dropout(m, seqs, tuple(p_connect), replicas, seed, out, progress=not json_out)
-    _emit(result, json_out, ("mse_dtw", "jerk", "ldlj", "sparc"), key="P")
+    m, seqs = _sequences(data, max_sequences, seconds, seed, models)
+    val = validation_sequences(m, list(validation) or None, seed, seconds=seconds)
+    result = run_dropout(m, seqs, val, tuple(p_connect), replicas, seed, out, progress=not json_out)
+    _emit(result, json_out, ("mse", "mse_dtw", "lag_frames", "jerk"), key="P")
 
 
 def collision(data: tuple[Path, ...] = (), replicas: int = 5, seed: int = 0, out: Path = Path("runs/collision"),
-              sequences: int = 15, seconds: float | None = None, models: str = "default",
+              max_sequences: int | None = None, seconds: float | None = None, models: str = "default",
               json_out: JsonFlag = False) -> None:
     """§4.4: PLBM unconstrained, PLBM + EA search, imitation + reactive clamp with the default boundary (Fig. 16-17).
 
     Args:
-        data: clips to use instead of the built-in test sequences.
+        data: test clips instead of the built-in test sequences; every one is used unless --max-sequences.
         replicas: search seeds per sequence.
         seed: base seed.
         out: folder for JSON, CSV and PNG.
-        sequences: how many test sequences.
+        max_sequences: use only the first N test sequences.
         seconds: trim each sequence (reduced runs).
         models: checkpoint name or path prefix.
         json_out: print the result as JSON.
     """
     from experiments.collision import run_collision
 
-    m, seqs = _sequences(data, sequences, seconds, seed, models)
+    m, seqs = _sequences(data, max_sequences, seconds, seed, models)
     result = run_collision(m, seqs, replicas, seed, out=out, progress=not json_out)
-    _emit(result, json_out, ("jerk", "mse_dtw", "collision_points", "contacts_table"),
+    _emit(result, json_out, ("jerk", "mse", "crossings_pre_clamp", "executed_collision_points", "contacts_self"),
           extra=(json.dumps(result["search"]),))
 
 
 def associator(replicas: int = 5, seed: int = 0, out: Path = Path("runs/associator"), sequences: int = 15,
                seconds: float | None = None, models: str = "default", json_out: JsonFlag = False) -> None:
-    """§4.2: learn the identity and expression sets, prune, recall the gesture from the faces (Fig. 12-13).
+    """§4.2: recall the gesture from the faces, learned online, across sessions and in sample (Fig. 12-13).
 
     Args:
         replicas: random-node baselines per sequence.
@@ -216,32 +225,41 @@ def associator(replicas: int = 5, seed: int = 0, out: Path = Path("runs/associat
         json_out: print the result as JSON.
     """
     from experiments.association import run_association
+    from experiments.paper import synthetic_sequences
+    from shared.models.bundle import Models
 
-    m, seqs = _sequences((), sequences, seconds, seed, models)
-    result = run_association(m, seqs, replicas, seed, out, progress=not json_out)
+    m = Models.load(models)
+    seqs = synthetic_sequences(m, sequences, seed)
+    others = synthetic_sequences(m, sequences, seed, session=1)
+    if seconds is not None:
+        seqs, others = ([s.trimmed(int(seconds * 30)) for s in ss] for ss in (seqs, others))
+    result = run_association(m, seqs, others, replicas, seed, out, progress=not json_out)
     pr = result["pruning"]
-    _emit(result, json_out, ("mse_dtw", "mse_dtw_vs_B", "jerk"),
+    _emit(result, json_out, ("mse", "mse_dtw", "lag_frames", "jerk"),
           extra=(f"nodes {pr['nodes_before']} -> {pr['nodes_after']} after pruning ({pr['fewer_pct']}% fewer; "
                  "paper 55.6%)",))
 
 
-def report(synthetic: Path = Path("runs/paper/synthetic"), bandai: Path | None = Path("runs/paper/bandai"),
-           out: Path = Path("experiments/RESULTS.md"), notes: Path | None = Path("experiments/NOTES.md")) -> None:
-    """Write RESULTS.md from experiment folders (each holding dropout/, collision/, associator/).
+def report(collect: Path | None = None, dataset: str = "synthetic", figures: bool = False,
+           results: Path = Path("experiments/results"), out: Path = Path("experiments/RESULTS.md"),
+           notes: Path | None = Path("experiments/NOTES.md")) -> None:
+    """Write RESULTS.md from the JSON under experiments/results/ (after copying a run's JSON there with --collect).
 
     Args:
-        synthetic: the runs on the built-in test sequences.
-        bandai: the runs on the Bandai development takes (tables only: its figures are not copied).
+        collect: a folder of experiment outputs (dropout/, collision/, ...) to copy into results/<dataset>/ first.
+        dataset: the data set's name for --collect (synthetic, bandai, kinect).
+        figures: with --collect, copy the run's figures too (never for licensed data).
+        results: the committed results folder.
         out: the report.
-        notes: a hand-written discussion to include (agreements, disagreements, why).
+        notes: the discussion, with {{placeholders}} filled from the results.
     """
+    from experiments.report import collect as copy_results
     from experiments.report import write_report
 
-    runs = {"synthetic": synthetic}
-    if bandai is not None and bandai.exists():
-        runs["bandai"] = bandai
-    text = notes.read_text() if notes is not None and notes.exists() else ""
-    print(write_report(runs, out, notes=text))
+    if collect is not None:
+        for path in copy_results(collect, dataset, results, figures):
+            print(f"collected {path}")
+    print(write_report(results, out, notes))
 
 
 def faults(short: bool = False, out: Path | None = None, json_out: JsonFlag = False) -> None:

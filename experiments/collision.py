@@ -1,9 +1,10 @@
 """Finding a collision-free expressive gesture (§4.4, Fig. 16-17): PLBM unconstrained, PLBM + EA search within the
-boundary, and imitation with the reactive clamp; jerk, accuracy, collision points, MuJoCo contacts, search time."""
+boundary, and imitation with the reactive clamp; jerk, accuracy, and collisions counted where they can fail: on the
+command before the clamp, and on the motion the MuJoCo robot executed (contacts by kind); search time."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -14,9 +15,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
-from experiments.paper import Sequence, brain_signal, five_numbers, score, write_outputs
+from experiments.paper import FOREVER_S, Sequence, five_numbers, run_brain, score, write_outputs
 from robot_server.brain import BrainConfig
-from robot_server.retarget import Retargeter
+from robot_server.retarget import Retargeter, forward
 from robot_server.safety import JointSafety
 from robot_server.sim import SimRobot
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED, Box
@@ -27,31 +28,60 @@ from shared.policies import ReactiveClamp
 from shared.search import SearchConfig
 
 SIGNALS = ("plbm", "plbm_ea", "reactive")
-METRICS = ("jerk", "mse_dtw", "collision_points", "contacts_table", "contacts_audience", "contacts_self")
+METRICS = ("jerk", "mse", "mse_dtw", "lag_frames", "crossings_pre_clamp", "crossing_ticks", "clamp_ticks",
+           "executed_collision_points", "contacts_table", "contacts_audience", "contacts_self", "ldlj", "sparc")
 
 
-def contacts(poses: np.ndarray) -> dict[str, int]:
-    """Drive the MuJoCo robot with commanded limb vectors (T, 18) and count its arms' contacts."""
+@dataclass
+class Commanded:
+    """One signal's command stream, before and after the reactive clamp."""
+
+    poses: np.ndarray  # (T, 18) after the clamp: what goes to retargeting
+    pre_clamp: np.ndarray  # (T, 18)
+    clamped: np.ndarray  # (T,) bool
+
+
+def execute(poses: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
+    """Drive the MuJoCo robot with commanded limb vectors (T, 18) through retargeting, joint limits and the velocity
+    limit, as the live robot does; returns the executed limb vectors (T, 18) and the arms' contacts by kind."""
     robot = SimRobot()
     retarget = Retargeter(robot.limits())
     safety = JointSafety(robot.limits(), retarget(poses[0]))
     robot.data.qpos[robot.qpos_adr] = safety.last
+    executed = []
     for pose in poses:
         robot.step_tick(safety(retarget(pose)))
-    return robot.contacts.as_dict()
+        executed.append(forward(robot.qpos))
+    return np.asarray(executed), robot.contacts.as_dict()
+
+
+def safety_figures(c: Commanded, boundary: Box, mujoco: bool = True) -> dict[str, float]:
+    """Crossings of the command before the clamp, clamp ticks, and collisions of the executed motion (eq. 32)."""
+    per_tick = [collision_points(p[None], boundary) for p in c.pre_clamp]
+    out: dict[str, float] = {"crossings_pre_clamp": float(sum(per_tick)),
+                             "crossing_ticks": float(np.count_nonzero(per_tick)),
+                             "clamp_ticks": float(np.count_nonzero(c.clamped))}
+    if mujoco:
+        executed, kinds = execute(c.poses)
+        out["executed_collision_points"] = float(collision_points(executed, boundary))
+        out.update({f"contacts_{k}": float(v) for k, v in kinds.items()})
+    return out
 
 
 def collision_signals(models: Models, seq: Sequence, boundary: Box, search: SearchConfig, seed: int
-                      ) -> tuple[dict[str, np.ndarray], list[float]]:
+                      ) -> tuple[dict[str, Commanded], list[float]]:
     """The three signals of §4.4 for one sequence, and the search time of every replan [ms]."""
     every = np.ones(len(seq.features), dtype=bool)
-    free = BrainConfig(learn=False, search=False, hold_s=1e9, rest_s=1e9, seed=seed)
-    plbm, _ = brain_signal(models, seq, every, free, boundary=UNBOUNDED)
-    ea, brain = brain_signal(models, seq, every, replace(free, search=True), boundary=boundary, search_cfg=search)
-    clamp = ReactiveClamp(boundary, brain.rest)
+    free = BrainConfig(learn=False, search=False, hold_s=FOREVER_S, rest_s=FOREVER_S, seed=seed)
+    plbm = run_brain(models, seq, every, free, boundary=UNBOUNDED)  # unconstrained: no search, no clamp
+    ea = run_brain(models, seq, every, replace(free, search=True), boundary=boundary, search_cfg=search)
+    clamp = ReactiveClamp(boundary, ea.brain.rest)
     clamp.last_inside = clamp.clamp_start(seq.features[0])
-    reactive = np.stack([clamp(p)[0] for p in seq.features])
-    return {"plbm": plbm, "plbm_ea": ea, "reactive": reactive}, list(brain.search_ms)
+    reactive = [clamp(p) for p in seq.features]
+    return {"plbm": Commanded(plbm.poses, plbm.poses, np.zeros(len(every), dtype=bool)),
+            "plbm_ea": Commanded(ea.poses, ea.pre_clamp, ea.clamped),
+            "reactive": Commanded(np.stack([r[0] for r in reactive]), seq.features,
+                                  np.array([r[1] for r in reactive]))}, list(ea.brain.search_ms)
 
 
 def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed: int = 0,
@@ -61,28 +91,34 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
     search = search or SearchConfig()
     rows: list[dict[str, Any]] = []
     search_ms: list[float] = []
+    ticks = 0
     example = None
     bar = tqdm(total=len(seqs) * replicas, desc="collision", disable=not progress, leave=False)
     for seq in seqs:
+        fixed: dict[str, dict[str, float]] = {}  # plbm and reactive do not depend on the replica
         for r in range(replicas):
             signals, times = collision_signals(models, seq, boundary, search, seed + r)
             search_ms += times
+            ticks += len(seq.features)
             if example is None:
-                example = signals | {"A": seq.features}
+                example = {k: v.poses for k, v in signals.items()} | {"A": seq.features}
             for name, sig in signals.items():
-                row = {"sequence": seq.name, "replica": r, "signal": name, **score(sig, seq.features, models),
-                       "collision_points": collision_points(sig, boundary)}
-                if mujoco and (r == 0 or name == "plbm_ea"):  # plbm and reactive do not depend on the replica
-                    row.update({f"contacts_{k}": v for k, v in contacts(sig).items()})
-                rows.append(row)
+                if name not in fixed or name == "plbm_ea":
+                    fixed[name] = {**score(sig.poses, seq.features, models, seq.clean),
+                                   **safety_figures(sig, boundary, mujoco)}
+                rows.append({"sequence": seq.name, "replica": r, "signal": name, **fixed[name]})
             bar.update(1)
     bar.close()
-    metrics = [m for m in METRICS if m in rows[0]] + ["ldlj", "sparc"]
-    results = {name: {m: five_numbers([r[m] for r in rows if r["signal"] == name and m in r]) for m in metrics}
+    metrics = [m for m in METRICS if m in rows[0]]
+    results = {name: {m: five_numbers([r[m] for r in rows if r["signal"] == name]) for m in metrics}
                for name in SIGNALS}
     t = np.asarray(search_ms or [0.0])
+    ea_rows = [r for r in rows if r["signal"] == "plbm_ea"]
     timing = {"replans": len(search_ms), "search_ms_p50": round(float(np.percentile(t, 50)), 3),
-              "search_ms_p99": round(float(np.percentile(t, 99)), 3), "search_ms_max": round(float(t.max()), 3)}
+              "search_ms_p99": round(float(np.percentile(t, 99)), 3), "search_ms_max": round(float(t.max()), 3),
+              "over_budget": int(np.sum(t > (search.budget_ms or np.inf))), "budget_ms": search.budget_ms,
+              "plbm_ea_ticks": ticks,
+              "plbm_ea_crossing_tick_frac": round(sum(r["crossing_ticks"] for r in ea_rows) / max(ticks, 1), 6)}
     assert example is not None
     out.mkdir(parents=True, exist_ok=True)
     files = {"fig16": str(fig16(example, boundary, out / "fig16_wrists.png")),
@@ -93,12 +129,18 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
 
 
 def checks(results: dict[str, Any]) -> dict[str, bool]:
-    """The paper's claims: no collision points with the search, and smoother than the reactive clamp."""
-    return {
-        "plbm_ea_zero_collision_points": results["plbm_ea"]["collision_points"]["max"] == 0,
-        "plbm_ea_smoother_than_reactive": results["plbm_ea"]["jerk"]["median"] < results["reactive"]["jerk"]["median"],
-        "plbm_unconstrained_collides": results["plbm"]["collision_points"]["max"] > 0,
+    """The paper's claims, counted where they can fail: on the command before the clamp and on the executed motion."""
+    ea, free, clamp = results["plbm_ea"], results["plbm"], results["reactive"]
+    out = {
+        "plbm_ea_zero_crossings_pre_clamp": ea["crossings_pre_clamp"]["max"] == 0,
+        "plbm_ea_smoother_than_reactive": ea["jerk"]["median"] < clamp["jerk"]["median"],
+        "plbm_ea_mse_within_1.3x_plbm": ea["mse"]["median"] <= 1.3 * free["mse"]["median"],
+        "plbm_unconstrained_crosses": free["crossings_pre_clamp"]["max"] > 0,
     }
+    if "executed_collision_points" in ea:
+        out["plbm_ea_zero_executed_collision_points"] = ea["executed_collision_points"]["max"] == 0
+        out["plbm_ea_zero_contacts"] = all(ea[f"contacts_{k}"]["max"] == 0 for k in ("table", "audience", "self"))
+    return out
 
 
 def fig16(signals: dict[str, np.ndarray], boundary: Box, path: Path) -> Path:
@@ -131,8 +173,9 @@ def fig16(signals: dict[str, np.ndarray], boundary: Box, path: Path) -> Path:
 def fig17(rows: list[dict[str, Any]], path: Path) -> Path:
     """Box plots of jerk, accuracy and collision points per signal (Fig. 17)."""
     fig, axes = plt.subplots(1, 3, figsize=(10, 3.2))
-    for ax, metric, title in zip(axes, ("jerk", "mse_dtw", "collision_points"),
-                                 ("(a) jerk index", "(b) DTW-MSE vs truth", "(c) collision points"), strict=True):
+    for ax, metric, title in zip(axes, ("jerk", "mse", "crossings_pre_clamp"),
+                                 ("(a) jerk index", "(b) raw MSE vs truth", "(c) crossings before the clamp"),
+                                 strict=True):
         groups = [[r[metric] for r in rows if r["signal"] == s] for s in SIGNALS]
         ax.boxplot(groups, whis=(0, 100), widths=0.6)
         ax.set_xticks(range(1, len(SIGNALS) + 1), ["PLBM", "PLBM+EA", "reactive"])

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from shared.data.synth_gestures import STYLES, GestureSynth, Segment, Subject
-from shared.metrics import jerk_index, mse, mse_dtw
+from shared.metrics import jerk_index, lag_frames, mse, mse_dtw
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
 
@@ -33,7 +33,7 @@ def reconstruct(features: np.ndarray, enc: Encoder, dec: Decoder, band_frames: i
     z = enc.encode_sequence(features)
     p = dec.config.context_frames
     brain = Brain(dec, Associator(AssociatorConfig(sizes=(16, 16, z.shape[1]))), UNBOUNDED, rest_style(enc),
-                  cfg=BrainConfig(learn=False, search=False, hold_s=1e9, rest_s=1e9))
+                  cfg=BrainConfig(learn=False, search=False, hold_s=1e9, rest_s=1e9))  # no watchdog offline
     brain.start(features[:p], z[p - 1])
     decoded = dec.pose_std.apply(np.concatenate([features[:p], [brain.tick(StyleInput(zt, None)).pose
                                                                 for zt in z[p:]]]))
@@ -45,6 +45,8 @@ def reconstruct(features: np.ndarray, enc: Encoder, dec: Decoder, band_frames: i
         "frames": len(truth),
         "mse": mse(b, a),
         "mse_dtw": mse_dtw(b, a, band_frames),
+        "lag_frames": lag_frames(b, a, band_frames),
+        "mse_mean_pose": mse(np.zeros_like(a), a),
         "mse_dtw_mean_pose": mse_dtw(np.zeros_like(a), a, band_frames),
         "jerk_truth": jerk_index(a),
         "jerk_decoded": jerk_index(b),
@@ -57,6 +59,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, float]:
     keys = [k for k, v in rows[0].items() if isinstance(v, int | float) and k != "frames"]
     mean = {k: float(np.mean([r[k] for r in rows])) for k in keys}
     mean["mse_dtw_over_mean_pose"] = mean["mse_dtw"] / max(mean["mse_dtw_mean_pose"], 1e-12)
+    mean["mse_over_mean_pose"] = mean["mse"] / max(mean["mse_mean_pose"], 1e-12)
     return mean
 
 

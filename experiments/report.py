@@ -1,96 +1,222 @@
-"""`experiments/RESULTS.md`: our tables beside the paper's figures, generated from the experiments' JSON."""
+"""`experiments/RESULTS.md`: generated from the experiments' JSON committed under `experiments/results/`.
+
+`collect` copies one run's JSON files (small summaries, never data) into `experiments/results/<dataset>/`;
+`write_report` turns every JSON there into the report, draws the frontier figures from them, and expands the
+hand-written discussion (`NOTES.md`), whose numbers are placeholders `{{dataset.file.key.key...}}` filled from the
+same JSON: every number in the report comes from a committed file, and the same files give the same report.
+"""
 
 from __future__ import annotations
 
 import json
+import re
+import shutil
 from pathlib import Path
 from typing import Any
 
 PAPER = {
     "dropout": "PLBM signals (B, C, D) jerk 0.45-0.50; A 0.88; E mostly above 0.6 (above 0.88 for P 0.5-0.9); "
-               "D more accurate than C for most P and close to B for P 0.1-0.8",
-    "collision": "PLBM + EA jerk 0.516 against the reactive clamp's 0.917; accuracy 0.726 against 0.559 for PLBM "
+               "D more accurate than C for most P and close to B for P 0.1-0.8 (DTW-aligned)",
+    "collision": "PLBM + EA jerk 0.516 against the reactive clamp's 0.917; DTW accuracy 0.726 against 0.559 for PLBM "
                  "without constraint; no collision points with the EA",
     "associator": "final weights 55.6% fewer than the initial ones; the recalled gesture similar to the truth",
 }
+DATASETS = {"synthetic": "the built-in synthetic test sequences (Kinect-like sensor noise; the noise-free truth known)",
+            "bandai": "the Bandai test takes (held-out styles, clean optical mocap)",
+            "kinect": "the two real Kinect v2 captures (noisy; each scored with the baselines tuned on the other)"}
+EXPERIMENTS = ("reconstruct", "associator", "dropout", "collision")
+FIGURES_OF = "synthetic"  # figures that show motion are copied from this data set only (never of licensed data)
 
 
-def _cell(st: dict[str, float]) -> str:
-    return f"{st['median']:.3f} [{st['q1']:.3f}, {st['q3']:.3f}]"
+# -- collecting ----------------------------------------------------------------------------------------------------
+def collect(src: Path, dataset: str, results: Path = Path("experiments/results"), figures: bool = False
+            ) -> list[Path]:
+    """Copy every experiment JSON under `src` into `results/<dataset>/` (figure paths as file names; the figures
+    themselves only with `figures`)."""
+    dest = results / dataset
+    dest.mkdir(parents=True, exist_ok=True)
+    written = []
+    for path in sorted(src.rglob("*.json")):
+        r = json.loads(path.read_text())
+        if "results" not in r and "clips" not in r:
+            continue
+        kept = {}
+        for key, f in r.get("files", {}).items():
+            if figures and f.endswith(".png") and Path(f).exists():
+                shutil.copy(f, dest / Path(f).name)
+                kept[key] = Path(f).name
+        r["files"] = kept
+        target = dest / f"{path.parent.name}.json"  # the run's folder names it: dropout, dropout_wavehand, ...
+        target.write_text(json.dumps(r, indent=1) + "\n")
+        written.append(target)
+    return written
 
 
-def dropout_table(r: dict[str, Any]) -> str:
-    """Median [q1, q3] of DTW-MSE and jerk per signal and P(connect)."""
+def load_results(results: Path) -> dict[str, dict[str, Any]]:
+    """{dataset: {file stem: JSON}} for every committed result."""
+    out: dict[str, dict[str, Any]] = {}
+    for d in sorted(p for p in results.iterdir() if p.is_dir()):
+        out[d.name] = {f.stem: json.loads(f.read_text()) for f in sorted(d.glob("*.json"))}
+    return out
+
+
+# -- placeholders ----------------------------------------------------------------------------------------------------
+_PLACEHOLDER = re.compile(r"\{\{([^}|]+)(?:\|([^}]+))?\}\}")
+
+
+def lookup(data: dict[str, Any], path: str) -> Any:
+    """The value at a dotted path (`bandai.dropout.results.D.0.5.mse.median`); keys may contain dots (`0.5`)."""
+    node: Any = data
+    parts = path.strip().split(".")
+    k = 0
+    while k < len(parts):
+        for j in range(len(parts), k, -1):  # the longest key that exists, so "0.5" is one key
+            key = ".".join(parts[k:j])
+            if isinstance(node, dict) and key in node:
+                node, k = node[key], j
+                break
+            if isinstance(node, list) and key.isdigit() and int(key) < len(node):
+                node, k = node[int(key)], j
+                break
+        else:
+            raise KeyError(f"no {'.'.join(parts[: k + 1])!r} in the results (path {path!r})")
+    return node
+
+
+def expand(text: str, data: dict[str, Any]) -> str:
+    """Fill `{{path}}`, `{{path|fmt}}` and `{{a / b|fmt}}` (a ratio) from the results."""
+    def fill(m: re.Match[str]) -> str:
+        expr, fmt = m.group(1), m.group(2) or ".3g"
+        if " / " in expr:
+            a, b = (float(lookup(data, e)) for e in expr.split(" / "))
+            value: Any = a / b if b else float("inf")
+        else:
+            value = lookup(data, expr)
+        return format(value, fmt) if isinstance(value, int | float) and not isinstance(value, bool) else str(value)
+
+    return _PLACEHOLDER.sub(fill, text)
+
+
+# -- tables ----------------------------------------------------------------------------------------------------------
+def _cell(st: dict[str, float], fmt: str = ".3g") -> str:
+    return f"{st['median']:{fmt}} [{st['q1']:{fmt}}, {st['q3']:{fmt}}]"
+
+
+def dropout_table(r: dict[str, Any], metrics: tuple[str, ...] = ("mse", "mse_dtw", "lag_frames", "jerk", "mse_clean")
+                  ) -> str:
+    """Median [q1, q3] of each metric per signal and P(connect)."""
     res = r["results"]
     ps = list(next(iter(res.values())))
-    lines = ["| signal | metric | " + " | ".join(f"P={p}" for p in ps) + " |",
-             "|---|---|" + "---|" * len(ps)]
-    for sig, per in res.items():
-        for m in ("mse_dtw", "jerk"):
-            lines.append(f"| {sig} | {m} | " + " | ".join(_cell(per[p][m]) for p in ps) + " |")
+    lines = ["| signal | metric | " + " | ".join(f"P={p}" for p in ps) + " |", "|---|---|" + "---|" * len(ps)]
+    for m in metrics:
+        for sig, per in res.items():
+            if m in per[ps[0]]:
+                lines.append(f"| {sig} | {m} | " + " | ".join(_cell(per[p][m]) for p in ps) + " |")
     return "\n".join(lines)
 
 
 def flat_table(res: dict[str, Any], metrics: tuple[str, ...]) -> str:
     """Median [q1, q3] per signal and metric."""
-    lines = ["| signal | " + " | ".join(metrics) + " |", "|---|" + "---|" * len(metrics)]
+    shown = [m for m in metrics if any(m in per for per in res.values())]
+    lines = ["| signal | " + " | ".join(shown) + " |", "|---|" + "---|" * len(shown)]
     for sig, per in res.items():
-        lines.append(f"| {sig} | " + " | ".join(_cell(per[m]) if m in per else "-" for m in metrics) + " |")
+        lines.append(f"| {sig} | " + " | ".join(_cell(per[m]) if m in per else "-" for m in shown) + " |")
     return "\n".join(lines)
 
 
 def checks(c: dict[str, bool]) -> str:
-    """The orderings as a list."""
-    return "\n".join(f"- {'holds' if v else 'does NOT hold'}: {k.replace('_', ' ')}" for k, v in c.items())
+    """The checks as a list."""
+    return "\n".join(f"- {'holds' if v else '**does NOT hold**'}: {k.replace('_', ' ')}" for k, v in c.items())
 
 
-def section(name: str, r: dict[str, Any], data: str) -> str:
+def verdict(r: dict[str, Any]) -> str:
+    """Who wins at each P, from the medians: the most accurate (raw MSE), the smoothest, and PLBM's D against both."""
+    res = r["results"]
+    lines = ["| P | most accurate (raw MSE) | smoothest (jerk) | D's raw MSE / best | D's jerk / smoothest pose "
+             "baseline's |", "|---|---|---|---|---|"]
+    for p in next(iter(res.values())):
+        signals = [s for s in res if s != "A"]
+        acc = min(signals, key=lambda s: res[s][p]["mse"]["median"])
+        smooth = min(signals, key=lambda s: res[s][p]["jerk"]["median"])
+        pose = [s for s in signals if s not in ("B", "C", "D")]
+        best_pose_jerk = min(res[s][p]["jerk"]["median"] for s in pose)
+        d = res["D"][p]
+        best_mse = res[acc][p]["mse"]["median"]
+        lines.append(f"| {p} | {acc} ({best_mse:.3g}) | {smooth} ({res[smooth][p]['jerk']['median']:.3g}) | "
+                     f"{d['mse']['median'] / best_mse:.3g} | {d['jerk']['median'] / best_pose_jerk:.3g} |")
+    fr = r.get("frontier")
+    if fr:
+        front = [s for s, by in fr["dominated_by"].items() if not by]
+        lines.append(f"\nAt P = {fr['p_connect']:g} no other signal is both more accurate and smoother than: "
+                     f"{', '.join(front)} (the Pareto front of the frontier figure).")
+    return "\n".join(lines)
+
+
+def frontier_figure(fr: dict[str, Any], path: Path, title: str) -> Path:
+    """The frontier figure, drawn from the JSON."""
+    from experiments.dropout import frontier_figure as draw
+
+    return draw(fr, path, title)
+
+
+def section(kind: str, name: str, r: dict[str, Any], dataset: str, figs_dir: Path, rel: str) -> str:
     """One experiment on one data set."""
-    if name == "dropout":
-        table = dropout_table(r)
-    elif name == "collision":
-        table = flat_table(r["results"], ("jerk", "mse_dtw", "collision_points", "contacts_table",
-                                          "contacts_audience", "contacts_self"))
+    figs = [f"![{k}]({rel}/{dataset}/{v})" for k, v in r.get("files", {}).items() if v.endswith(".png")]
+    head = f"### {name} on {dataset}\n\n"
+    if kind == "reconstruct":
+        m = r["mean"]
+        body = (f"{len(r['clips'])} clips, means. Decoded from the styles alone (signal B), raw MSE {m['mse']:.3g} "
+                f"({m['mse_over_mean_pose']:.3g} of the mean pose's), DTW-MSE {m['mse_dtw']:.3g} "
+                f"({m['mse_dtw_over_mean_pose']:.3g} of the mean pose's), lag {m['lag_frames']:.3g} frames; jerk "
+                f"{m['jerk_decoded']:.3g} against the truth's {m['jerk_truth']:.3g}. Encoder transition delay "
+                f"{r.get('transition_delay_frames', '-')} frames.\n")
+        return head + body + ("\n" + " ".join(figs) + "\n" if figs else "")
+    reps = f", {r['replicas']} replicas" if "replicas" in r else ""
+    body = f"{len(r['sequences'])} sequences{reps}. Median [q1, q3].\n\n"
+    if kind == "dropout":
+        t = r.get("tuned", {})
+        body += (f"Baselines tuned on {len(t.get('validation', []))} validation clips (objective {t.get('objective')}):"
+                 f" Kalman {t.get('kalman')}, One-Euro {t.get('one_euro')}.\n\n{verdict(r)}\n\n{dropout_table(r)}\n")
+        if "frontier" in r:
+            fig = frontier_figure(r["frontier"], figs_dir / dataset / f"frontier_{name}.png",
+                                  f"{dataset} ({name}): raw MSE against jerk at P = {r['frontier']['p_connect']:g}")
+            figs.insert(0, f"![frontier]({rel}/{dataset}/{fig.name})")
+    elif kind == "collision":
+        body += flat_table(r["results"], ("jerk", "mse", "mse_dtw", "lag_frames", "crossings_pre_clamp",
+                                          "crossing_ticks", "clamp_ticks", "executed_collision_points",
+                                          "contacts_table", "contacts_audience", "contacts_self"))
         s = r["search"]
-        table += (f"\n\nSearch per replan: {s['replans']} replans, p50 {s['search_ms_p50']} ms, p99 "
-                  f"{s['search_ms_p99']} ms, max {s['search_ms_max']} ms (budget 25 ms).")
+        body += (f"\n\nSearch per replan: {s['replans']} replans, p50 {s['search_ms_p50']} ms, p99 {s['search_ms_p99']}"
+                 f" ms, max {s['search_ms_max']} ms, {s.get('over_budget', '-')} over the {s.get('budget_ms')} ms "
+                 f"budget; ticks of PLBM + EA with a crossing before the clamp: "
+                 f"{100 * s.get('plbm_ea_crossing_tick_frac', 0):.2f}%.\n")
     else:
-        table = flat_table(r["results"], ("mse_dtw", "mse_dtw_vs_B", "jerk"))
+        body += flat_table(r["results"], ("mse", "mse_dtw", "lag_frames", "mse_dtw_vs_B", "jerk"))
         p = r["pruning"]
-        table += (f"\n\nNodes: {p['nodes_before']} learned, {p['nodes_after']} after pruning: "
-                  f"{p['fewer_pct']}% fewer (paper: 55.6%).")
-    figs = " ".join(f"![{k}]({Path(v).name})" for k, v in r.get("files", {}).items() if v.endswith(".png"))
-    return (f"### {name} on {data}\n\n{len(r['sequences'])} sequences"
-            f"{', ' + str(r['replicas']) + ' replicas' if 'replicas' in r else ''}. Median [q1, q3].\n\n"
-            f"{table}\n\nPaper: {PAPER[name]}.\n\n{checks(r['checks'])}\n\n{figs}\n")
+        body += (f"\n\nNodes: {p['nodes_before']} learned, {p['nodes_after']} after pruning: {p['fewer_pct']}% fewer "
+                 f"(paper: 55.6%).\n")
+    if kind in PAPER:
+        body += f"\nPaper: {PAPER[kind]}.\n"
+    body += "\n" + checks(r.get("checks", {})) + "\n"
+    return head + body + ("\n" + " ".join(figs) + "\n" if figs else "")
 
 
-def write_report(runs: dict[str, Path], out: Path, figures_from: str = "synthetic", notes: str = "") -> Path:
-    """RESULTS.md from `runs` ({data name: folder holding dropout/, collision/, associator/}); the figures of
-    `figures_from` are copied beside it (never figures of licensed data)."""
-    import shutil
-
-    parts = ["# Results: the paper's experiments (§4) on our data\n",
-             "Generated by `plbm-lab report` from the experiments' JSON; every number below was measured by the "
-             "commands in the README on this project's 2-core CPU machine. Medians with quartiles over "
-             "sequences x replicas, as the paper's box plots.\n", notes]
-    fig_dir = out.parent / "results"
-    for data, folder in runs.items():
-        parts.append(f"\n## {data}\n")
-        for name in ("associator", "dropout", "collision"):
-            path = folder / name / f"{name}.json"
-            if not path.exists():
-                parts.append(f"\n({name}: not run on {data}" + (", whose clips have no faces)\n"
-                                                                  if name == "associator" else ")\n"))
-                continue
-            r = json.loads(path.read_text())
-            if data != figures_from:
-                r["files"] = {}
-            for key, f in r.get("files", {}).items():
-                if f.endswith(".png"):
-                    fig_dir.mkdir(parents=True, exist_ok=True)
-                    shutil.copy(f, fig_dir / Path(f).name)
-                    r["files"][key] = str(fig_dir / Path(f).name)
-            parts.append(section(name, r, data).replace("](", "](results/"))
+def write_report(results: Path = Path("experiments/results"), out: Path = Path("experiments/RESULTS.md"),
+                 notes: Path | None = Path("experiments/NOTES.md")) -> Path:
+    """RESULTS.md from every JSON under `results`; the frontier figures are drawn beside them."""
+    data = load_results(results)
+    rel = str(results.relative_to(out.parent)) if results.is_relative_to(out.parent) else str(results)
+    text = expand(notes.read_text(), data) if notes is not None and notes.exists() else ""
+    parts = ["# Results: the paper's experiments (§4) and the baselines teleoperation uses\n",
+             "Generated by `plbm-lab report` from the JSON files under `experiments/results/` (every number below "
+             "is read from them; the same files give the same report). Medians with quartiles over sequences x "
+             "replicas. Raw MSE is the primary accuracy: DTW alignment hides delay, and `lag_frames` shows it.\n",
+             text]
+    for dataset, files in data.items():
+        parts.append(f"\n## {dataset}: {DATASETS.get(dataset, dataset)}\n")
+        for kind in EXPERIMENTS:
+            for name, r in files.items():
+                if name.split("_")[0] == kind:
+                    parts.append(section(kind, name, r, dataset, results, rel))
     out.write_text("\n".join(parts))
     return out

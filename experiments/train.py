@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 import time
@@ -16,6 +15,7 @@ from tqdm import tqdm
 
 from shared.data.clip import Clip
 from shared.data.load import load_clips
+from shared.data.splits import VALIDATION_EVERY, split_of
 from shared.data.synth_faces import EXPRESSIONS, FaceSynth, Identity
 from shared.data.synth_gestures import gesture_corpus
 from shared.errors import PlbmError
@@ -36,7 +36,8 @@ class TrainConfig:
     synthetic: bool = True  # include the built-in synthetic corpus
     synthetic_clips: int = 24  # clips of the synthetic corpus (about 38 s each)
     mirror: bool = True  # mirroring augmentation (left/right swap), as the paper doubles its data
-    val_every: int = 5  # every k-th real take (sorted by name) is held out for validation
+    val_every: int = VALIDATION_EVERY  # one real take in k (by a hash of its name) is held out for validation; test
+    # takes (shared/data/splits.py: held-out styles, non-Bandai recordings) are never trained or validated on
     out: Path = Path("runs/train")  # checkpoints, report.json and curves.png go here
     name: str = "gesture"  # checkpoint base name: <name>.encoder.npz, <name>.decoder.npz
     face: bool = True  # also train the face encoder (face.encoder.npz)
@@ -54,11 +55,6 @@ def gesture_label(name: str) -> str:
     """The gesture of a Bandai-style file name (`dataset-2_wave-right-hand_normal_001` -> `wave-right-hand`)."""
     m = re.match(r"dataset-\d+_([^_]+)_", name)
     return m.group(1) if m else name
-
-
-def is_validation(name: str, every: int) -> bool:
-    """A stable, name-based split by take: never by window."""
-    return int(hashlib.sha1(name.encode()).hexdigest(), 16) % every == 0
 
 
 def labelled(clips: list[Clip]) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -112,6 +108,7 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
     cfg.out.mkdir(parents=True, exist_ok=True)
     train_clips: list[Clip] = []
     val_clips: list[Clip] = []
+    test_names: list[str] = []
     sources = []
     if cfg.synthetic:
         train_clips += gesture_corpus(seed=cfg.seed, n_clips=cfg.synthetic_clips)
@@ -120,8 +117,12 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
     if cfg.data:
         real = load_clips(list(cfg.data), fps=30.0)
         for c in real:
-            (val_clips if is_validation(c.name, cfg.val_every) else train_clips).append(c)
-        sources.append(f"{len(real)} real clips from {', '.join(str(p) for p in cfg.data)}")
+            split = split_of(c.name, cfg.val_every)
+            if split == "test":
+                test_names.append(c.name)
+            else:
+                (val_clips if split == "validation" else train_clips).append(c)
+        sources.append(f"{len(real) - len(test_names)} real clips (test takes excluded: {len(test_names)})")
     if not train_clips:
         raise PlbmError("nothing to train on: give --data or keep --synthetic")
     train_feats, _ = labelled(train_clips)
@@ -167,7 +168,8 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
     minutes = (time.perf_counter() - t_start) / 60
     trained_on = "; ".join(sources)
     val_names = [c.name for c in val_clips]
-    meta = {"data": trained_on, "seed": cfg.seed, "validation_takes": val_names, "train_minutes": round(minutes, 2),
+    meta = {"data": trained_on, "seed": cfg.seed, "validation_takes": val_names, "test_takes": test_names,
+            "train_minutes": round(minutes, 2),
             "val": curve[-1], "licence_note": _licence(cfg)}
     enc.meta = {**meta, "objective": val_objective}
     dec.meta = meta
@@ -175,7 +177,7 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
     dec.save(cfg.out / f"{cfg.name}.decoder.npz")
     total_windows = sum(r["rollout_frames"] for r in curve) * windows_per_step
     report = {
-        "data": trained_on, "train_takes": len(train_clips), "validation_takes": val_names,
+        "data": trained_on, "train_takes": len(train_clips), "validation_takes": val_names, "test_takes": test_names,
         "train_minutes": round(minutes, 2), "decoder_seconds": round(dec_seconds, 1),
         "train_windows_per_s": round(cfg.decoder.steps * windows_per_step / dec_seconds, 1),
         "train_frames_per_s": round(total_windows / dec_seconds, 1),

@@ -63,6 +63,7 @@ class TickOutput:
     search: SearchResult | None = None
     clamped: bool = False
     rest_weight: float = 0.0
+    pre_clamp: np.ndarray | None = None  # the command before the reactive clamp (where crossings are counted)
 
 
 def rest_pose(seed: int = 0) -> np.ndarray:
@@ -187,6 +188,7 @@ class Brain:
         w = self.rest_weight * self.rest_weight * (3 - 2 * self.rest_weight)
         if w > 0:
             pose = slerp(pose, self.rest, w)
+        out.pre_clamp = pose
         out.pose, out.clamped = self.clamp(pose)
         out.style, out.rest_weight = style, self.rest_weight
         self.counters.ticks[source] += 1

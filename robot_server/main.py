@@ -16,7 +16,7 @@ import tyro
 from robot_server.audience import AUDIENCE_SOURCES, make_audience
 from robot_server.brain import Brain, BrainConfig, StyleInput, rest_style
 from robot_server.recording import make_recorder
-from robot_server.retarget import Retargeter
+from robot_server.retarget import Retargeter, forward
 from robot_server.safety import JointSafety, JointSafetyConfig
 from robot_server.sim import SimRobot
 from shared.associator import Associator, AssociatorConfig
@@ -152,7 +152,10 @@ class TickLog:
     segments: list[list[Any]] = field(default_factory=list)  # the last MAX_SEGMENTS runs of one source
     jerk: RunningJerk = field(default_factory=RunningJerk)  # of the commanded, standardized poses
     shadow_jerk: RunningJerk = field(default_factory=RunningJerk)  # imitation + reactive clamp on the same frames
-    collision_points: int = 0
+    collision_points: int = 0  # eq. (32) points of the command after the reactive clamp
+    crossings_pre_clamp: int = 0  # eq. (32) points of the command before the clamp: the figure that can fail
+    crossing_ticks: int = 0  # ticks with any such point
+    executed_collision_points: int = 0  # eq. (32) points of the motion the simulated robot executed
     max_joint_speed_rad_s: float = 0.0  # of the commanded joint targets
     joint_limit_violations: int = 0  # ticks with a joint of the simulated robot beyond its limits
 
@@ -228,6 +231,11 @@ def robot_loop(cfg: RobotConfig, receiver: Receiver, brain: Brain, robot: SimRob
         if out.keep_qpos:
             out.qpos.append(qpos)
         out.collision_points += collision_points(result.pose[None], brain.boundary, brain.geometry)
+        before = 0 if result.pre_clamp is None else collision_points(result.pre_clamp[None], brain.boundary,
+                                                                     brain.geometry)
+        out.crossings_pre_clamp += before
+        out.crossing_ticks += int(before > 0)
+        out.executed_collision_points += collision_points(forward(qpos)[None], brain.boundary, brain.geometry)
         if result.search is not None:
             out.search_ms.add(result.search.elapsed_ms)
         recorder.tick(tick, pose=result.pose, operator_pose=None if frame is None else frame.pose,
@@ -351,9 +359,12 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
         "overwritten": receiver.overwritten,
         "ticks": dict(brain.counters.ticks),
         "replans": brain.counters.replans,
-        "clamped": brain.counters.clamped,
+        "crossings_pre_clamp": ticks.crossings_pre_clamp,
+        "crossing_ticks": ticks.crossing_ticks,
+        "clamp_ticks": brain.counters.clamped,
         "collision_points": ticks.collision_points,
-        "contacts": robot.contacts.as_dict(),
+        "executed_collision_points": ticks.executed_collision_points,
+        **{f"contacts_{k}": v for k, v in robot.contacts.as_dict().items()},
         "jerk": round(ticks.jerk.value, 5),
         "jerk_reactive_shadow": round(ticks.shadow_jerk.value, 5),
         "max_joint_speed_rad_s": round(ticks.max_joint_speed_rad_s, 3),

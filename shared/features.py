@@ -94,10 +94,10 @@ def slerp(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
     va = a.reshape(*a.shape[:-1], NUM_LIMBS, 3)
     vb = b.reshape(*b.shape[:-1], NUM_LIMBS, 3)
     cos = np.clip(np.sum(va * vb, axis=-1, keepdims=True), -1.0, 1.0)
-    angle = np.arccos(cos)
     # the part of b orthogonal to a gives the rotation plane; for (anti)parallel vectors pick any orthogonal axis
     ortho = vb - cos * va
     norm = np.linalg.norm(ortho, axis=-1, keepdims=True)
+    angle = np.arctan2(norm, cos)  # accurate at small angles, where arccos(cos) loses half the digits
     fallback = np.cross(va, np.array([0.0, 0.0, 1.0]))
     degenerate = np.linalg.norm(fallback, axis=-1, keepdims=True) < 1e-6
     fallback = np.where(degenerate, np.cross(va, [1.0, 0.0, 0.0]), fallback)

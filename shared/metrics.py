@@ -23,6 +23,22 @@ def mse(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.mean((x - y) ** 2))
 
 
+def lag_frames(x: np.ndarray, y: np.ndarray, max_lag_frames: int = 25) -> int:
+    """The shift s in -max..max with the least MSE of x[t] against y[t - s]: how many frames x runs behind y.
+
+    Positive: x is late (a delayed copy of y has lag +d); negative: x runs ahead. DTW hides this, MSE pays for it.
+    """
+    assert x.shape == y.shape and x.ndim == 2, f"expected equal (T, M) shapes, got {x.shape} and {y.shape}"
+    n = len(x)
+    best, best_err = 0, np.inf
+    for s in range(-min(max_lag_frames, n - 1), min(max_lag_frames, n - 1) + 1):
+        a, b = (x[s:], y[: n - s]) if s >= 0 else (x[: n + s], y[-s:])
+        err = float(np.mean((a - b) ** 2))
+        if err < best_err - 1e-12 or (abs(err - best_err) <= 1e-12 and abs(s) < abs(best)):
+            best, best_err = s, err
+    return best
+
+
 def dtw_align(x: np.ndarray, y: np.ndarray, band_frames: int | None = None) -> np.ndarray:
     """Align x (T1, M) onto y's time axis (T2, M) by DTW with a Sakoe-Chiba band.
 

@@ -64,7 +64,10 @@ class LinearExtrapolation(PosePolicy):
 
 
 class ConstantVelocityKalman(PosePolicy):
-    """A constant-velocity Kalman filter per feature: predicts every tick, corrects when a pose arrives."""
+    """A constant-velocity Kalman filter per feature: predicts every tick, corrects when a pose arrives.
+
+    The noise defaults are placeholders: the experiments tune both on validation clips (experiments/tuning.py).
+    """
 
     def __init__(self, initial: np.ndarray, process_noise: float = 1e-3, measurement_noise: float = 1e-4) -> None:
         super().__init__(initial)
@@ -87,10 +90,75 @@ class ConstantVelocityKalman(PosePolicy):
         return renormalize(self.x[0])
 
 
+class OneEuroHold(PosePolicy):
+    """Signal E through a One-Euro filter (Casiez et al., CHI 2012), the standard smoother of pose trackers.
+
+    The held stream is filtered every tick: a low-pass whose cut-off rises with the signal's speed, so slow motion is
+    smoothed hard and fast motion follows with little lag. `min_cutoff_hz` and `beta` are tuned on validation clips.
+    """
+
+    def __init__(self, initial: np.ndarray, min_cutoff_hz: float = 1.0, beta: float = 0.1, d_cutoff_hz: float = 1.0,
+                 rate_hz: float = 30.0) -> None:
+        super().__init__(initial)
+        self.min_cutoff_hz, self.beta, self.d_cutoff_hz, self.rate_hz = min_cutoff_hz, beta, d_cutoff_hz, rate_hz
+        self.hold = HoldLastPose(initial)
+        self.x = self.initial.copy()
+        self.dx = np.zeros(NUM_FEATURES)  # filtered derivative [1/s]
+
+    def _alpha(self, cutoff_hz: np.ndarray | float) -> np.ndarray:
+        tau = 1.0 / (2.0 * np.pi * np.asarray(cutoff_hz))
+        return 1.0 / (1.0 + tau * self.rate_hz)
+
+    def tick(self, pose: np.ndarray | None) -> np.ndarray:
+        """Hold, then filter."""
+        raw = self.hold.tick(pose)
+        self.dx += self._alpha(self.d_cutoff_hz) * ((raw - self.x) * self.rate_hz - self.dx)
+        self.x = self.x + self._alpha(self.min_cutoff_hz + self.beta * np.abs(self.dx)) * (raw - self.x)
+        return renormalize(self.x)
+
+
+class RedundantPlayout(PosePolicy):
+    """What a network engineer tries first: each packet carries the last `redundancy` poses, and the robot plays out
+    `delay_frames` late, so a pose lost in its own packet usually arrives in the next one; a pose that never arrives
+    in time is held. Scored at the wall time it is played, the delay costs it.
+
+    `tick` takes a packet: its poses newest first (K, 18), or one pose (18,), or None.
+    """
+
+    def __init__(self, initial: np.ndarray, redundancy: int = 3, delay_frames: int = 1) -> None:
+        super().__init__(initial)
+        assert redundancy >= 1 and delay_frames >= 0, f"bad redundancy {redundancy} or delay {delay_frames}"
+        self.redundancy, self.delay_frames = redundancy, delay_frames
+        self.t = -1
+        self.buffer: dict[int, np.ndarray] = {}
+        self.last = self.initial.copy()
+
+    def tick(self, pose: np.ndarray | None) -> np.ndarray:
+        """One tick: store the packet's poses by frame, play out the frame `delay_frames` back."""
+        self.t += 1
+        if pose is not None:
+            for k, p in enumerate(np.atleast_2d(np.asarray(pose, dtype=np.float64))[: self.redundancy]):
+                self.buffer.setdefault(self.t - k, p)
+        due = self.t - self.delay_frames
+        if due in self.buffer:
+            self.last = self.buffer[due].copy()
+        for k in [k for k in self.buffer if k <= due]:
+            del self.buffer[k]
+        return self.last.copy()
+
+    def run(self, poses: np.ndarray, received: np.ndarray) -> np.ndarray:
+        """Offline: the packet of frame t carries poses t, t-1, ... (newest first)."""
+        r = self.redundancy
+        packets = [poses[max(0, t - r + 1) : t + 1][::-1] for t in range(len(poses))]
+        return np.stack([self.tick(pk if ok else None) for pk, ok in zip(packets, received, strict=True)])
+
+
 POLICIES: dict[str, type[PosePolicy]] = {
     "hold": HoldLastPose,
     "extrapolate": LinearExtrapolation,
     "kalman": ConstantVelocityKalman,
+    "one_euro": OneEuroHold,
+    "redundant": RedundantPlayout,
 }
 
 
@@ -116,7 +184,7 @@ class ReactiveClamp:
         return out
 
     def __call__(self, pose: np.ndarray) -> tuple[np.ndarray, bool]:
-        """The clamped pose and whether anything was clamped."""
+        """The clamped pose and whether anything was clamped (`crossings` of the pose before it are eq. 32's)."""
         out = np.asarray(pose, dtype=np.float64).copy()
         bad = self.arm_outside(out)
         for arm in np.nonzero(bad)[0]:

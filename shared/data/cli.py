@@ -13,6 +13,7 @@ from shared.data.corpus import save_corpus
 from shared.data.load import expand_paths, load_clips
 from shared.data.openface import load_openface
 from shared.data.scenarios import SCENARIO_SETS
+from shared.data.splits import SPLITS, Split, split_of
 from shared.data.synth_gestures import gesture_corpus
 from shared.face_features import face_features
 from shared.process import cli_main
@@ -23,7 +24,7 @@ def inspect(paths: Annotated[list[Path], tyro.conf.Positional], json_out: Annota
     """Report what a recording holds: format, rate, frames, joints mapped, limb lengths.
 
     Args:
-        paths: files or folders (BVH, MSRC-12 CSV, corpus npz, OpenFace CSV with --face).
+        paths: files or folders (BVH, MSRC-12 or Kinect v2 CSV, corpus npz, OpenFace CSV).
         json_out: print JSON (one object per clip; one object if one clip).
         units: BVH units (m, cm, mm, in, cmu); detected from the skeleton's size when omitted.
         fps: resample to this rate first [Hz]; the file's own rate when omitted.
@@ -93,10 +94,30 @@ def synth(kind: Literal["gestures", "identity", "expression"] = "gestures", seed
     print(json.dumps({"out": str(out), "kind": kind, "seed": seed, "sequences": count, "frames": int(frames)}))
 
 
+def split(paths: Annotated[list[Path], tyro.conf.Positional], which: Split = "test",
+          json_out: Annotated[bool, tyro.conf.arg(name="json")] = False) -> None:
+    """List the recordings of one split (train, validation or test; shared/data/splits.py), one path per line.
+
+    For example `plbm-lab dropout --data $(plbm-data split ../shared/data/bandai --which test)`.
+
+    Args:
+        paths: files or folders.
+        which: the split to list.
+        json_out: print {split: [paths]} for every split instead.
+    """
+    files = expand_paths(list(paths))
+    if json_out:
+        print(json.dumps({k: [str(f) for f in files if split_of(f.stem) == k] for k in SPLITS}, indent=2))
+        return
+    for f in files:
+        if split_of(f.stem) == which:
+            print(f)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-data`."""
     np.seterr(all="ignore")
-    commands: dict[str, Any] = {"inspect": inspect, "convert": convert, "synth": synth}
+    commands: dict[str, Any] = {"inspect": inspect, "convert": convert, "synth": synth, "split": split}
     return cli_main("plbm-data", lambda: tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-data"))
 
 

@@ -45,6 +45,11 @@ class Clip:
         """The 18 unit limb-vector features (T, 18) of eq. (26), in the torso frame."""
         return limb_vectors(self.joints)
 
+    def clean_features(self) -> np.ndarray | None:
+        """The noise-free limb vectors (T, 18) where the source knows them (the synthetic sensor model), else None."""
+        clean = self.meta.get("clean_joints")
+        return None if clean is None else limb_vectors(np.asarray(clean))
+
     def summary(self) -> dict[str, Any]:
         """The facts `plbm-data inspect` reports."""
         lengths = limb_lengths(self.joints)
@@ -64,4 +69,5 @@ class Clip:
             "hand_length_m": round(float(np.mean(lengths[[2, 5]])), 4),
             "hand_above_shoulder_frac": round(float(np.mean((hands_y > 0).any(axis=1))), 4),
             **({"units": self.meta["units"]} if "units" in self.meta else {}),
+            **({"tracked_frac": self.meta["tracked_frac"]} if "tracked_frac" in self.meta else {}),
         }

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from shared.data.bvh import load_bvh
 from shared.data.clip import Clip
-from shared.data.msrc import load_msrc12
+from shared.data.msrc import load_skeleton_csv
 from shared.errors import DataError
 
 
@@ -16,7 +16,7 @@ def _load_bvh(path: Path, fps: float | None, units: str | None) -> list[Clip]:
 
 
 def _load_csv(path: Path, fps: float | None, units: str | None) -> list[Clip]:
-    return [load_msrc12(path, fps=fps or 30.0)]
+    return [load_skeleton_csv(path, fps=fps or 30.0)]
 
 
 def _load_npz(path: Path, fps: float | None, units: str | None) -> list[Clip]:
@@ -46,7 +46,7 @@ def expand_paths(paths: list[str | Path]) -> list[Path]:
 
 
 def load_clips(paths: list[str | Path], fps: float | None = 30.0, units: str | None = None) -> list[Clip]:
-    """Load every clip from files and folders (BVH, MSRC-12 CSV, corpus npz)."""
+    """Load every clip from files and folders (BVH, MSRC-12 or Kinect v2 CSV, corpus npz)."""
     clips: list[Clip] = []
     for path in expand_paths(paths):
         loader = LOADERS.get(path.suffix.lower())

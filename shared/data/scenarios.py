@@ -35,15 +35,35 @@ def _frames(durations_s: list[float], fps: float) -> np.ndarray:
     return np.repeat(np.arange(len(counts)), counts)
 
 
-def _scene(kind: str, k: int, rng: np.random.Generator, fps: float, part_s: tuple[float, float]) -> Scene:
+@dataclass
+class ScenePlan:
+    """What a scene is about, drawn before any motion: styles and durations, the people and their expressions.
+
+    Realizing one plan with other random numbers gives another session of the same subject in the same situation.
+    """
+
+    kind: str
+    name: str
+    styles: list[str]
+    durations_s: list[float]
+    subject: Subject
+    operator: Identity
+    audiences: list[Identity]
+    audience_id: np.ndarray  # (T,) which audience identity is in view
+    expr_operator: np.ndarray  # (T,)
+    expr_audience: np.ndarray  # (T,)
+    part: np.ndarray  # (T,)
+
+
+def plan_scene(kind: str, k: int, rng: np.random.Generator, fps: float, part_s: tuple[float, float]) -> ScenePlan:
+    """Draw a scene's plan."""
     n_parts = 3 if kind == "identity" else 4
     styles = [str(s) for s in rng.choice(CONVERSATIONAL, size=n_parts, replace=False)]
     durations = [float(rng.uniform(*part_s)) for _ in range(n_parts)]
     subject = Subject.sample(rng)
-    gesture = GestureSynth(fps=fps).clip([Segment(s, d) for s, d in zip(styles, durations, strict=True)], subject,
-                                         rng, name=f"{kind}_{k:02d}")
-    part = _frames(durations, fps)[: gesture.frames]
-    part = np.pad(part, (0, gesture.frames - len(part)), mode="edge")
+    frames = round(sum(durations) * fps)
+    part = _frames(durations, fps)[:frames]
+    part = np.pad(part, (0, frames - len(part)), mode="edge")
     operator = Identity.sample(rng)
     neutral = EXPRESSION_INDEX["neutral"]
     expressive = [i for i, e in enumerate(EXPRESSIONS) if e != "neutral"]
@@ -60,28 +80,55 @@ def _scene(kind: str, k: int, rng: np.random.Generator, fps: float, part_s: tupl
         op_by_part = np.array([neutral, e_op1, neutral, e_op2])
         aud_by_part = np.array([neutral, neutral, e_aud1, e_aud2])
         expr_op, expr_aud = op_by_part[part], aud_by_part[part]
+    return ScenePlan(kind, f"{kind}_{k:02d}", styles, durations, subject, operator, audiences, audience_id, expr_op,
+                     expr_aud, part)
+
+
+def realize(plan: ScenePlan, rng: np.random.Generator, fps: float, name: str | None = None) -> Scene:
+    """The motion and faces of a plan."""
+    gesture = GestureSynth(fps=fps).clip([Segment(s, d) for s, d in zip(plan.styles, plan.durations_s, strict=True)],
+                                         plan.subject, rng, name=name or plan.name)
+    n = gesture.frames
     faces = FaceSynth(fps=fps)
-    face_op = faces.stream(operator, expr_op, rng, talking=True).landmarks
+    face_op = faces.stream(plan.operator, plan.expr_operator[:n], rng, talking=True).landmarks
     face_aud = np.empty_like(face_op)
-    for a, ident in enumerate(audiences):
-        mask = audience_id == a
-        stream = faces.stream(ident, expr_aud, rng, talking=False).landmarks
+    for a, ident in enumerate(plan.audiences):
+        mask = plan.audience_id[:n] == a
+        stream = faces.stream(ident, plan.expr_audience[:n], rng, talking=False).landmarks
         face_aud[mask] = stream[mask]
-    return Scene(gesture, face_op, face_aud, audience_id, expr_op, expr_aud, part)
+    return Scene(gesture, face_op, face_aud, plan.audience_id[:n], plan.expr_operator[:n], plan.expr_audience[:n],
+                 plan.part[:n])
 
 
-def identity_set(seed: int = 100, n: int = 15, fps: float = 30.0, part_s: tuple[float, float] = (10.0, 14.0)
-                 ) -> list[Scene]:
-    """The identity set: the operator talks to three audience identities in a row, all neutral, a style each."""
+def _scenes(kind: str, seed: int, n: int, fps: float, part_s: tuple[float, float], session: int) -> list[Scene]:
     rng = np.random.default_rng(seed)
-    return [_scene("identity", k, rng, fps, part_s) for k in range(n)]
+    out = []
+    for k in range(n):
+        plan = plan_scene(kind, k, rng, fps, part_s)
+        plan.name = f"{kind}{seed}_{k:02d}"  # unique across sets: a validation set never shares a name with a test set
+        if session == 0:
+            out.append(realize(plan, rng, fps))
+        else:  # another session of the same plan: its own random numbers, which leave `rng` as it was
+            out.append(realize(plan, np.random.default_rng([seed, k, session]), fps, f"{plan.name}_s{session}"))
+    return out
 
 
-def expression_set(seed: int = 200, n: int = 15, fps: float = 30.0, part_s: tuple[float, float] = (10.0, 14.0)
-                   ) -> list[Scene]:
-    """The expression set: one audience; both neutral, operator expressive, audience expressive, both; a style each."""
-    rng = np.random.default_rng(seed)
-    return [_scene("expression", k, rng, fps, part_s) for k in range(n)]
+def identity_set(seed: int = 100, n: int = 15, fps: float = 30.0, part_s: tuple[float, float] = (10.0, 14.0),
+                 session: int = 0) -> list[Scene]:
+    """The identity set: the operator talks to three audience identities in a row, all neutral, a style each.
+
+    `session` > 0 gives other sessions of the same subjects in the same situations (new motion and faces).
+    """
+    return _scenes("identity", seed, n, fps, part_s, session)
+
+
+def expression_set(seed: int = 200, n: int = 15, fps: float = 30.0, part_s: tuple[float, float] = (10.0, 14.0),
+                   session: int = 0) -> list[Scene]:
+    """The expression set: one audience; both neutral, operator expressive, audience expressive, both; a style each.
+
+    `session` > 0 as in `identity_set`.
+    """
+    return _scenes("expression", seed, n, fps, part_s, session)
 
 
 SCENARIO_SETS = {"identity": identity_set, "expression": expression_set}

@@ -451,10 +451,11 @@ class GestureSynth:
                 blended.wrist[:, arm, ax] += _smooth_noise(n, rng, 0.015, 20)
         body = body_points(blended, subject, rng)
         world = self._to_world(body, subject, rng)
+        meta: dict[str, object] = {"subject": subject.__dict__, "segments": [(s.style, s.duration_s) for s in segments]}
         if noisy:
+            meta["clean_joints"] = world.astype(np.float64)  # the motion under the sensor model: a noise-free truth
             world = self.sensor.apply(world, self.fps, rng)
         labels = np.array([STYLE_INDEX[segments[k].style] for k in weights.argmax(axis=1)])
-        meta = {"subject": subject.__dict__, "segments": [(s.style, s.duration_s) for s in segments]}
         return Clip(name, world.astype(np.float64), self.fps, "synthetic", None, labels, STYLES, meta)
 
     def _to_world(self, body: np.ndarray, subject: Subject, rng: np.random.Generator) -> np.ndarray:

@@ -20,6 +20,11 @@ def read_text(path: Path) -> list[str]:
         raise DataError(f"cannot read: {exc.strerror}", path) from exc
 
 
+def fields(line: str) -> list[str]:
+    """The values of one comma- or space-separated line (a trailing separator adds none)."""
+    return [t for t in _SPLIT.split(line.strip()) if t]
+
+
 def parse_rows(lines: list[str], columns: int, path: Path, first_line: int = 1) -> np.ndarray:
     """Parse rows of exactly `columns` numbers, comma- or space-separated; (N, columns).
 
@@ -30,7 +35,7 @@ def parse_rows(lines: list[str], columns: int, path: Path, first_line: int = 1) 
         text = line.strip()
         if not text:
             continue
-        tokens = [t for t in _SPLIT.split(text) if t]
+        tokens = fields(text)
         if len(tokens) != columns:
             raise DataError(f"row has {len(tokens)} values, expected {columns}", path, first_line + k)
         try:

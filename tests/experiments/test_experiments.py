@@ -8,11 +8,14 @@ import numpy as np
 import pytest
 
 from experiments.association import run_association
-from experiments.collision import run_collision
+from experiments.collision import Commanded, run_collision, safety_figures
 from experiments.dropout import reception_mask, run_dropout
-from experiments.paper import SIGNALS, paper_sequences
+from experiments.paper import SIGNALS, paper_sequences, split_report, synthetic_sequences, validation_sequences
 from experiments.reconstruct import reconstruct
+from shared.boundary import DEFAULT_BOUNDARY
+from shared.errors import ConfigError
 from shared.models.bundle import Models
+from shared.policies import ReactiveClamp
 from shared.search import SearchConfig
 
 
@@ -23,7 +26,7 @@ def models():
 
 @pytest.fixture(scope="module")
 def seqs(models):
-    return paper_sequences(models, n=2, seconds=12)
+    return paper_sequences(models, max_sequences=2, seconds=12)
 
 
 def test_reception_mask_is_bernoulli_and_seeded():
@@ -33,33 +36,69 @@ def test_reception_mask_is_bernoulli_and_seeded():
 
 
 def test_dropout_reduced(models, seqs, tmp_path):
-    r = run_dropout(models, seqs, (0.5,), replicas=1, seed=0, out=tmp_path, progress=False)
+    val = validation_sequences(models, None, n=2, seconds=8)
+    r = run_dropout(models, seqs, val, (0.5,), replicas=1, seed=0, out=tmp_path, progress=False)
     assert set(r["results"]) == set(SIGNALS)
-    assert set(r["results"]["D"]["0.5"]) == {"mse_dtw", "jerk", "ldlj", "sparc"}
+    assert {"mse", "mse_dtw", "lag_frames", "jerk", "ldlj", "sparc", "mse_clean"} <= set(r["results"]["D"]["0.5"])
     assert set(r["results"]["D"]["0.5"]["jerk"]) == {"min", "q1", "median", "q3", "max"}
-    med = {s: r["results"][s]["0.5"] for s in SIGNALS}
-    assert med["D"]["jerk"]["median"] < med["E"]["jerk"]["median"]
-    assert med["B"]["mse_dtw"]["median"] < 0.3 * 1.0  # far below the mean pose's ~1
-    for key in ("json", "csv", "fig14", "fig15"):
+    med = {s: {m: v["median"] for m, v in r["results"][s]["0.5"].items()} for s in SIGNALS}
+    assert med["D"]["jerk"] < med["E"]["jerk"]
+    assert med["B"]["mse_dtw"] < 0.3  # far below the mean pose's ~1
+    assert med["B"]["mse"] >= med["B"]["mse_dtw"]  # alignment can only hide error
+    assert med["E_buffered"]["lag_frames"] >= 1  # the play-out delay shows as lag
+    assert med["E_1euro"]["jerk"] < med["E"]["jerk"]  # the filter smooths what the holds make jerky
+    assert med["A"]["mse_clean"] > 0  # the synthetic truth carries sensor noise; the clean truth does not
+    assert med["B"]["lag_frames"] > med["E"]["lag_frames"]  # the style window costs delay; DTW would hide it
+    assert r["tuned"]["objective"] == "mse_clean" and r["tuned"]["validation"] == [s.name for s in val]
+    assert r["splits"]["test_unseen"] and not set(r["tuned"]["validation"]) & set(r["sequences"])
+    assert set(r["frontier"]["points"]) == set(SIGNALS) and len(r["frontier"]["E_1euro_sweep"]) >= 4
+    for key in ("json", "csv", "fig14", "fig15", "frontier"):
         assert (tmp_path / r["files"][key].split("/")[-1]).exists()
-    assert json.loads((tmp_path / "dropout.json").read_text())["results"]["A"]["0.5"]["mse_dtw"]["max"] == 0.0
+    assert json.loads((tmp_path / "dropout.json").read_text())["results"]["A"]["0.5"]["mse"]["max"] == 0.0
+
+
+def test_a_test_clip_cannot_be_tuned_on(models, seqs):
+    with pytest.raises(ConfigError, match="both test and validation"):
+        split_report(models, seqs, seqs[:1])
 
 
 def test_collision_reduced(models, seqs, tmp_path):
     r = run_collision(models, seqs[:1], replicas=1, out=tmp_path, progress=False,
                       search=SearchConfig(budget_ms=None, max_iterations=6))
     res = r["results"]
-    assert res["plbm"]["collision_points"]["max"] > 0
-    assert res["plbm_ea"]["collision_points"]["max"] == 0
-    assert res["reactive"]["collision_points"]["max"] == 0
+    assert res["plbm"]["crossings_pre_clamp"]["max"] > 0  # unconstrained motion really crosses the boundary
+    assert res["reactive"]["crossings_pre_clamp"]["max"] > 0 and res["reactive"]["clamp_ticks"]["max"] > 0
+    assert res["plbm_ea"]["crossings_pre_clamp"]["median"] < res["plbm"]["crossings_pre_clamp"]["median"]
+    for name in ("plbm", "plbm_ea", "reactive"):
+        assert {"executed_collision_points", "contacts_table", "contacts_audience", "contacts_self",
+                "mse", "lag_frames"} <= set(res[name])
     assert res["plbm_ea"]["jerk"]["median"] < res["reactive"]["jerk"]["median"]
-    assert res["plbm_ea"]["contacts_table"]["max"] == 0
     assert r["search"]["replans"] > 0
 
 
-def test_associator_reduced(models, seqs, tmp_path):
-    r = run_association(models, seqs, replicas=2, out=tmp_path, progress=False)
-    assert r["checks"]["recalled_beats_random_node"]
+def test_crossings_pre_clamp_count_a_command_the_clamp_then_fixes(models):
+    """A figure that can fail: the clamp leaves the command inside, the count before it still sees the crossing."""
+    rest = np.tile([0.0, -1.0, 0.0], 6)
+    up = rest.copy()
+    up[9:18] = np.tile([0.0, 1.0, 0.0], 3)  # the right arm straight up, over the box's ceiling
+    poses = np.stack([rest, rest, up, up, rest])
+    clamp = ReactiveClamp(DEFAULT_BOUNDARY, rest)
+    clamped = [clamp(p) for p in poses]
+    figures = safety_figures(Commanded(np.stack([c[0] for c in clamped]), poses, np.array([c[1] for c in clamped])),
+                             DEFAULT_BOUNDARY, mujoco=True)
+    assert figures["crossings_pre_clamp"] > 0 and figures["crossing_ticks"] == 2 and figures["clamp_ticks"] == 2
+    assert figures["executed_collision_points"] == 0  # what executed stayed inside
+
+
+def test_associator_reduced(models, tmp_path):
+    seqs = synthetic_sequences(models, 2)
+    others = synthetic_sequences(models, 2, session=1)
+    assert seqs[0].name != others[0].name and seqs[0].z_g.shape[1] == others[0].z_g.shape[1]
+    seqs, others = ([s.trimmed(360) for s in ss] for ss in (seqs, others))
+    r = run_association(models, seqs, others, replicas=2, out=tmp_path, progress=False)
+    assert r["checks"]["recalled_online_beats_random_node"]
+    res = r["results"]
+    assert res["recalled_in_sample"]["mse"]["median"] <= res["recalled_online"]["mse"]["median"]
     assert r["pruning"]["nodes_before"] >= r["pruning"]["nodes_after"] > 0
 
 
@@ -67,6 +106,8 @@ def test_reconstruction_beats_the_mean_pose_and_is_smoother(models, seqs):
     for s in seqs:
         _, m = reconstruct(s.features, models.gesture_encoder, models.decoder)
         assert m["mse_dtw"] < 0.25 * m["mse_dtw_mean_pose"]
+        assert m["mse"] < m["mse_mean_pose"] and m["mse"] >= m["mse_dtw"]
+        assert 0 <= m["lag_frames"] <= 25
         assert m["jerk_decoded"] < m["jerk_truth"]
 
 

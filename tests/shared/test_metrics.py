@@ -96,3 +96,13 @@ def test_running_jerk_and_window_match_the_batch_versions():
     for k in range(120):
         w.add(float(k))
     assert len(w) == 50 and sorted(w.values()) == list(range(70, 120))
+
+
+def test_lag_frames_finds_a_delay_that_dtw_hides():
+    from shared.metrics import lag_frames, mse, mse_dtw
+
+    t = np.arange(300) / 30
+    y = np.stack([np.sin(2 * np.pi * 0.7 * t), np.cos(2 * np.pi * 0.4 * t)], axis=1)
+    late = np.concatenate([np.repeat(y[:1], 6, axis=0), y[:-6]])  # y delayed by 6 frames
+    assert lag_frames(late, y, 25) == 6 and lag_frames(y, late, 25) == -6 and lag_frames(y, y) == 0
+    assert mse_dtw(late, y, 25) < 0.1 * mse(late, y)

@@ -2,7 +2,15 @@ import numpy as np
 
 from shared.boundary import Box
 from shared.features import renormalize
-from shared.policies import POLICIES, ConstantVelocityKalman, HoldLastPose, LinearExtrapolation, ReactiveClamp
+from shared.policies import (
+    POLICIES,
+    ConstantVelocityKalman,
+    HoldLastPose,
+    LinearExtrapolation,
+    OneEuroHold,
+    ReactiveClamp,
+    RedundantPlayout,
+)
 
 
 def _stream(n=60):
@@ -28,7 +36,7 @@ def test_extrapolation_continues_velocity_and_kalman_tracks():
     assert np.abs(ext[20:23] - x[20:23]).mean() < np.abs(hold[20:23] - x[20:23]).mean()
     kal = ConstantVelocityKalman(x[0]).run(x, np.ones(60, dtype=bool))
     assert np.abs(kal[10:] - x[10:]).max() < 0.05
-    assert set(POLICIES) == {"hold", "extrapolate", "kalman"}
+    assert set(POLICIES) == {"hold", "extrapolate", "kalman", "one_euro", "redundant"}
     for out in (ext, kal):
         np.testing.assert_allclose(np.linalg.norm(out.reshape(-1, 6, 3), axis=-1), 1.0, atol=1e-9)
 
@@ -44,3 +52,29 @@ def test_reactive_clamp_holds_the_arm_that_leaves():
     half[9:] = down[9:]
     out, clamped = clamp(half)
     assert clamped and np.allclose(out[:9], half[:9]) and np.allclose(out[9:], renormalize(inside)[9:])
+
+
+def test_one_euro_smooths_jitter_and_follows_fast_motion():
+    rng = np.random.default_rng(0)
+    x = _stream(300)
+    noisy = renormalize(x + rng.normal(0, 0.02, x.shape))
+    every = np.ones(300, dtype=bool)
+    smooth = OneEuroHold(noisy[0], min_cutoff_hz=1.0, beta=1.0).run(noisy, every)
+    assert np.abs(smooth[30:] - x[30:]).mean() < np.abs(noisy[30:] - x[30:]).mean()  # removes sensor noise
+    fast = OneEuroHold(noisy[0], min_cutoff_hz=1.0, beta=10.0).run(noisy, every)
+    slow = OneEuroHold(noisy[0], min_cutoff_hz=0.1, beta=0.0).run(noisy, every)
+    assert np.abs(fast[30:] - x[30:]).mean() < np.abs(slow[30:] - x[30:]).mean()  # the speed term cuts the lag
+    np.testing.assert_allclose(np.linalg.norm(fast.reshape(-1, 6, 3), axis=-1), 1.0, atol=1e-9)
+
+
+def test_redundant_playout_recovers_a_single_loss_one_frame_late():
+    x = _stream()
+    mask = np.ones(60, dtype=bool)
+    mask[10] = False  # frame 10's own packet is lost; packet 11 carries it
+    mask[30:33] = False  # three in a row: frame 30 is carried by 31 and 32, lost too; frame 32 by packet 33
+    out = RedundantPlayout(x[0], redundancy=3, delay_frames=1).run(x, mask)
+    np.testing.assert_array_equal(out[11], x[10])  # played one frame late
+    np.testing.assert_array_equal(out[5], x[4])
+    np.testing.assert_array_equal(out[31], out[30])  # frame 30 never came in time: held
+    np.testing.assert_array_equal(out[33], x[32])
+    np.testing.assert_array_equal(out[0], x[0])

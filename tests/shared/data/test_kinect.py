@@ -1,0 +1,79 @@
+"""The Kinect v2 (KinectReader CSV) loader on the two real captures and on malformed files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shared.data.cli import main as data_main
+from shared.data.load import load_clips
+from shared.data.msrc import KINECT2, load_kinect2, sniff_format
+from shared.errors import DataError
+from shared.features import limb_lengths
+
+KINECT = Path(__file__).resolve().parents[2] / "data" / "kinect"
+
+
+@pytest.mark.parametrize("name, seconds", [("wavehand", 5.2), ("drawlines", 7.2)])
+def test_real_captures_load_as_an_adult_at_30_hz(name, seconds):
+    clip = load_kinect2(KINECT / f"{name}.csv")
+    assert clip.format == "kinect2" and clip.fps == 30.0
+    assert abs(clip.duration_s - seconds) < 0.2
+    arms = limb_lengths(clip.joints)[[0, 1, 3, 4]]  # upper arms and forearms [m]
+    assert ((arms > 0.18) & (arms < 0.32)).all(), arms
+    assert np.isfinite(clip.features()).all()
+    assert clip.meta["tracked_frac"] == 1.0
+
+
+def test_the_format_is_told_by_the_width_and_load_clips_dispatches():
+    assert sniff_format(KINECT / "wavehand.csv") is KINECT2
+    assert [c.format for c in load_clips([KINECT])] == ["kinect2", "kinect2"]
+
+
+def test_inspect_reports_kinect2(capsys):
+    assert data_main(["inspect", str(KINECT / "wavehand.csv"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["format"] == "kinect2" and report["frames"] > 150
+
+
+def _lines(n: int = 40, untracked: tuple[int, int] | None = None, step_ticks: int = 333_333) -> str:
+    real = (KINECT / "wavehand.csv").read_text().splitlines()[:n]
+    out = []
+    for k, line in enumerate(real):
+        vals = line.rstrip(",").split(",")
+        vals[0] = str(1_000_000 + k * step_ticks)
+        if untracked is not None and k == untracked[0]:
+            vals[1 + 4 * untracked[1] + 3] = "0"
+            vals[1 + 4 * untracked[1]] = "99"  # garbage where the sensor lost the joint
+        out.append(",".join(vals) + ",")
+    return "\n".join(out) + "\n"
+
+
+def test_untracked_joints_are_interpolated_and_dropped_frames_bridged(tmp_path):
+    path = tmp_path / "k.csv"
+    text = _lines(untracked=(10, 10)).splitlines()  # WristRight lost in frame 10
+    del text[20]  # a dropped frame: a 67 ms step in the timestamps
+    path.write_text("\n".join(text) + "\n")
+    clip = load_kinect2(path)
+    assert np.abs(clip.joints).max() < 5.0  # the garbage never reaches the skeleton
+    assert abs(clip.duration_s - 40 / 30) < 0.1
+
+
+def test_malformed_files_name_the_line(tmp_path):
+    bad = tmp_path / "short.csv"
+    bad.write_text(_lines(3) + "1,2,3,\n")
+    with pytest.raises(DataError, match=r"short.csv:4: row has 3 values, expected 101"):
+        load_kinect2(bad)
+    odd = tmp_path / "odd.csv"
+    odd.write_text("1,2,3,4,5\n")
+    with pytest.raises(DataError, match=r"odd.csv:1: row has 5 values; a skeleton CSV has msrc12 \(81\), kinect2"):
+        sniff_format(odd)
+    back = tmp_path / "back.csv"
+    lines = _lines(5).splitlines()
+    lines[3] = "5" + lines[3][lines[3].index(","):]
+    back.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataError, match=r"back.csv:4: timestamps do not increase"):
+        load_kinect2(back)
