@@ -18,16 +18,15 @@ import numpy as np
 from tqdm import tqdm
 
 from experiments.paper import (
-    FOREVER_S,
+    NO_LOSS,
     Sequence,
     five_numbers,
     learned_associator,
     new_associator,
-    run_brain,
+    run_pipeline,
     score,
     write_outputs,
 )
-from robot_server.brain import BrainConfig
 from shared.associator import Associator
 from shared.boundary import UNBOUNDED
 from shared.models.bundle import Models
@@ -65,8 +64,7 @@ def running_mean(z: np.ndarray) -> np.ndarray:
 def decode_styles(models: Models, seq: Sequence, styles: np.ndarray) -> np.ndarray:
     """The brain decoding a given style per frame (all frames 'fresh' with that style), unbounded."""
     forced = Sequence(seq.name, seq.features, styles, None, None)
-    cfg = BrainConfig(learn=False, search=False, hold_s=FOREVER_S, rest_s=FOREVER_S)
-    return run_brain(models, forced, np.ones(len(styles), dtype=bool), cfg, boundary=UNBOUNDED).poses
+    return run_pipeline(models, forced, np.ones(len(styles), dtype=bool), NO_LOSS, boundary=UNBOUNDED).poses
 
 
 def run_association(models: Models, seqs: list[Sequence], other_sessions: list[Sequence], replicas: int = 5,

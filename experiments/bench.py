@@ -71,7 +71,8 @@ def bench_train() -> dict[str, float]:
 
 def bench_search() -> dict[str, float]:
     """One collision replan (waving over the ceiling), and a brain tick without replan."""
-    from robot_server.brain import Brain, BrainConfig, StyleInput, rest_style
+    from robot_server.brain import StyleInput
+    from robot_server.pipeline import Pipeline, PipelineConfig
     from shared.associator import Associator, AssociatorConfig
     from shared.boundary import DEFAULT_BOUNDARY
     from shared.data.synth_gestures import GestureSynth, Segment, Subject
@@ -92,12 +93,11 @@ def bench_search() -> dict[str, float]:
     # brain ticks that do not replan: a gesture inside the boundary, all frames fresh
     calm = GestureSynth().clip([Segment("beat", 6.0)], Subject(), rng, noisy=False).features()
     zc = m.gesture_encoder.encode_sequence(calm)
-    brain = Brain(dec, Associator(AssociatorConfig(sizes=(16, 16, zc.shape[1]))), DEFAULT_BOUNDARY,
-                  rest_style(m.gesture_encoder), cfg=BrainConfig(learn=False))
+    pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, zc.shape[1]))), PipelineConfig.offline(search=True))
     ticks = []
     for t in range(len(zc)):
         t0 = time.perf_counter_ns()
-        out = brain.tick(StyleInput(zc[t], None))
+        out = pipe.tick(StyleInput(zc[t], None)).brain
         if not out.replanned:
             ticks.append((time.perf_counter_ns() - t0) / 1e6)
     t_arr, k_arr = np.asarray(times), np.asarray(ticks[30:])

@@ -68,7 +68,7 @@ def reconstruct(paths: Annotated[tuple[Path, ...], tyro.conf.Positional] = (), m
         named = [(s.name, s.gesture.features()) for s in scenes]
     rows = []
     for name, feats in named:
-        _, metrics = reconstruct(feats, m.gesture_encoder, m.decoder)
+        _, metrics = reconstruct(feats, m)
         rows.append({"file": name, **metrics})
     figs: dict[str, Any] = {**transition_figure(m.gesture_encoder, out / "fig11b_transition.png", seed=seed)}
     decoded_styles_figure(m.gesture_encoder, m.decoder, out / "fig11c_decoded_styles.png", seed=seed)

@@ -4,7 +4,7 @@ command before the clamp, and on the motion the MuJoCo robot executed (contacts 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -15,10 +15,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
-from experiments.paper import FOREVER_S, Sequence, five_numbers, run_brain, score, write_outputs
-from robot_server.brain import BrainConfig
-from robot_server.retarget import Retargeter, forward
-from robot_server.safety import JointSafety
+from experiments.paper import Sequence, five_numbers, run_pipeline, score, write_outputs
+from robot_server.pipeline import JointCommand, PipelineConfig
+from robot_server.retarget import JointLimits, forward
 from robot_server.sim import SimRobot
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED, Box
 from shared.features import DEFAULT_GEOMETRY, arm_points
@@ -39,20 +38,26 @@ class Commanded:
     poses: np.ndarray  # (T, 18) after the clamp: what goes to retargeting
     pre_clamp: np.ndarray  # (T, 18)
     clamped: np.ndarray  # (T,) bool
+    q: np.ndarray  # (T, 12) joint targets after retargeting, the joint limits and the velocity limit
 
 
-def execute(poses: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
-    """Drive the MuJoCo robot with commanded limb vectors (T, 18) through retargeting, joint limits and the velocity
-    limit, as the live robot does; returns the executed limb vectors (T, 18) and the arms' contacts by kind."""
+def execute(q: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
+    """Drive the MuJoCo robot with joint targets (T, 12), as the live robot does; returns the executed limb vectors
+    (T, 18) and the arms' contacts by kind."""
     robot = SimRobot()
-    retarget = Retargeter(robot.limits())
-    safety = JointSafety(robot.limits(), retarget(poses[0]))
-    robot.data.qpos[robot.qpos_adr] = safety.last
+    robot.data.qpos[robot.qpos_adr] = q[0]
     executed = []
-    for pose in poses:
-        robot.step_tick(safety(retarget(pose)))
+    for target in q:
+        robot.step_tick(target)
         executed.append(forward(robot.qpos))
     return np.asarray(executed), robot.contacts.as_dict()
+
+
+def joint_targets(poses: np.ndarray, cfg: PipelineConfig | None = None) -> np.ndarray:
+    """The joint targets (T, 12) of a command stream (T, 18) that no pipeline made (the reactive baseline)."""
+    cfg = cfg or PipelineConfig()
+    joints = JointCommand(JointLimits.default(), cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_pose=poses[0])
+    return np.stack([joints(p) for p in poses])
 
 
 def safety_figures(c: Commanded, boundary: Box, mujoco: bool = True) -> dict[str, float]:
@@ -62,7 +67,7 @@ def safety_figures(c: Commanded, boundary: Box, mujoco: bool = True) -> dict[str
                              "crossing_ticks": float(np.count_nonzero(per_tick)),
                              "clamp_ticks": float(np.count_nonzero(c.clamped))}
     if mujoco:
-        executed, kinds = execute(c.poses)
+        executed, kinds = execute(c.q)
         out["executed_collision_points"] = float(collision_points(executed, boundary))
         out.update({f"contacts_{k}": float(v) for k, v in kinds.items()})
     return out
@@ -72,16 +77,17 @@ def collision_signals(models: Models, seq: Sequence, boundary: Box, search: Sear
                       ) -> tuple[dict[str, Commanded], list[float]]:
     """The three signals of §4.4 for one sequence, and the search time of every replan [ms]."""
     every = np.ones(len(seq.features), dtype=bool)
-    free = BrainConfig(learn=False, search=False, hold_s=FOREVER_S, rest_s=FOREVER_S, seed=seed)
-    plbm = run_brain(models, seq, every, free, boundary=UNBOUNDED)  # unconstrained: no search, no clamp
-    ea = run_brain(models, seq, every, replace(free, search=True), boundary=boundary, search_cfg=search)
+    plbm = run_pipeline(models, seq, every, PipelineConfig.offline(seed=seed), boundary=UNBOUNDED)  # no search/clamp
+    ea = run_pipeline(models, seq, every, PipelineConfig.offline(search=True, seed=seed, search_cfg=search),
+                      boundary=boundary)
     clamp = ReactiveClamp(boundary, ea.brain.rest)
     clamp.last_inside = clamp.clamp_start(seq.features[0])
     reactive = [clamp(p) for p in seq.features]
-    return {"plbm": Commanded(plbm.poses, plbm.poses, np.zeros(len(every), dtype=bool)),
-            "plbm_ea": Commanded(ea.poses, ea.pre_clamp, ea.clamped),
-            "reactive": Commanded(np.stack([r[0] for r in reactive]), seq.features,
-                                  np.array([r[1] for r in reactive]))}, list(ea.brain.search_ms)
+    reactive_poses = np.stack([r[0] for r in reactive])
+    return {"plbm": Commanded(plbm.poses, plbm.poses, np.zeros(len(every), dtype=bool), plbm.q),
+            "plbm_ea": Commanded(ea.poses, ea.pre_clamp, ea.clamped, ea.q),
+            "reactive": Commanded(reactive_poses, seq.features, np.array([r[1] for r in reactive]),
+                                  joint_targets(reactive_poses))}, list(ea.brain.search_ms)
 
 
 def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed: int = 0,

@@ -20,7 +20,7 @@ from experiments.paper import (
     Sequence,
     dropout_signals,
     five_numbers,
-    run_brain,
+    run_pipeline,
     score,
     split_report,
     write_outputs,
@@ -60,7 +60,7 @@ def run_dropout(models: Models, seqs: list[Sequence], validation: list[Sequence]
     frontier_p = min(p_values, key=lambda p: abs(p - FRONTIER_P))
     bar = tqdm(total=len(seqs) * len(p_values) * replicas, desc="dropout", disable=not progress, leave=False)
     for seq in seqs:
-        b = run_brain(models, seq, np.ones(len(seq.features), dtype=bool), NO_LOSS, boundary=UNBOUNDED).poses
+        b = run_pipeline(models, seq, np.ones(len(seq.features), dtype=bool), NO_LOSS, boundary=UNBOUNDED).poses
         for p in p_values:
             for r in range(replicas):
                 mask = reception_mask(p, seed, r, len(seq.features))

@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from experiments.tuning import Tuned
-from robot_server.brain import Brain, BrainConfig, StyleInput, rest_style
+from robot_server.brain import Brain, StyleInput
+from robot_server.pipeline import Pipeline, PipelineConfig
 from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED, Box
 from shared.data.load import expand_paths, load_clips
@@ -26,7 +27,6 @@ from shared.models.bundle import Models
 from shared.policies import HoldLastPose, LinearExtrapolation, RedundantPlayout
 
 STATS = ("min", "q1", "median", "q3", "max")
-FOREVER_S = 1e9
 VALIDATION_SEED_OFFSET = 1000  # the synthetic validation sets: seeds 1100 and 1200 against the test sets' 100 and 200
 
 
@@ -114,34 +114,40 @@ def split_report(models: Models, test: list[Sequence], validation: list[Sequence
 
 
 @dataclass
-class BrainRun:
-    """What the brain commanded over a sequence, before and after its reactive clamp."""
+class PipelineRun:
+    """What the robot's pipeline commanded over a sequence, before and after its reactive clamp."""
 
     poses: np.ndarray  # (T, 18) raw limb vectors after the clamp: the command
     pre_clamp: np.ndarray  # (T, 18) the same before the clamp
     clamped: np.ndarray  # (T,) whether the clamp changed the command
-    brain: Brain
+    q: np.ndarray  # (T, 12) the joint targets sent to the robot
+    pipeline: Pipeline
     sources: list[str] = field(default_factory=list)
 
+    @property
+    def brain(self) -> Brain:
+        """The pipeline's brain (its counters and search times)."""
+        return self.pipeline.brain
 
-def run_brain(models: Models, seq: Sequence, received: np.ndarray, cfg: BrainConfig,
-              associator: Associator | None = None, boundary: Box = DEFAULT_BOUNDARY, **brain_kwargs: Any
-              ) -> BrainRun:
-    """Run the live brain over a sequence: frame t arrives when received[t]."""
+
+def run_pipeline(models: Models, seq: Sequence, received: np.ndarray, cfg: PipelineConfig,
+                 associator: Associator | None = None, boundary: Box = DEFAULT_BOUNDARY) -> PipelineRun:
+    """Run the live robot's pipeline over a sequence: frame t arrives when received[t]."""
     p = models.decoder.config.context_frames
-    a = associator or new_associator(seq)
-    brain = Brain(models.decoder, a, boundary, rest_style(models.gesture_encoder), cfg=cfg, **brain_kwargs)
-    brain.start(seq.features[:p], seq.z_g[p - 1])
-    first = [brain.clamp(seq.features[t]) for t in range(p)]  # the boundary condition, inside the boundary too
+    pipe = Pipeline(models, associator or new_associator(seq), cfg, boundary)
+    pipe.start(seq.features[:p], seq.z_g[p - 1])
+    first = [pipe.brain.clamp(seq.features[t]) for t in range(p)]  # the boundary condition, inside the boundary too
     poses, pre, clamped, sources = [f[0] for f in first], list(seq.features[:p]), [f[1] for f in first], ["fresh"] * p
+    q = [pipe.joints(f[0]) for f in first]
     for t in range(p, len(seq.features)):
         frame = StyleInput(seq.z_g[t], None if seq.z_f is None else seq.z_f[t]) if received[t] else None
-        out = brain.tick(frame, None if seq.z_a is None else seq.z_a[t])
-        poses.append(out.pose)
-        pre.append(out.pre_clamp if out.pre_clamp is not None else out.pose)
-        clamped.append(out.clamped)
-        sources.append(out.source)
-    return BrainRun(np.asarray(poses), np.asarray(pre), np.asarray(clamped), brain, sources)
+        out = pipe.tick(frame, None if seq.z_a is None else seq.z_a[t])
+        poses.append(out.brain.pose)
+        pre.append(out.brain.pre_clamp if out.brain.pre_clamp is not None else out.brain.pose)
+        clamped.append(out.brain.clamped)
+        sources.append(out.brain.source)
+        q.append(out.q)
+    return PipelineRun(np.asarray(poses), np.asarray(pre), np.asarray(clamped), np.asarray(q), pipe, sources)
 
 
 def new_associator(seq: Sequence) -> Associator:
@@ -162,10 +168,10 @@ def learned_associator(seq: Sequence) -> Associator:
 
 SIGNALS = ("A", "B", "C", "D", "E", "extrapolate", "kalman", "E_1euro", "E_buffered")
 POSE_SIGNALS = ("E", "extrapolate", "kalman", "E_1euro", "E_buffered")
-NO_LOSS = BrainConfig(learn=False, search=False, hold_s=FOREVER_S, rest_s=FOREVER_S)
+NO_LOSS = PipelineConfig.offline()
 # C the way the live robot learns: online, from the frames received (and coupled) before each tick; every lost
 # frame is filled by the recall
-ONLINE_RECALL = BrainConfig(learn=True, search=False, hold_s=0.0, rest_s=FOREVER_S)
+ONLINE_RECALL = PipelineConfig.offline(learn=True, hold_s=0.0)
 
 
 def pose_signals(seq: Sequence, received: np.ndarray, tuned: Tuned) -> dict[str, np.ndarray]:
@@ -187,10 +193,10 @@ def dropout_signals(models: Models, seq: Sequence, received: np.ndarray, tuned: 
     """
     everything = np.ones(len(received), dtype=bool)
     out = {"A": seq.features,
-           "B": b if b is not None else run_brain(models, seq, everything, NO_LOSS, boundary=UNBOUNDED).poses,
-           "D": run_brain(models, seq, received, NO_LOSS, boundary=UNBOUNDED).poses}
+           "B": b if b is not None else run_pipeline(models, seq, everything, NO_LOSS, boundary=UNBOUNDED).poses,
+           "D": run_pipeline(models, seq, received, NO_LOSS, boundary=UNBOUNDED).poses}
     if seq.z_f is not None:
-        out["C"] = run_brain(models, seq, received, ONLINE_RECALL, boundary=UNBOUNDED).poses
+        out["C"] = run_pipeline(models, seq, received, ONLINE_RECALL, boundary=UNBOUNDED).poses
     return out | pose_signals(seq, received, tuned)
 
 

@@ -13,30 +13,27 @@ import numpy as np
 
 from shared.data.synth_gestures import STYLES, GestureSynth, Segment, Subject
 from shared.metrics import jerk_index, lag_frames, mse, mse_dtw
+from shared.models.bundle import Models
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
 
 
-def reconstruct(features: np.ndarray, enc: Encoder, dec: Decoder, band_frames: int = 25) -> tuple[np.ndarray,
-                                                                                                    dict[str, float]]:
+def reconstruct(features: np.ndarray, models: Models, band_frames: int = 25) -> tuple[np.ndarray, dict[str, float]]:
     """Signal B against truth A for one clip (T, 18) of raw limb vectors.
 
     Every window is encoded; the robot's brain (the live server's code, without a boundary) starts from the first p
     true frames and then decodes free-running on its own output, driven by the style of each frame. Returns the
     decoded standardized signal (T, 18) and the metrics.
     """
-    from robot_server.brain import Brain, BrainConfig, StyleInput, rest_style
-    from shared.associator import Associator, AssociatorConfig
+    from experiments.paper import NO_LOSS, Sequence, run_pipeline
     from shared.boundary import UNBOUNDED
 
+    enc, dec = models.gesture_encoder, models.decoder
     truth = dec.pose_std.apply(features)
     z = enc.encode_sequence(features)
-    p = dec.config.context_frames
-    brain = Brain(dec, Associator(AssociatorConfig(sizes=(16, 16, z.shape[1]))), UNBOUNDED, rest_style(enc),
-                  cfg=BrainConfig(learn=False, search=False, hold_s=1e9, rest_s=1e9))  # no watchdog offline
-    brain.start(features[:p], z[p - 1])
-    decoded = dec.pose_std.apply(np.concatenate([features[:p], [brain.tick(StyleInput(zt, None)).pose
-                                                                for zt in z[p:]]]))
+    every = np.ones(len(features), dtype=bool)
+    run = run_pipeline(models, Sequence("clip", features, z, None, None), every, NO_LOSS, boundary=UNBOUNDED)
+    decoded = dec.pose_std.apply(run.poses)
     # scored once the first window is full: before that the style describes a padded window, and the decoder is
     # still settling from its boundary condition (paper Fig. 11c); clips shorter than two windows are scored whole
     k = enc.config.window_frames if len(truth) >= 2 * enc.config.window_frames else 0

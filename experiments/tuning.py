@@ -9,10 +9,10 @@ from typing import Any
 
 import numpy as np
 
+from shared.features import renormalize
 from shared.loss import Bernoulli
 from shared.metrics import mse
 from shared.models.bundle import Models
-from shared.features import renormalize
 from shared.policies import ConstantVelocityKalman, OneEuroHold, PosePolicy
 
 ONE_EURO_GRID: dict[str, tuple[float, ...]] = {"min_cutoff_hz": (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0),

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import heapq
 import itertools
-import json
 import threading
 import time
 from dataclasses import dataclass, field
@@ -13,10 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import msgpack
-import tyro
 
 from shared.loss import Delivery, LossModel, make_loss
-from shared.process import StopFlag, cli_main, write_json
+from shared.process import StopFlag, entry_point, write_json
 from shared.wire import MAX_FRAME_BYTES, key_netem_style, key_operator_style
 from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config
 
@@ -167,11 +165,7 @@ def run(cfg: NetemConfig, stop: StopFlag | None = None, log: Any = print) -> dic
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-netem`: run, then print the exit summary as one JSON line."""
-    def body() -> None:
-        cfg = tyro.cli(NetemConfig, args=argv, prog="plbm-netem", description=__doc__)
-        print(json.dumps(run(cfg)))
-
-    return cli_main("plbm-netem", body)
+    return entry_point("plbm-netem", NetemConfig, run, __doc__, argv)
 
 
 if __name__ == "__main__":

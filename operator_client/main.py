@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import secrets
 import sys
@@ -13,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tyro
 
 from operator_client.sources import FACE_SOURCES, SKELETON_SOURCES, FaceSource, SkeletonSource, make_source
 from shared.data.playback import Playback, ScenarioKind
@@ -21,7 +19,7 @@ from shared.errors import ConfigError
 from shared.face_features import face_features
 from shared.metrics import Window
 from shared.models.bundle import Models
-from shared.process import RateTimer, StopFlag, cli_main, write_json
+from shared.process import RateTimer, StopFlag, entry_point, write_json
 from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
 from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config
 
@@ -221,11 +219,7 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-operator`: run, then print the exit summary as one JSON line."""
-    def body() -> None:
-        cfg = tyro.cli(OperatorConfig, args=argv, prog="plbm-operator", description=__doc__)
-        print(json.dumps(run(cfg)))
-
-    return cli_main("plbm-operator", body)
+    return entry_point("plbm-operator", OperatorConfig, run, __doc__, argv)
 
 
 if __name__ == "__main__":

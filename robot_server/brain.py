@@ -26,9 +26,8 @@ SOURCES: tuple[str, ...] = ("fresh", "last", "recalled", "rest")
 
 @dataclass(frozen=True)
 class BrainConfig:
-    """Rates, watchdog times and what the brain may do."""
+    """Watchdog times and what the brain may do (the rate and the seed belong to the pipeline's config)."""
 
-    tick_hz: float = 30.0
     hold_s: float = 1.0  # without frames for this long the last style is no longer trusted: recall
     rest_s: float = 4.0  # without frames for this long the robot moves to its rest pose
     rest_blend_s: float = 1.5  # how long the move to the rest pose takes
@@ -39,7 +38,6 @@ class BrainConfig:
     style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a held style replaced by a
     # fresh one glides instead of jumping; 0 turns it off
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
-    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -89,13 +87,17 @@ class BrainCounters:
 
 
 class Brain:
-    """Holds the decoder state, the last style, the associator and the watchdog."""
+    """Holds the decoder state, the last style, the associator and the watchdog.
+
+    `tick_hz` turns the watchdog's and the smoothing's seconds into ticks; `seed` seeds the collision search.
+    """
 
     def __init__(self, decoder: Decoder, associator: Associator, boundary: Box, rest_z: np.ndarray,
                  rest: np.ndarray | None = None, cfg: BrainConfig = BrainConfig(),
                  search_cfg: SearchConfig | None = None, geometry: ArmGeometry = DEFAULT_GEOMETRY,
-                 clock: Callable[[], float] | None = None) -> None:
+                 clock: Callable[[], float] | None = None, tick_hz: float = 30.0, seed: int = 0) -> None:
         self.cfg = cfg
+        self.tick_hz = tick_hz
         self.dec = decoder
         self.associator = associator
         self.boundary = boundary
@@ -106,7 +108,7 @@ class Brain:
         kwargs = {} if clock is None else {"clock": clock}
         self.searcher = CollisionSearch(decoder, boundary, geometry, search_cfg or SearchConfig(), **kwargs)
         self.clamp = ReactiveClamp(boundary, self.rest, geometry)
-        self.rng = np.random.default_rng(cfg.seed)
+        self.rng = np.random.default_rng(seed)
         self.counters = BrainCounters()
         self.last_style: np.ndarray | None = None
         self.last_face: np.ndarray | None = None
@@ -159,7 +161,7 @@ class Brain:
         if self.ticks_since_frame is None or self.last_style is None:
             return self.rest_z, "rest"
         self.ticks_since_frame += 1
-        age_s = self.ticks_since_frame / cfg.tick_hz
+        age_s = self.ticks_since_frame / self.tick_hz
         if age_s <= cfg.hold_s:
             return self.last_style, "last"
         if age_s <= cfg.rest_s:
@@ -179,11 +181,11 @@ class Brain:
         # after another, a search winner after the original would otherwise jump
         tau = self.cfg.recall_smoothing_s if source == "recalled" else self.cfg.style_smoothing_s
         if tau > 0 and self._smoothed is not None:
-            style = self._smoothed + (1.0 - np.exp(-1.0 / (self.cfg.tick_hz * tau))) * (style - self._smoothed)
+            style = self._smoothed + (1.0 - np.exp(-1.0 / (self.tick_hz * tau))) * (style - self._smoothed)
         self._smoothed = style
         pose = self.dec.pose_std.invert(self.dec.step(self.state, style))
         # the watchdog's rest: a smooth blend towards the rest pose, and back out when frames return
-        step = 1.0 / (self.cfg.tick_hz * (self.cfg.rest_blend_s if source == "rest" else self.cfg.resume_blend_s))
+        step = 1.0 / (self.tick_hz * (self.cfg.rest_blend_s if source == "rest" else self.cfg.resume_blend_s))
         self.rest_weight = float(np.clip(self.rest_weight + (step if source == "rest" else -step), 0.0, 1.0))
         w = self.rest_weight * self.rest_weight * (3 - 2 * self.rest_weight)
         if w > 0:

@@ -1,5 +1,5 @@
-"""Rerun logging of a robot session (the one module that touches rerun): a `.rrd` file by default, never a viewer
-in tests."""
+"""Recording a robot session: rerun logging (the one module that touches rerun; a `.rrd` file by default, never a
+viewer in tests) and the video rendered from the executed joint angles after the session."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from robot_server.sim import SimRobot
 from shared.boundary import Box
 from shared.features import DEFAULT_GEOMETRY, arm_points
 
@@ -86,3 +87,28 @@ def make_recorder(mode: str, path: Path | None, boundary: Box) -> Recorder:
     if mode == "off":
         return Recorder()
     return RerunRecorder(mode, path, boundary)
+
+
+def render_video(qpos: list[np.ndarray], path: Path, tick_hz: float, every: int = 2, robot_name: str = "plbm_bot"
+                 ) -> Path:
+    """Replay the recorded joint angles offscreen into an .mp4 (front and side views), one frame per `every` ticks.
+
+    Rendering after the session keeps the (software, ~20 fps) renderer out of the control loop.
+    """
+    import cv2
+    import mujoco
+
+    sim = SimRobot(robot_name, tick_hz)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fourcc = cv2.VideoWriter_fourcc(*"mp4v")  # type: ignore[attr-defined]
+    writer = cv2.VideoWriter(str(path), fourcc, tick_hz / every, (640, 240))
+    try:
+        for q in qpos[::every]:
+            sim.data.qpos[sim.qpos_adr] = q
+            mujoco.mj_forward(sim.model, sim.data)
+            frame = np.concatenate([sim.render("front"), sim.render("side")], axis=1)
+            writer.write(np.ascontiguousarray(frame[:, :, ::-1]))
+    finally:
+        writer.release()
+        sim.close()
+    return path

@@ -8,6 +8,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
+from typing import TypeVar
+
+T = TypeVar("T")
 
 
 class StopFlag:
@@ -86,6 +89,21 @@ def cli_main(prog: str, body: Callable[[], object]) -> int:
         print(f"{prog}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     return 0
+
+
+def entry_point(prog: str, config_type: type[T], run: Callable[[T], object], description: str | None,
+                argv: list[str] | None = None) -> int:
+    """The one start-up path of the processes: flags from the config dataclass, run it, print the exit summary as
+    one JSON line, with `cli_main`'s error policy."""
+    def body() -> None:
+        import json
+
+        import tyro
+
+        cfg = tyro.cli(config_type, args=argv, prog=prog, description=description)
+        print(json.dumps(run(cfg)))
+
+    return cli_main(prog, body)
 
 
 def write_json(path: Path | None, data: object) -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from experiments.association import run_association
-from experiments.collision import Commanded, run_collision, safety_figures
+from experiments.collision import Commanded, joint_targets, run_collision, safety_figures
 from experiments.dropout import reception_mask, run_dropout
 from experiments.paper import SIGNALS, paper_sequences, split_report, synthetic_sequences, validation_sequences
 from experiments.reconstruct import reconstruct
@@ -84,7 +84,8 @@ def test_crossings_pre_clamp_count_a_command_the_clamp_then_fixes(models):
     poses = np.stack([rest, rest, up, up, rest])
     clamp = ReactiveClamp(DEFAULT_BOUNDARY, rest)
     clamped = [clamp(p) for p in poses]
-    figures = safety_figures(Commanded(np.stack([c[0] for c in clamped]), poses, np.array([c[1] for c in clamped])),
+    commanded = np.stack([c[0] for c in clamped])
+    figures = safety_figures(Commanded(commanded, poses, np.array([c[1] for c in clamped]), joint_targets(commanded)),
                              DEFAULT_BOUNDARY, mujoco=True)
     assert figures["crossings_pre_clamp"] > 0 and figures["crossing_ticks"] == 2 and figures["clamp_ticks"] == 2
     assert figures["executed_collision_points"] == 0  # what executed stayed inside
@@ -104,7 +105,7 @@ def test_associator_reduced(models, tmp_path):
 
 def test_reconstruction_beats_the_mean_pose_and_is_smoother(models, seqs):
     for s in seqs:
-        _, m = reconstruct(s.features, models.gesture_encoder, models.decoder)
+        _, m = reconstruct(s.features, models)
         assert m["mse_dtw"] < 0.25 * m["mse_dtw_mean_pose"]
         assert m["mse"] < m["mse_mean_pose"] and m["mse"] >= m["mse_dtw"]
         assert 0 <= m["lag_frames"] <= 25

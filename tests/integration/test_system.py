@@ -72,3 +72,22 @@ def test_live_fill_decisions_match_the_offline_masks(launcher, endpoint, tmp_pat
     first = got[0]  # frames put before the route existed never reached netem (the mask's forced frame 0 with them)
     expected = [q for q in range(first, sent) if mask[q]]
     assert got == expected
+
+
+def test_tick_hz_reaches_the_watchdog(launcher, endpoint, tmp_path):
+    """`plbm-robot --tick-hz 60`: the hold and rest times stay in seconds (one config owns the rate)."""
+    robot = _robot(launcher, endpoint, tmp_path, "--tick-hz", "60", "--brain.hold-s", "0.5", "--brain.rest-s", "2.0")
+    robot.wait_for("robot: listening", 60)
+    op = _operator(launcher, endpoint, tmp_path, "operator", "--duration-s", "3")
+    assert op.popen.wait(60) == 0
+    time.sleep(3.0)
+    assert robot.stop(60) == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert (s["tick_hz"], s["hold_s"], s["rest_s"]) == (60.0, 0.5, 2.0)
+    segments = s["source_segments"]
+    last_fresh = max(k for k, seg in enumerate(segments) if seg[0] == "fresh")
+    after = segments[last_fresh + 1 :]
+    filled = sum(seg[2] for seg in after if seg[0] in ("last", "recalled"))
+    assert after[-1][0] == "rest" and abs(filled - 2.0 * 60) <= 2, after  # rest_s at 60 Hz: 120 ticks, not 60
+    held = after[0]
+    assert held[0] == "last" and abs(held[2] - 0.5 * 60) <= 2, after  # hold_s: 30 ticks

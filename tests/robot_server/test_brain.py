@@ -77,3 +77,19 @@ def test_hostile_style_values_do_not_break_the_brain(setup):
     brain = _brain(m)
     out = brain.tick(StyleInput(np.full(z_g.shape[1], 1e3), z_f[0]), z_a[0])
     assert np.isfinite(out.pose).all()
+
+
+def test_the_pipeline_owns_rate_and_seed(setup):
+    """The watchdog counts seconds at any rate, and the search draws from the pipeline's seed."""
+    from robot_server.pipeline import Pipeline, PipelineConfig
+
+    m, _, z_g, z_f, z_a = setup
+    for hz in (30.0, 60.0):
+        pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))),
+                        PipelineConfig(tick_hz=hz, brain=BrainConfig(hold_s=0.5, rest_s=1.0, learn=False)))
+        pipe.tick(StyleInput(z_g[0], z_f[0]), z_a[0])
+        sources = [pipe.tick(None).brain.source for _ in range(int(2 * hz))]
+        assert sources.index("rest") == int(1.0 * hz)  # nothing to recall from: the last style until rest_s
+    draws = [Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))),
+                      PipelineConfig(seed=s)).brain.rng.random() for s in (1, 1, 2)]
+    assert draws[0] == draws[1] != draws[2]

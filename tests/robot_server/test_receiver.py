@@ -1,6 +1,7 @@
 import numpy as np
 
-from robot_server.main import MAX_SEGMENTS, Receiver, TickLog
+from robot_server.loop import MAX_SEGMENTS, TickLog
+from robot_server.receiver import Receiver
 from shared.loss import Bernoulli, NoLoss
 from shared.wire import StyleFrame
 

@@ -1,0 +1,198 @@
+"""The robot's control loop: tick the pipeline at a fixed rate whatever arrives, step the simulated robot, keep the
+session's figures in bounded memory; and the exit summary built from them."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from robot_server.brain import StyleInput
+from robot_server.pipeline import Pipeline
+from robot_server.receiver import Receiver
+from robot_server.retarget import forward
+from robot_server.sim import SimRobot
+from shared.metrics import RunningJerk, Window, collision_points
+from shared.policies import HoldLastPose, ReactiveClamp
+from shared.process import RateTimer, StopFlag
+
+MAX_SEGMENTS = 20_000
+
+
+@dataclass
+class TickLog:
+    """What the loop keeps for the summary, in bounded memory (the server may run for days)."""
+
+    keep_qpos: bool = False  # joint angles of every tick, for the video (only when one is asked for)
+    qpos: list[np.ndarray] = field(default_factory=list)
+    tick_ms: Window = field(default_factory=Window)  # the last hour of each figure
+    late_ms: Window = field(default_factory=Window)
+    age_ms: Window = field(default_factory=Window)
+    search_ms: Window = field(default_factory=Window)
+    segments: list[list[Any]] = field(default_factory=list)  # the last MAX_SEGMENTS runs of one source
+    jerk: RunningJerk = field(default_factory=RunningJerk)  # of the commanded, standardized poses
+    shadow_jerk: RunningJerk = field(default_factory=RunningJerk)  # imitation + reactive clamp on the same frames
+    collision_points: int = 0  # eq. (32) points of the command after the reactive clamp
+    crossings_pre_clamp: int = 0  # eq. (32) points of the command before the clamp: the figure that can fail
+    crossing_ticks: int = 0  # ticks with any such point
+    executed_collision_points: int = 0  # eq. (32) points of the motion the simulated robot executed
+    max_joint_speed_rad_s: float = 0.0  # of the commanded joint targets
+    joint_limit_violations: int = 0  # ticks with a joint of the simulated robot beyond its limits
+    ticks: int = 0
+
+    def add_source(self, tick: int, source: str) -> None:
+        """Extend the run-length record of sources."""
+        if self.segments and self.segments[-1][0] == source:
+            self.segments[-1][2] += 1
+        else:
+            self.segments.append([source, tick, 1])
+            if len(self.segments) > MAX_SEGMENTS:
+                del self.segments[: len(self.segments) - MAX_SEGMENTS]
+
+
+def percentiles(x: list[float] | Window) -> dict[str, float]:
+    """p50 and p99 (and max) of a list or a window, rounded; zeros when empty."""
+    values = x.values() if isinstance(x, Window) else np.asarray(x)
+    a = values if len(values) else np.zeros(1)
+    return {"p50": round(float(np.percentile(a, 50)), 3), "p99": round(float(np.percentile(a, 99)), 3),
+            "max": round(float(a.max()), 3)}
+
+
+@dataclass(frozen=True)
+class LoopTiming:
+    """How long the loop runs and how often it reports."""
+
+    duration_s: float | None = None  # stop after this long; None runs until stopped
+    state_hz: float = 5.0  # robot/state publish rate
+    status_every_s: float = 5.0  # one status line this often
+    save_every_s: float = 10.0  # save the associator this often
+
+
+def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience: Any, face_stream: Any,
+               recorder: Any, stop: StopFlag, timing: LoopTiming = LoopTiming(), keep_qpos: bool = False,
+               publish_state: Callable[[dict[str, Any]], None] | None = None,
+               save_associator: Callable[[], None] | None = None, log: Callable[[str], None] = print) -> TickLog:
+    """Tick at the pipeline's rate until stopped or `timing.duration_s` passes."""
+    brain = pipeline.brain
+    tick_hz = pipeline.cfg.tick_hz
+    limits = robot.limits()
+    # a shadow of the reactive baseline on the same frames, for comparing smoothness live (it commands nothing)
+    shadow_hold = HoldLastPose(brain.rest)
+    shadow_clamp = ReactiveClamp(brain.boundary, brain.rest, brain.geometry)
+    out = TickLog(keep_qpos=keep_qpos)
+    std = brain.dec.pose_std
+    timer = RateTimer(tick_hz)
+    t0 = time.monotonic()
+    last_status = last_state = last_save = t0
+    operator_frame = 0  # the scenario frame the operator is at (its seq), advanced by ticks between frames
+    run: int | None = None
+    tick = 0
+    while not stop:
+        now = time.monotonic()
+        if timing.duration_s is not None and now - t0 >= timing.duration_s:
+            break
+        t_tick = time.perf_counter_ns()
+        got = receiver.take()
+        frame = None
+        if got is not None:
+            f = got.frame
+            if f.run != run:
+                run = f.run
+                recorder.event(tick, f"new operator run {f.run:016x}")
+            operator_frame = f.seq
+            frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose)
+            out.age_ms.add((time.time_ns() - f.t_ns) / 1e6)
+        else:
+            operator_frame += 1
+        landmarks = audience.read(operator_frame)
+        z_a = None if landmarks is None else face_stream.push(landmarks)
+        previous_q = pipeline.joints.safety.last
+        command = pipeline.tick(frame, z_a)
+        result, q = command.brain, command.q
+        robot.step_tick(q)
+        out.max_joint_speed_rad_s = max(out.max_joint_speed_rad_s, float(np.abs(q - previous_q).max()) * tick_hz)
+        qpos = robot.qpos
+        out.joint_limit_violations += int(np.any(qpos < limits.lower - 0.02) or np.any(qpos > limits.upper + 0.02))
+        out.shadow_jerk.add(std.apply(shadow_clamp(shadow_hold.tick(None if frame is None else frame.pose))[0]))
+        compute_ms = (time.perf_counter_ns() - t_tick) / 1e6
+        out.tick_ms.add(compute_ms)
+        out.add_source(tick, result.source)
+        out.jerk.add(std.apply(result.pose))
+        if out.keep_qpos:
+            out.qpos.append(qpos)
+        out.collision_points += collision_points(result.pose[None], brain.boundary, brain.geometry)
+        before = 0 if result.pre_clamp is None else collision_points(result.pre_clamp[None], brain.boundary,
+                                                                     brain.geometry)
+        out.crossings_pre_clamp += before
+        out.crossing_ticks += int(before > 0)
+        out.executed_collision_points += collision_points(forward(qpos)[None], brain.boundary, brain.geometry)
+        if result.search is not None:
+            out.search_ms.add(result.search.elapsed_ms)
+        recorder.tick(tick, pose=result.pose, operator_pose=None if frame is None else frame.pose,
+                      source=result.source, style=result.style, tick_ms=compute_ms,
+                      search_ms=None if result.search is None else result.search.elapsed_ms,
+                      search_fitness=None if result.search is None else result.search.fitness)
+        for event in receiver.events:
+            recorder.event(tick, event)
+            log(f"robot: {event}")
+        receiver.events.clear()
+        if publish_state is not None and now - last_state >= 1.0 / timing.state_hz:
+            last_state = now
+            publish_state({"tick": tick, "t_ns": time.time_ns(), "source": result.source,
+                           "ticks": dict(brain.counters.ticks), "received": receiver.received,
+                           "accepted": receiver.accepted, "rejected": dict(receiver.rejected),
+                           "replans": brain.counters.replans, "contacts": robot.contacts.as_dict(),
+                           "pose": [round(float(v), 4) for v in result.pose]})
+        if save_associator is not None and now - last_save >= timing.save_every_s:
+            last_save = now
+            save_associator()
+        if now - last_status >= timing.status_every_s:
+            last_status = now
+            t = brain.counters.ticks
+            log(f"robot: tick {tick}, source {result.source}; fresh {t['fresh']} last {t['last']} recalled "
+                f"{t['recalled']} rest {t['rest']}; rejected {sum(receiver.rejected.values())}; replans "
+                f"{brain.counters.replans}; nodes {brain.associator.n}")
+        out.late_ms.add(timer.wait(stop) * 1e3)
+        tick += 1
+    out.ticks = tick
+    return out
+
+
+def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: TickLog, seconds: float
+              ) -> dict[str, Any]:
+    """The exit summary's figures: counters, safety where it can fail, smoothness, timing (DESIGN §6)."""
+    brain = pipeline.brain
+    return {
+        "seconds": round(seconds, 2),
+        "tick_hz": pipeline.cfg.tick_hz,
+        "hold_s": brain.cfg.hold_s,
+        "rest_s": brain.cfg.rest_s,
+        "received": receiver.received,
+        "accepted": receiver.accepted,
+        "rejected": dict(receiver.rejected),
+        "stale": receiver.rejected.get("stale", 0) + receiver.rejected.get("duplicate", 0),
+        "shim_dropped": receiver.shim_dropped,
+        "overwritten": receiver.overwritten,
+        "ticks": dict(brain.counters.ticks),
+        "replans": brain.counters.replans,
+        "crossings_pre_clamp": ticks.crossings_pre_clamp,
+        "crossing_ticks": ticks.crossing_ticks,
+        "clamp_ticks": brain.counters.clamped,
+        "collision_points": ticks.collision_points,
+        "executed_collision_points": ticks.executed_collision_points,
+        **{f"contacts_{k}": v for k, v in robot.contacts.as_dict().items()},
+        "jerk": round(ticks.jerk.value, 5),
+        "jerk_reactive_shadow": round(ticks.shadow_jerk.value, 5),
+        "max_joint_speed_rad_s": round(ticks.max_joint_speed_rad_s, 3),
+        "joint_limit_violations": ticks.joint_limit_violations,
+        "latency_ms": percentiles(receiver.latency_ms),
+        "age_at_use_ms": percentiles(ticks.age_ms),
+        "tick_ms": percentiles(ticks.tick_ms),
+        "timer_late_ms": percentiles(ticks.late_ms),
+        "search_ms": percentiles(ticks.search_ms),
+        "associator": brain.associator.stats(),
+        "source_segments": ticks.segments,
+    }

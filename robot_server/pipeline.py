@@ -1,0 +1,86 @@
+"""The robot's pipeline, one tick at a time: brain (fill-in, association, decoding, search, clamp) -> retargeting ->
+joint limits and the velocity limit. The live loop and every experiment run this one object, built from one config
+that owns the rate and the seed. Pure: arrays and dataclasses in and out; no Zenoh, clock, files or rerun."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from robot_server.brain import Brain, BrainConfig, StyleInput, TickOutput, rest_style
+from robot_server.retarget import JointLimits, Retargeter
+from robot_server.safety import JointSafety, JointSafetyConfig
+from shared.associator import Associator
+from shared.boundary import DEFAULT_BOUNDARY, Box
+from shared.models.bundle import Models
+from shared.search import SearchConfig
+
+FOREVER_S = 1e9  # a watchdog time that never fires (offline experiments decide every frame's fate themselves)
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """The robot's rate, seed and safety limits, and what its brain and search may do: every value has this owner."""
+
+    tick_hz: float = 30.0  # brain and control rate [Hz]; the watchdog's times stay in seconds at any rate
+    seed: int = 0  # the collision search's random numbers (and the robot's synthetic audience scenario)
+    max_joint_speed_rad_s: float = 4.0  # per-tick joint velocity limit on every command
+    brain: BrainConfig = field(default_factory=BrainConfig)
+    search: SearchConfig = field(default_factory=SearchConfig)
+
+    @classmethod
+    def offline(cls, *, search: bool = False, learn: bool = False, hold_s: float = FOREVER_S,
+                rest_s: float = FOREVER_S, seed: int = 0, search_cfg: SearchConfig | None = None) -> PipelineConfig:
+        """The experiments' settings: by default no watchdog, no learning, no search."""
+        return cls(seed=seed, brain=replace(BrainConfig(), learn=learn, search=search, hold_s=hold_s, rest_s=rest_s),
+                   search=search_cfg or SearchConfig())
+
+
+class JointCommand:
+    """Limb vectors (18,) -> joint targets (12,): retargeting, then the joint limits and the velocity limit."""
+
+    def __init__(self, limits: JointLimits, tick_hz: float, max_joint_speed_rad_s: float,
+                 initial_q: np.ndarray | None = None, initial_pose: np.ndarray | None = None) -> None:
+        self.retarget = Retargeter(limits)
+        start = initial_q if initial_q is not None else self.retarget(initial_pose if initial_pose is not None
+                                                                      else np.tile([0.0, -1.0, 0.0], 6))
+        self.safety = JointSafety(limits, start, JointSafetyConfig(max_joint_speed_rad_s, tick_hz))
+
+    def __call__(self, pose: np.ndarray, head: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+        """The joint targets of one tick."""
+        return self.safety(self.retarget(pose, head))
+
+
+@dataclass
+class PipelineOutput:
+    """One tick's command: the brain's output and the joint targets sent to the robot."""
+
+    brain: TickOutput
+    q: np.ndarray  # joint targets (12,) after the limits and the velocity limit
+
+
+class Pipeline:
+    """The brain and the joint command of one robot."""
+
+    def __init__(self, models: Models, associator: Associator, cfg: PipelineConfig = PipelineConfig(),
+                 boundary: Box = DEFAULT_BOUNDARY, limits: JointLimits | None = None,
+                 initial_q: np.ndarray | None = None, clock: Callable[[], float] | None = None) -> None:
+        self.cfg = cfg
+        self.models = models
+        self.brain = Brain(models.decoder, associator, boundary, rest_style(models.gesture_encoder), cfg=cfg.brain,
+                           search_cfg=cfg.search, clock=clock, tick_hz=cfg.tick_hz, seed=cfg.seed)
+        self.limits = limits or JointLimits.default()
+        self.joints = JointCommand(self.limits, cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_q, self.brain.rest)
+
+    def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
+        """Begin mid-motion (offline experiments): p raw poses as the boundary condition, joints already there."""
+        self.brain.start(context_raw, style)
+        self.joints = JointCommand(self.limits, self.cfg.tick_hz, self.cfg.max_joint_speed_rad_s,
+                                   initial_pose=self.brain.clamp.last_inside)
+
+    def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> PipelineOutput:
+        """One tick: the newest fresh frame (or None) and the audience's face style -> the command."""
+        out = self.brain.tick(frame, audience_z)
+        return PipelineOutput(out, self.joints(out.pose))

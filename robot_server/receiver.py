@@ -1,0 +1,78 @@
+"""The robot's receive path: the Zenoh callback validates each payload, applies the loss shim, filters by run and
+seq, and keeps only the newest frame for the next tick."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+from shared.loss import LossModel
+from shared.metrics import Window
+from shared.wire import SeqFilter, StyleFrame, WireError
+
+
+@dataclass
+class Received:
+    """A frame that passed validation, with when it arrived."""
+
+    frame: StyleFrame
+    recv_ns: int
+
+
+class Receiver:
+    """The Zenoh callback's side: validate, drop per the loss shim, filter by run and seq, keep the newest.
+
+    Never blocks Zenoh's thread for long: the work is a decode and a few comparisons under a lock.
+    """
+
+    def __init__(self, session: str, sizes: dict[str, int], loss: LossModel, log_seqs: bool = False) -> None:
+        self.session = session
+        self.log_seqs = log_seqs
+        self.sizes = sizes
+        self.loss = loss
+        self.filter = SeqFilter()
+        self._lock = threading.Lock()
+        self._slot: Received | None = None
+        self.received = 0
+        self.accepted = 0
+        self.rejected: dict[str, int] = {}
+        self.shim_dropped = 0
+        self.overwritten = 0
+        self.latency_ms = Window()
+        self.events: list[str] = []
+        self.accepted_ids: list[tuple[int, int]] = []
+
+    def on_bytes(self, data: bytes, recv_ns: int | None = None) -> None:
+        """Handle one payload."""
+        recv_ns = time.time_ns() if recv_ns is None else recv_ns
+        with self._lock:
+            self.received += 1
+            try:
+                frame = StyleFrame.decode(data, self.session, self.sizes)
+            except WireError as exc:
+                self.rejected[exc.reason] = self.rejected.get(exc.reason, 0) + 1
+                return
+            if self.loss.dropped(frame.run, frame.seq):
+                self.shim_dropped += 1
+                return
+            previous_run = self.filter.run
+            reason = self.filter.accept(frame, time.monotonic_ns())
+            if reason is not None:
+                self.rejected[reason] = self.rejected.get(reason, 0) + 1
+                return
+            if previous_run is not None and frame.run != previous_run:
+                self.events.append(f"run {frame.run:016x} took over from {previous_run:016x}")
+            self.accepted += 1
+            if self.log_seqs:
+                self.accepted_ids.append((frame.run, frame.seq))
+            self.latency_ms.add((recv_ns - frame.t_ns) / 1e6)
+            if self._slot is not None:
+                self.overwritten += 1
+            self._slot = Received(frame, recv_ns)
+
+    def take(self) -> Received | None:
+        """The newest accepted frame since the last take, or None."""
+        with self._lock:
+            out, self._slot = self._slot, None
+        return out
