@@ -28,14 +28,17 @@ from shared.wire import encode_state, key_netem_style, key_operator_style, key_r
 from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config
 
 
+Flat = tyro.conf.arg(name="", prefix_name=False)
+
+
 @dataclass
 class RobotConfig:
     """The robot server."""
 
     session: str = "default"  # Zenoh session name in the key expressions
     via_netem: bool = False  # subscribe to netem's republished frames instead of the operator's
-    pipeline: Annotated[PipelineConfig, tyro.conf.arg(name="", prefix_name=False)] = field(default_factory=PipelineConfig)
-    # (its flags: --tick-hz, --seed, --max-joint-speed-rad-s, --brain.*, --search.*)
+    # the pipeline's flags without a prefix: --tick-hz, --seed, --max-joint-speed-rad-s, --brain.*, --search.*
+    pipeline: Annotated[PipelineConfig, Flat] = field(default_factory=PipelineConfig)
     duration_s: float | None = None  # stop after this long; None runs until SIGINT/SIGTERM
     loss_rate: float = 0.0  # in-process Bernoulli loss on the receive path (a shim for experiments)
     burst_len: float | None = None  # with --loss-rate: Gilbert-Elliott bursts of this mean length [frames]
