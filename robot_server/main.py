@@ -27,7 +27,6 @@ from shared.process import StopFlag, entry_point, write_json
 from shared.wire import encode_state, key_netem_style, key_operator_style, key_robot_state
 from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config
 
-
 Flat = tyro.conf.arg(name="", prefix_name=False)
 
 
