@@ -301,13 +301,39 @@ def soak(minutes: float = 30.0, loss_rate: float = 0.3, out: Path | None = None,
         print(json.dumps({k: v for k, v in result.items() if k != "rss_samples"}, indent=2))
 
 
+def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem: bool = False,
+          out: Path | None = None, json_out: JsonFlag = False) -> None:
+    """N operator-robot sessions through one Zenoh router on this machine: latency, leaks, CPU per session.
+
+    Args:
+        sessions: the numbers of sessions to run, one condition each.
+        seconds: operator frames per condition [s].
+        netem: a netem relay per session (30% loss) as well.
+        out: folder for the processes' logs and summaries.
+        json_out: print the result as JSON.
+    """
+    from experiments.scale import run_scale
+
+    result = run_scale(tuple(sessions), seconds, netem, out)
+    if json_out:
+        print(json.dumps(result, indent=2))
+        return
+    keys = ("sessions", "transport_ms_p50", "transport_ms_p99", "tick_late_ms_p99", "frames_sent", "frames_received",
+            "frames_rejected", "frames_wrong_session", "robot_cpu_pct_per_session", "operator_cpu_pct_per_session",
+            "router_cpu_pct")
+    print(" ".join(f"{k:>14s}" for k in keys))
+    for row in result["results"]:
+        print(" ".join(f"{row[k]!s:>14s}" for k in keys))
+    print(json.dumps(result["checks"]), f"p99 ratio {result['p99_ratio_most_over_one']}")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-lab`."""
     np.seterr(all="ignore")
     commands: dict[str, Any] = {"demo": demo, "dropout": dropout, "collision": collision,
                                 "associator": associator,
                                 "datastats": datastats, "reconstruct": reconstruct, "bench": bench,
-                                "report": report, "faults": faults, "soak": soak}
+                                "report": report, "faults": faults, "soak": soak, "scale": scale}
     return cli_main("plbm-lab", lambda: tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab"))
 
 

@@ -95,18 +95,25 @@ def measure_transport(seconds: float = 60.0) -> dict[str, float]:
                                "--summary", str(out / "summary.json"))
         robot.wait_for("robot: listening", 60)
         op = launcher.start("operator", "operator_client.main", "--zenoh.connect", endpoint, "--no-keyboard",
-                            "--duration-s", str(seconds))
+                            "--duration-s", str(seconds), "--summary", str(out / "operator.json"))
         op.wait_for("publishing", 60)
         time.sleep(seconds - 1.0)
         rss = rss_mb(robot.popen.pid)
         op.popen.wait(30)
         robot.stop(60)
     s = json.loads((out / "summary.json").read_text())
+    operator = json.loads((out / "operator.json").read_text())
     p50 = float(np.percentile(ping, 50))
+    stages = s["stages_ms"]
+    transport = stages["transport"]  # the operator's publish stamp -> the robot's callback
     return {
         "zenoh_ping_ms_p50": round(p50, 3), "zenoh_ping_ms_p99": round(float(np.percentile(ping, 99)), 3),
-        "transport_ms_p50": s["latency_ms"]["p50"], "transport_ms_p99": s["latency_ms"]["p99"],
-        "transport_over_ping_p50": round(s["latency_ms"]["p50"] / max(p50, 1e-9), 3),
+        "transport_ms_p50": transport["p50"], "transport_ms_p99": transport["p99"],
+        "transport_over_ping_p50": round(transport["p50"] / max(p50, 1e-9), 3),
+        **{f"stage_{k}_ms_{q}": v[q] for k, v in stages.items() for q in ("p50", "p99")},
+        "stage_publish_call_us_p50": operator["publish_us_p50"],
+        "stage_publish_call_us_p99": operator["publish_us_p99"],
+        "capture_to_receive_ms_p50": s["latency_ms"]["p50"], "capture_to_receive_ms_p99": s["latency_ms"]["p99"],
         "age_at_use_ms_p50": s["age_at_use_ms"]["p50"], "age_at_use_ms_p99": s["age_at_use_ms"]["p99"],
         "timer_jitter_ms_p99": s["timer_late_ms"]["p99"], "robot_rss_mb": round(rss, 1),
         "robot_tick_ms_p99_live": s["tick_ms"]["p99"],

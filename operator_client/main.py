@@ -85,18 +85,22 @@ class OperatorStats:
     frames_sent: int = 0
     frames_decoupled: int = 0
     frames_without_skeleton: int = 0
-    encode_us: Window = field(default_factory=Window)  # the last hour
+    encode_us: Window = field(default_factory=Window)  # capture and style encoding, the last hour
+    publish_us: Window = field(default_factory=Window)  # the frame's msgpack encoding and the Zenoh put
     late_ms: Window = field(default_factory=Window)
 
     def summary(self, run: int, seconds: float) -> dict[str, Any]:
         """The exit summary."""
         enc = self.encode_us.values() if len(self.encode_us) else np.zeros(1)
+        pub = self.publish_us.values() if len(self.publish_us) else np.zeros(1)
         late = self.late_ms.values() if len(self.late_ms) else np.zeros(1)
         return {"run": f"{run:016x}", "seconds": round(seconds, 2), "frames_sent": self.frames_sent,
                 "frames_decoupled": self.frames_decoupled, "frames_without_skeleton": self.frames_without_skeleton,
                 "rate_hz": round(self.frames_sent / max(seconds, 1e-9), 2),
                 "encode_us_p50": round(float(np.percentile(enc, 50)), 1),
                 "encode_us_p99": round(float(np.percentile(enc, 99)), 1),
+                "publish_us_p50": round(float(np.percentile(pub, 50)), 1),
+                "publish_us_p99": round(float(np.percentile(pub, 99)), 1),
                 "late_ms_p99": round(float(np.percentile(late, 99)), 2)}
 
 
@@ -117,6 +121,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         if cfg.duration_s is not None and t_s >= cfg.duration_s:
             break
         t_start = time.perf_counter_ns()
+        t_capture = time.time_ns()
         feats = skeleton.read()
         landmarks = face.read()
         z_g = None
@@ -128,12 +133,14 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             z_f = face_stream.push(face_features(landmarks[None])[0])
         decoupled = decoupling(t_s)
         if z_g is not None or decoupled:
-            frame = StyleFrame(session=cfg.session, run=run, seq=seq, t_ns=time.time_ns(),
+            stats.encode_us.add((time.perf_counter_ns() - t_start) / 1e3)
+            frame = StyleFrame(session=cfg.session, run=run, seq=seq, t_ns=t_capture,
                                z_g=None if decoupled else z_g, z_f=z_f,
                                pose=feats if cfg.publish_pose and feats is not None and not decoupled else None,
-                               decoupled=decoupled)
-            stats.encode_us.add((time.perf_counter_ns() - t_start) / 1e3)
+                               decoupled=decoupled, stamps={"publish": time.time_ns()})
+            t_pub = time.perf_counter_ns()
             publish(frame.encode())
+            stats.publish_us.add((time.perf_counter_ns() - t_pub) / 1e3)
             seq += 1
             stats.frames_sent += 1
             stats.frames_decoupled += int(decoupled)

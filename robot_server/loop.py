@@ -30,7 +30,9 @@ class TickLog:
     qpos: list[np.ndarray] = field(default_factory=list)
     tick_ms: Window = field(default_factory=Window)  # the last hour of each figure
     late_ms: Window = field(default_factory=Window)
-    age_ms: Window = field(default_factory=Window)
+    age_ms: Window = field(default_factory=Window)  # capture -> used by a tick
+    handover_ms: Window = field(default_factory=Window)  # arrived in the callback -> taken by a tick
+    capture_to_command_ms: Window = field(default_factory=Window)  # capture -> joint targets sent to the robot
     search_ms: Window = field(default_factory=Window)
     segments: list[list[Any]] = field(default_factory=list)  # the last MAX_SEGMENTS runs of one source
     jerk: RunningJerk = field(default_factory=RunningJerk)  # of the commanded, standardized poses
@@ -104,7 +106,9 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                 recorder.event(tick, f"new operator run {f.run:016x}")
             operator_frame = f.seq
             frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose)
-            out.age_ms.add((time.time_ns() - f.t_ns) / 1e6)
+            taken_ns = time.time_ns()
+            out.age_ms.add((taken_ns - f.t_ns) / 1e6)
+            out.handover_ms.add((taken_ns - got.recv_ns) / 1e6)
         else:
             operator_frame += 1
         landmarks = audience.read(operator_frame)
@@ -113,6 +117,8 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         command = pipeline.tick(frame, z_a)
         result, q = command.brain, command.q
         robot.step_tick(q)
+        if got is not None:
+            out.capture_to_command_ms.add((time.time_ns() - got.frame.t_ns) / 1e6)
         out.max_joint_speed_rad_s = max(out.max_joint_speed_rad_s, float(np.abs(q - previous_q).max()) * tick_hz)
         qpos = robot.qpos
         out.joint_limit_violations += int(np.any(qpos < limits.lower - 0.02) or np.any(qpos > limits.upper + 0.02))
@@ -189,6 +195,9 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "max_joint_speed_rad_s": round(ticks.max_joint_speed_rad_s, 3),
         "joint_limit_violations": ticks.joint_limit_violations,
         "latency_ms": percentiles(receiver.latency_ms),
+        "stages_ms": {**{k: percentiles(w) for k, w in receiver.stage_ms.items()},
+                      "handover": percentiles(ticks.handover_ms),
+                      "capture_to_command": percentiles(ticks.capture_to_command_ms)},
         "age_at_use_ms": percentiles(ticks.age_ms),
         "tick_ms": percentiles(ticks.tick_ms),
         "timer_late_ms": percentiles(ticks.late_ms),

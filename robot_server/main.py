@@ -105,7 +105,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
     t_start = time.monotonic()
     try:
         with zenoh.open(conf) as session:
-            sub = session.declare_subscriber(key, lambda s: receiver.on_bytes(s.payload.to_bytes()))
+            sub = session.declare_subscriber(key, receiver.on_sample)
             state_pub = session.declare_publisher(key_robot_state(cfg.session),
                                                   congestion_control=zenoh.CongestionControl.DROP)
             log(f"robot: listening on {key}; {models.decoder.meta.get('data', 'models')}")

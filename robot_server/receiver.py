@@ -6,6 +6,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from shared.loss import LossModel
 from shared.metrics import Window
@@ -39,19 +40,31 @@ class Receiver:
         self.rejected: dict[str, int] = {}
         self.shim_dropped = 0
         self.overwritten = 0
-        self.latency_ms = Window()
+        self.latency_ms = Window()  # capture (the operator's t_ns) -> this callback
+        # the link's stages: operator capture -> publish (its own stamps), publish -> this callback, decode
+        self.stage_ms: dict[str, Window] = {k: Window() for k in ("operator", "transport", "decode")}
         self.events: list[str] = []
         self.accepted_ids: list[tuple[int, int]] = []
+
+    def on_sample(self, sample: Any) -> None:
+        """The Zenoh callback: the arrival time first, then the payload."""
+        recv_ns = time.time_ns()
+        self.on_bytes(sample.payload.to_bytes(), recv_ns)
 
     def on_bytes(self, data: bytes, recv_ns: int | None = None) -> None:
         """Handle one payload."""
         recv_ns = time.time_ns() if recv_ns is None else recv_ns
+        t0 = time.perf_counter_ns()
+        frame: StyleFrame | None = None
+        try:  # outside the lock: the tick's `take` never waits for a decode
+            frame = StyleFrame.decode(data, self.session, self.sizes)
+        except WireError as exc:
+            error = exc.reason
+        decode_ms = (time.perf_counter_ns() - t0) / 1e6
         with self._lock:
             self.received += 1
-            try:
-                frame = StyleFrame.decode(data, self.session, self.sizes)
-            except WireError as exc:
-                self.rejected[exc.reason] = self.rejected.get(exc.reason, 0) + 1
+            if frame is None:
+                self.rejected[error] = self.rejected.get(error, 0) + 1
                 return
             if self.loss.dropped(frame.run, frame.seq):
                 self.shim_dropped += 1
@@ -67,6 +80,11 @@ class Receiver:
             if self.log_seqs:
                 self.accepted_ids.append((frame.run, frame.seq))
             self.latency_ms.add((recv_ns - frame.t_ns) / 1e6)
+            published = (frame.stamps or {}).get("publish")
+            if published is not None:
+                self.stage_ms["operator"].add((published - frame.t_ns) / 1e6)
+                self.stage_ms["transport"].add((recv_ns - published) / 1e6)
+            self.stage_ms["decode"].add(decode_ms)
             if self._slot is not None:
                 self.overwritten += 1
             self._slot = Received(frame, recv_ns)

@@ -86,6 +86,21 @@ def _vector(d: dict[str, Any], key: str, size: int | None, required: bool) -> np
     return v
 
 
+MAX_STAMPS = 8
+
+
+def _stamps(raw: Any) -> dict[str, int] | None:
+    """The optional stage times: a small map of names to non-negative integers [ns]."""
+    if raw is None:
+        return None
+    if not isinstance(raw, dict) or len(raw) > MAX_STAMPS:
+        raise WireError("bad_type", f"'stamps' must be a map of at most {MAX_STAMPS} names to times")
+    for k, v in raw.items():
+        if not isinstance(k, str) or len(k) > 32 or isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**63:
+            raise WireError("bad_type", f"'stamps' entry {k!r}: {v!r} is not a name and a time in ns")
+    return dict(raw)
+
+
 def _int(d: dict[str, Any], key: str, lo: int, hi: int) -> int:
     v = d.get(key)
     if isinstance(v, bool) or not isinstance(v, int):
@@ -107,11 +122,14 @@ class StyleFrame:
     z_f: np.ndarray | None  # operator face style
     pose: np.ndarray | None = None  # the 18 limb-vector values of the newest frame
     decoupled: bool = False
+    stamps: dict[str, int] | None = None  # optional per-stage times, client clock [ns]: e.g. "encoded", "publish"
 
     def encode(self) -> bytes:
         """The msgpack bytes."""
         d: dict[str, Any] = {"v": SCHEMA_VERSION, "session": self.session, "run": self.run, "seq": self.seq,
                              "t_ns": self.t_ns, "decoupled": self.decoupled}
+        if self.stamps:
+            d["stamps"] = self.stamps
         for key in ("z_g", "z_f", "pose"):
             value = getattr(self, key)
             if value is not None:
@@ -161,6 +179,7 @@ class StyleFrame:
             z_f=_vector(d, "z_f", sizes.get("z_f"), required=False),
             pose=_vector(d, "pose", sizes.get("pose", 18), required=False),
             decoupled=decoupled,
+            stamps=_stamps(d.get("stamps")),
         )
 
 

@@ -11,6 +11,7 @@ from shared.errors import ConfigError
 
 ROBOT_ENDPOINT = "tcp/127.0.0.1:7447"  # where plbm-robot listens by default
 EPHEMERAL_LOOPBACK = "tcp/127.0.0.1:0"  # the others listen here, so gossip can mesh them on loopback only
+ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"  # where plbm-router listens by default (the processes then run as clients)
 
 
 @dataclass
@@ -44,6 +45,8 @@ def build_config(args: ZenohArgs, default_listen: list[str] | None = None, defau
         conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("mode", json.dumps(args.mode))
     listen = args.listen or (default_listen if args.zenoh_config is None else None)
+    if args.mode == "client" and not args.listen:
+        listen = None  # a client only connects: to a router
     connect = args.connect or (default_connect if args.zenoh_config is None else None)
     if listen is not None:
         conf.insert_json5("listen/endpoints", json.dumps(listen))

@@ -83,6 +83,7 @@ class Decoder:
         self._w_ctx = np.ascontiguousarray(self.w_gates[:, :p18].T, dtype=f32)  # (p*18, 4H)
         self._w_z = np.ascontiguousarray(self.w_gates[:, p18 : p18 + c.n_style].T, dtype=f32)  # (Nz, 4H)
         self._w_h = np.ascontiguousarray(self.w_gates[:, p18 + c.n_style :].T, dtype=f32)  # (H, 4H)
+        self._w_xh = np.ascontiguousarray(np.vstack([self._w_ctx, self._w_h]))  # (p*18 + H, 4H): one GEMM a step
         self._b_gates = self.b_gates.astype(f32)
         self._w_out_t = np.ascontiguousarray(self.w_out.T, dtype=f32)  # (H, 18)
         self._b_out = self.b_out.astype(f32)
@@ -147,13 +148,50 @@ class Decoder:
 
         z may also be (M, horizon, Nz), a style per frame. `state` is not changed.
         """
+        c = self.config
         z = np.asarray(z, dtype=np.float32)
-        m = z.shape[0]
-        st = state.repeat(m) if state.context.shape[0] == 1 else state.copy()
-        out = np.empty((m, horizon, self.config.n_pose))
+        m, n, hdim = z.shape[0], c.n_pose, c.hidden
+        p18 = c.context_frames * n
+        st = state.repeat(m) if state.context.shape[0] == 1 else state
+        # the same equations as `cell`, with every buffer allocated once: x = [context | h] feeds one GEMM, the
+        # context shifts inside x, and the logistics run in place
+        x = np.empty((m, p18 + hdim), dtype=np.float32)  # (M, p*18 + H)
+        x[:, :p18] = st.context.reshape(m, p18)
+        x[:, p18:] = st.h
+        s = st.s.astype(np.float32, copy=True)  # (M, H)
+        pre = np.empty((m, 4 * hdim), dtype=np.float32)  # (M, 4H)
+        tmp = np.empty((m, hdim), dtype=np.float32)
+        out = np.empty((m, horizon, n))
         constant = self.style_term(z) if z.ndim == 2 else None
+        a_in, a_cell = c.alpha_in, c.alpha_cell
         for k in range(horizon):
-            out[:, k] = self.cell(st, z if z.ndim == 2 else z[:, k], constant)
+            np.matmul(x, self._w_xh, out=pre)
+            pre += constant if constant is not None else self.style_term(z[:, k])
+            with np.errstate(over="ignore"):
+                np.negative(pre, out=pre)
+                np.exp(pre, out=pre)
+            pre += 1.0
+            np.reciprocal(pre, out=pre)  # sigma_[0,1] of every pre-activation
+            y_in = pre[:, :hdim]
+            y_in *= 2.0 * a_in
+            y_in -= a_in  # eq. (6)
+            y_in *= pre[:, hdim : 2 * hdim]  # x the input gate
+            s *= pre[:, 2 * hdim : 3 * hdim]  # eq. (8): forget gate x s, plus the gated input
+            s += y_in
+            np.clip(s, -60.0, 60.0, out=tmp)  # eq. (9): h = g_out * sigma_[-a, a](s)
+            np.negative(tmp, out=tmp)
+            np.exp(tmp, out=tmp)
+            tmp += 1.0
+            np.reciprocal(tmp, out=tmp)
+            tmp *= 2.0 * a_cell
+            tmp -= a_cell
+            h = x[:, p18:]
+            np.multiply(tmp, pre[:, 3 * hdim :], out=h)
+            y_out = glogistic(h @ self._w_out_t + self._b_out, -c.alpha_out, c.alpha_out)  # eq. (10)
+            pose = self.normalize(y_out)  # eq. (11)-(12), then (27)
+            x[:, : p18 - n] = x[:, n:p18].copy()  # the context shifts by one pose
+            x[:, p18 - n : p18] = pose
+            out[:, k] = pose
         return out
 
     def decode(self, styles: np.ndarray, context: np.ndarray) -> np.ndarray:

@@ -35,6 +35,15 @@ def test_round_trip():
     assert len(f.encode()) < 400
 
 
+def test_stage_stamps_are_optional_and_old_frames_still_decode():
+    g = StyleFrame.decode(_frame(stamps={"publish": 456, "encoded": 300}).encode(), "default", SIZES)
+    assert g.stamps == {"publish": 456, "encoded": 300}
+    assert StyleFrame.decode(_frame().encode(), "default", SIZES).stamps is None
+    d = msgpack.unpackb(_frame().encode())
+    d["head"] = [0.1, 0.2]  # a field this receiver does not know is ignored
+    assert StyleFrame.decode(msgpack.packb(d), "default", SIZES).seq == 7
+
+
 def test_decoupled_frames_carry_no_gesture():
     g = StyleFrame.decode(_frame(z_g=None, pose=None, decoupled=True).encode(), "default", SIZES)
     assert g.z_g is None and g.decoupled
@@ -60,6 +69,8 @@ def _mutate(**fields):
     (_mutate(z_g=b"abc"), "bad_size"), (_mutate(z_g=[1.0] * 30), "bad_type"),
     (_mutate(seq=-1), "out_of_range"), (_mutate(seq="7"), "bad_type"), (_mutate(run=True), "bad_type"),
     (_mutate(decoupled="no"), "bad_type"), (_mutate(pose=np.zeros(17, "<f4").tobytes()), "bad_size"),
+    (_mutate(stamps=[1, 2]), "bad_type"), (_mutate(stamps={"publish": -1}), "bad_type"),
+    (_mutate(stamps={"publish": 1.5}), "bad_type"), (_mutate(stamps={str(k): k for k in range(9)}), "bad_type"),
 ])
 def test_rejects_with_reason(payload, reason):
     with pytest.raises(WireError) as info:

@@ -1,0 +1,100 @@
+"""Many sessions through one Zenoh router: N operator-robot pairs (and a netem each, optionally) on this machine,
+as a site would run them; transport latency, tick lateness, frames, cross-session leaks and CPU per session."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.launch import Proc, free_port, launched
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far [s] (Linux)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: float = 0.3) -> dict[str, Any]:
+    """One condition: a router and n sessions for `seconds` of operator frames."""
+    router_ep = f"tcp/127.0.0.1:{free_port()}"
+    client = ("--zenoh.mode", "client", "--zenoh.connect", router_ep)
+    with launched(out) as launcher:
+        router = launcher.start("router", "router.main", "--zenoh.listen", router_ep)
+        router.wait_for("router:", 30)
+        robots: list[Proc] = []
+        for k in range(n):
+            robots.append(launcher.start(
+                f"robot{k}", "robot_server.main", "--session", f"s{k}", *client, "--out", str(out / f"robot{k}"),
+                "--rerun", "off", "--associator", str(out / f"assoc{k}.npz"), "--log-seqs",
+                "--summary", str(out / f"robot{k}.json"), *(("--via-netem",) if netem else ())))
+        for r in robots:
+            r.wait_for("robot: listening", 120)
+        relays = []
+        if netem:
+            for k in range(n):
+                relays.append(launcher.start(f"netem{k}", "netem.main", "--session", f"s{k}", *client,
+                                             "--loss-rate", str(loss_rate), "--seed", str(k)))
+            for r in relays:
+                r.wait_for("netem:", 60)
+        time.sleep(1.0)  # routes to the new subscribers
+        operators = [launcher.start(f"operator{k}", "operator_client.main", "--session", f"s{k}", *client,
+                                    "--no-keyboard", "--duration-s", str(seconds), "--seed", str(k),
+                                    "--summary", str(out / f"operator{k}.json")) for k in range(n)]
+        everyone = [router, *robots, *operators, *relays]
+        time.sleep(1.0)  # past the operators' start-up (model loading)
+        cpu0 = {p.name: cpu_seconds(p.popen.pid) for p in everyone}
+        t0 = time.monotonic()
+        time.sleep(max(seconds - 3.0, 1.0))  # steady state, before the operators exit
+        cpu = {p.name: cpu_seconds(p.popen.pid) - cpu0[p.name] for p in everyone}
+        wall = time.monotonic() - t0
+        for op in operators:
+            op.popen.wait(seconds + 120)
+        time.sleep(0.5)
+        for p in [*relays, *robots]:
+            p.stop(60)
+        router.stop(30)
+    ops = [json.loads((out / f"operator{k}.json").read_text()) for k in range(n)]
+    robo = [json.loads((out / f"robot{k}.json").read_text()) for k in range(n)]
+    wrong = 0
+    for op, rb in zip(ops, robo, strict=True):
+        foreign = sum(1 for run, _ in rb.get("accepted_seqs", []) if run != op["run"])
+        wrong += foreign + rb["rejected"].get("wrong_session", 0)
+    transport = [rb["stages_ms"]["transport"] for rb in robo]
+    per_session_cpu = [cpu.get(f"robot{k}", 0.0) + cpu.get(f"netem{k}", 0.0) for k in range(n)]
+    return {
+        "sessions": n,
+        "transport_ms_p50": round(float(np.median([t["p50"] for t in transport])), 3),
+        "transport_ms_p99": round(float(max(t["p99"] for t in transport)), 3),
+        "tick_late_ms_p99": round(float(max(rb["timer_late_ms"]["p99"] for rb in robo)), 3),
+        "frames_sent": int(sum(op["frames_sent"] for op in ops)),
+        "frames_received": int(sum(rb["received"] for rb in robo)),
+        "frames_accepted": int(sum(rb["accepted"] for rb in robo)),
+        "frames_rejected": int(sum(sum(rb["rejected"].values()) for rb in robo)),
+        "frames_wrong_session": wrong,
+        "robot_cpu_pct_per_session": round(100 * float(np.mean(per_session_cpu)) / wall, 1),  # with its netem
+        "operator_cpu_pct_per_session": round(100 * float(np.mean([cpu[f"operator{k}"] for k in range(n)])) / wall,
+                                              1),
+        "router_cpu_pct": round(100 * cpu["router"] / wall, 1),
+    }
+
+
+def run_scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem: bool = False,
+              out: Path | None = None) -> dict[str, Any]:
+    """Every condition, and the target: transport p99 at the most sessions at most 2x a single session's."""
+    out = out or Path(tempfile.mkdtemp(prefix="plbm-scale-"))
+    rows = [run_sessions(n, seconds, netem, out / f"n{n}") for n in sessions]
+    one, most = rows[0], rows[-1]
+    ratio = most["transport_ms_p99"] / max(one["transport_ms_p99"], 1e-9)
+    return {"results": rows, "netem": netem, "seconds_per_condition": seconds,
+            "p99_ratio_most_over_one": round(ratio, 3),
+            "checks": {"p99_at_most_2x": ratio <= 2.0, "no_frame_crossed_sessions": all(
+                r["frames_wrong_session"] == 0 for r in rows)}, "out": str(out)}

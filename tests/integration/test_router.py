@@ -1,0 +1,19 @@
+"""Sessions through a Zenoh router: every process a client of `plbm-router`, nothing crosses sessions."""
+
+from __future__ import annotations
+
+import pytest
+
+from experiments.scale import run_scale
+
+pytestmark = pytest.mark.integration
+
+
+def test_two_sessions_through_one_router_stay_apart(tmp_path):
+    r = run_scale((1, 2), seconds=5.0, out=tmp_path)
+    for row in r["results"]:
+        assert row["frames_wrong_session"] == 0
+        assert row["frames_accepted"] >= 0.8 * row["frames_sent"] > 0  # the router delivered nearly every frame
+        assert row["transport_ms_p50"] < 5.0
+        assert row["robot_cpu_pct_per_session"] > 0
+    assert r["checks"]["no_frame_crossed_sessions"]
