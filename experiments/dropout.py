@@ -132,7 +132,7 @@ def checks(results: dict[str, Any]) -> dict[str, bool]:
 def fig15(results: dict[str, Any], p_values: tuple[float, ...], path: Path) -> Path:
     """Box plots of raw accuracy, DTW accuracy and smoothness against P(connect) for every signal."""
     names = [s for s in SIGNALS if s in results and s != "A"]
-    colors = dict(zip(names, plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False))
+    colors = {s: signal_color(s) for s in names}
     fig, axes = plt.subplots(3, 1, figsize=(12, 9), sharex=True)
     width = 0.8 / len(names)
     for ax, metric, label in ((axes[0], "mse", "raw MSE vs A"), (axes[1], "mse_dtw", "DTW-MSE vs A"),
@@ -158,20 +158,28 @@ def fig15(results: dict[str, Any], p_values: tuple[float, ...], path: Path) -> P
     return path
 
 
+def signal_color(name: str) -> str:
+    """One colour per signal in every figure."""
+    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    names = [*SIGNALS, "anchored"]
+    return matplotlib.colors.to_hex(palette[names.index(name) % len(palette)]) if name in names else "0.5"
+
+
 def frontier_figure(frontier: dict[str, Any], path: Path, title: str = "") -> Path:
     """Raw MSE against jerk at one P: every signal a point, E_1euro across its cut-offs a curve."""
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     for name, pt in frontier["points"].items():
-        marker = "*" if name == "A" else "o"
-        ax.scatter(max(pt["jerk"], 1e-5), max(pt["mse"], 1e-6), s=60 if name != "A" else 120, marker=marker,
-                   zorder=3)
+        if name == "A":  # the truth has no error: its jerk is a line
+            ax.axvline(pt["jerk"], color="0.3", ls=":", lw=1, label=f"the truth's jerk ({pt['jerk']:.3g})")
+            continue
+        ax.scatter(max(pt["jerk"], 1e-5), max(pt["mse"], 1e-6), s=60, zorder=3, color=signal_color(name))
         ax.annotate(name, (max(pt["jerk"], 1e-5), max(pt["mse"], 1e-6)), textcoords="offset points", xytext=(5, 4),
                     fontsize=8)
     curve = frontier["E_1euro_sweep"]
     if curve:
         ax.plot([max(c["jerk"], 1e-5) for c in curve], [max(c["mse"], 1e-6) for c in curve], "--", color="0.4",
                 lw=1, label="E_1euro, min cut-off " + ", ".join(f"{c['min_cutoff_hz']:g}" for c in curve) + " Hz")
-        ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="best", framealpha=0.6)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("jerk index (eq. 31), smoother to the left")

@@ -42,6 +42,7 @@ class TrainConfig:
     name: str = "gesture"  # checkpoint base name: <name>.encoder.npz, <name>.decoder.npz
     face: bool = True  # also train the face encoder (face.encoder.npz)
     search: bool = True  # pick encoder sizes by objective (28) on validation data
+    encoder_from: str | None = None  # reuse this checkpoint's gesture encoder (an anchored decoder for its styles)
     seed: int = 0
     encoder: EncoderTrainConfig = EncoderTrainConfig()
     decoder: DecoderTrainConfig = DecoderTrainConfig()
@@ -130,7 +131,10 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
     if cfg.mirror:
         train_feats = train_feats + [mirror(f) for f in train_feats]
 
-    enc, search_rows = train_encoder(train_feats, val_feats, val_labels, cfg.encoder, cfg.search, "gesture")
+    if cfg.encoder_from is not None:
+        enc, search_rows = Encoder.from_checkpoint(cfg.encoder_from), []
+    else:
+        enc, search_rows = train_encoder(train_feats, val_feats, val_labels, cfg.encoder, cfg.search, "gesture")
     val_objective = objective(enc, val_feats, val_labels)
     std = enc.input_std
 
@@ -145,7 +149,7 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
     def progress(step: int, loss: float, val: dict[str, float] | None) -> None:
         if val:
             last_val.update(val)
-        bar.set_postfix(loss=f"{loss:.3f}", val=f"{last_val.get('mse_dtw', float('nan')):.3f}")
+        bar.set_postfix(loss=f"{loss:.3f}", val=f"{next(iter(last_val.values()), float('nan')):.3f}")
         bar.update(1)
 
     t_dec = time.perf_counter()
@@ -206,10 +210,14 @@ def _plot_curves(curve: list[dict[str, float]], path: Path) -> None:
     steps = [r["step"] for r in curve]
     fig, ax = plt.subplots(figsize=(5, 3))
     ax.plot(steps, [r["loss"] for r in curve], lw=0.6, alpha=0.6, label="train loss (DTW-aligned)")
-    vs = [(r["step"], r["val_mse_dtw"]) for r in curve if "val_mse_dtw" in r]
+    val_key, base_key, label, base_label = (
+        ("val_mse_lost", "val_mse_lost_hold", "validation raw MSE on lost frames (anchored)", "holding the last pose")
+        if "val_mse_lost" in curve[-1] else
+        ("val_mse_dtw", "val_mse_dtw_mean_pose", "validation DTW-MSE (free-running)", "mean-pose predictor"))
+    vs = [(r["step"], r[val_key]) for r in curve if val_key in r]
     if vs:
-        ax.plot(*zip(*vs, strict=True), "o-", label="validation DTW-MSE (90 frames free-running)")
-        ax.axhline(curve[-1]["val_mse_dtw_mean_pose"], color="0.5", ls="--", label="mean-pose predictor")
+        ax.plot(*zip(*vs, strict=True), "o-", label=label)
+        ax.axhline(curve[-1][base_key], color="0.5", ls="--", label=base_label)
     ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.legend(fontsize=7)
@@ -227,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   "encoder_objective")}, indent=2))
         print(f"wrote {cfg.out}/{cfg.name}.encoder.npz, {cfg.name}.decoder.npz, report.json, curves.png")
 
-    return cli_main("plbm-train", body)
+    return cli_main("plbm-train", body, blas_threads=None)  # torch sets its own threads (--decoder.threads)
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -26,8 +27,12 @@ with zenoh.open(conf) as s:
 """
 
 
-def zenoh_ping(n: int = 2000, payload_bytes: int = 200) -> np.ndarray:
-    """One-way latency [ms] = round trip / 2, to an echo in another process, `n` pings."""
+def zenoh_ping(n: int = 2000, payload_bytes: int = 200, interval_s: float = 0.002, spin: bool = True) -> np.ndarray:
+    """One-way latency [ms] = round trip / 2, to an echo in another process, `n` pings `interval_s` apart.
+
+    `spin`: wait for the pong in a busy loop (the lowest latency); otherwise block on an event, as a process that
+    sleeps between frames does.
+    """
     import zenoh
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -39,7 +44,13 @@ def zenoh_ping(n: int = 2000, payload_bytes: int = 200) -> np.ndarray:
         conf = build_config(ZenohArgs(), default_listen=[EPHEMERAL_LOOPBACK], default_connect=[endpoint])
         with zenoh.open(conf) as s:
             got: list[int] = []
-            sub = s.declare_subscriber("bench/pong", lambda x: got.append(time.perf_counter_ns()))
+            arrived = threading.Event()
+
+            def on_pong(_: object) -> None:
+                got.append(time.perf_counter_ns())
+                arrived.set()
+
+            sub = s.declare_subscriber("bench/pong", on_pong)
             pub = s.declare_publisher("bench/ping", congestion_control=zenoh.CongestionControl.DROP, express=True)
             deadline = time.monotonic() + 10
             while not pub.matching_status.matching and time.monotonic() < deadline:  # type: ignore[attr-defined]
@@ -49,13 +60,17 @@ def zenoh_ping(n: int = 2000, payload_bytes: int = 200) -> np.ndarray:
             data = b"x" * payload_bytes
             for _ in range(n):
                 before = len(got)
+                arrived.clear()
                 t0 = time.perf_counter_ns()
                 pub.put(data)
-                while len(got) == before and time.perf_counter_ns() - t0 < 50_000_000:
-                    time.sleep(0)
+                if spin:
+                    while len(got) == before and time.perf_counter_ns() - t0 < 50_000_000:
+                        time.sleep(0)
+                else:
+                    arrived.wait(0.05)
                 if len(got) > before:
                     rtt.append((got[-1] - t0) / 1e6)
-                time.sleep(0.002)
+                time.sleep(interval_s)
             sub.undeclare()
             pub.undeclare()
     return np.asarray(rtt) / 2.0
@@ -85,8 +100,14 @@ def rss_mb(pid: int) -> float:
 
 
 def measure_transport(seconds: float = 60.0) -> dict[str, float]:
-    """Run robot and operator for `seconds`; transport latency, age at use, timer lateness, robot RSS."""
-    ping = zenoh_ping()
+    """Run robot and operator for `seconds`; transport latency, age at use, timer lateness, robot RSS.
+
+    The baseline is raw Zenoh at the operator's rate (a ping every 33 ms, the pinger sleeping in between, as the
+    processes do); back-to-back pings every 2 ms with a spinning pinger are faster (caches and cores stay warm) and
+    are reported beside it.
+    """
+    ping = zenoh_ping(n=600, interval_s=1.0 / 30.0, spin=False)
+    fast = zenoh_ping()
     out = Path(tempfile.mkdtemp(prefix="plbm-transport-"))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with launched(out) as launcher:
@@ -110,6 +131,9 @@ def measure_transport(seconds: float = 60.0) -> dict[str, float]:
         "zenoh_ping_ms_p50": round(p50, 3), "zenoh_ping_ms_p99": round(float(np.percentile(ping, 99)), 3),
         "transport_ms_p50": transport["p50"], "transport_ms_p99": transport["p99"],
         "transport_over_ping_p50": round(transport["p50"] / max(p50, 1e-9), 3),
+        "zenoh_ping_2ms_ms_p50": round(float(np.percentile(fast, 50)), 3),
+        "zenoh_ping_2ms_ms_p99": round(float(np.percentile(fast, 99)), 3),
+        "transport_over_ping_2ms_p50": round(transport["p50"] / max(float(np.percentile(fast, 50)), 1e-9), 3),
         **{f"stage_{k}_ms_{q}": v[q] for k, v in stages.items() for q in ("p50", "p99")},
         "stage_publish_call_us_p50": operator["publish_us_p50"],
         "stage_publish_call_us_p99": operator["publish_us_p99"],

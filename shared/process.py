@@ -68,7 +68,22 @@ class RateTimer:
         return max(0.0, self.clock() - deadline)
 
 
-def cli_main(prog: str, body: Callable[[], object]) -> int:
+BLAS_THREADS = 1  # the models' matrices are small: one BLAS thread is faster than two here, and leaves the other
+# core to Zenoh's threads and the other processes (decoder_rollout_ms_p50: 4.6 ms with one, 5.7-5.9 ms with two)
+
+
+def limit_blas_threads(n: int = BLAS_THREADS) -> None:
+    """Cap the BLAS thread pool of this process (at a process edge; the pure code never does this)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=n, user_api="blas")
+
+
+SWITCH_INTERVAL_S = 2e-4  # how long a thread may hold the GIL while another waits (Python's default: 5 ms): a
+# Zenoh callback that arrives while the 30 Hz loop computes waits at most this long
+
+
+def cli_main(prog: str, body: Callable[[], object], blas_threads: int | None = BLAS_THREADS) -> int:
     """Run a command's body (parse flags, do the work) with the one error policy of every entry point.
 
     A project error or a failure of the environment (a port in use, a missing file) is one line on stderr and exit
@@ -79,6 +94,9 @@ def cli_main(prog: str, body: Callable[[], object]) -> int:
     from shared.errors import PlbmError
 
     try:
+        if blas_threads is not None:
+            limit_blas_threads(blas_threads)
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         body()
     except PlbmError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)

@@ -31,6 +31,8 @@ class DecoderConfig:
     alpha_in: float = 1.0  # eq. (6): the cell input ranges over [-alpha_in, alpha_in]
     alpha_cell: float = 1.0  # eq. (9)
     alpha_out: float = 4.0  # eq. (10): standardized poses range over [-alpha_out, alpha_out]
+    residual: bool = False  # anchored decoders: eq. (10) gives a correction to the constant-velocity extrapolation
+    # of the context (2 y[t-1] - y[t-2]), a prior that is right over short gaps; the paper's decoder has none
 
     @property
     def n_input(self) -> int:
@@ -83,10 +85,14 @@ class Decoder:
         self._w_ctx = np.ascontiguousarray(self.w_gates[:, :p18].T, dtype=f32)  # (p*18, 4H)
         self._w_z = np.ascontiguousarray(self.w_gates[:, p18 : p18 + c.n_style].T, dtype=f32)  # (Nz, 4H)
         self._w_h = np.ascontiguousarray(self.w_gates[:, p18 + c.n_style :].T, dtype=f32)  # (H, 4H)
-        self._w_xh = np.ascontiguousarray(np.vstack([self._w_ctx, self._w_h]))  # (p*18 + H, 4H): one GEMM a step
+        # the rollout's form: [context | h] @ W feeds one GEMM a step, and every logistic is a tanh of half its
+        # argument (sigma(a) = (1 + tanh(a / 2)) / 2), so the halves are folded into the weights
+        self._w_xh_half = np.ascontiguousarray(0.5 * np.vstack([self._w_ctx, self._w_h]))  # (p*18 + H, 4H)
         self._b_gates = self.b_gates.astype(f32)
         self._w_out_t = np.ascontiguousarray(self.w_out.T, dtype=f32)  # (H, 18)
         self._b_out = self.b_out.astype(f32)
+        self._w_out_half = 0.5 * self._w_out_t
+        self._b_out_half = 0.5 * self._b_out
         self._mean = self.pose_std.mean.astype(f32)
         self._std = self.pose_std.std.astype(f32)
 
@@ -122,6 +128,8 @@ class Decoder:
         state.s = y_in * g_in + g_for * state.s  # eq. (8)
         state.h = g_out * glogistic(state.s, -c.alpha_cell, c.alpha_cell)  # eq. (9)
         y_out = glogistic(state.h @ self._w_out_t + self._b_out, -c.alpha_out, c.alpha_out)  # eq. (10)
+        if c.residual:
+            y_out += 2.0 * state.context[:, -1] - state.context[:, -2]
         pose = self.normalize(y_out)  # eq. (11)-(12), then (27)
         state.context = np.concatenate([state.context[:, 1:], pose[:, None]], axis=1)
         return pose
@@ -143,6 +151,10 @@ class Decoder:
         """One tick, batch 1: style z (Nz,) -> the next standardized pose (18,); `state` advances."""
         return self.cell(state, np.asarray(z, dtype=np.float32).reshape(1, -1))[0].astype(np.float64)
 
+    def anchor(self, state: DecoderState, pose: np.ndarray) -> None:
+        """Re-anchor a batch-1 state on a received standardized pose (18,): it replaces the newest context pose."""
+        state.context[0, -1] = np.asarray(pose, dtype=np.float32)
+
     def rollout(self, state: DecoderState, z: np.ndarray, horizon: int) -> np.ndarray:
         """Project `horizon` frames ahead for M styles from a copy of a batch-1 state: (M, Nz) -> (M, horizon, 18).
 
@@ -153,41 +165,40 @@ class Decoder:
         m, n, hdim = z.shape[0], c.n_pose, c.hidden
         p18 = c.context_frames * n
         st = state.repeat(m) if state.context.shape[0] == 1 else state
-        # the same equations as `cell`, with every buffer allocated once: x = [context | h] feeds one GEMM, the
-        # context shifts inside x, and the logistics run in place
-        x = np.empty((m, p18 + hdim), dtype=np.float32)  # (M, p*18 + H)
+        # the equations of `cell`, with every buffer allocated once and the logistics as tanh (see __post_init__)
+        x = np.empty((m, p18 + hdim), dtype=np.float32)  # (M, p*18 + H): the context, then h
         x[:, :p18] = st.context.reshape(m, p18)
         x[:, p18:] = st.h
         s = st.s.astype(np.float32, copy=True)  # (M, H)
-        pre = np.empty((m, 4 * hdim), dtype=np.float32)  # (M, 4H)
-        tmp = np.empty((m, hdim), dtype=np.float32)
+        t = np.empty((m, 4 * hdim), dtype=np.float32)  # (M, 4H): tanh(a / 2) of every pre-activation a
+        u = np.empty((m, hdim), dtype=np.float32)
         out = np.empty((m, horizon, n))
-        constant = self.style_term(z) if z.ndim == 2 else None
-        a_in, a_cell = c.alpha_in, c.alpha_cell
+        half_z = 0.5 * self.style_term(z) if z.ndim == 2 else None
+        in_scale, cell_scale = 0.5 * c.alpha_in, 0.5 * c.alpha_cell
+        t_in, t_gi, t_gf, t_go = (t[:, k * hdim : (k + 1) * hdim] for k in range(4))
+        h = x[:, p18:]
         for k in range(horizon):
-            np.matmul(x, self._w_xh, out=pre)
-            pre += constant if constant is not None else self.style_term(z[:, k])
-            with np.errstate(over="ignore"):
-                np.negative(pre, out=pre)
-                np.exp(pre, out=pre)
-            pre += 1.0
-            np.reciprocal(pre, out=pre)  # sigma_[0,1] of every pre-activation
-            y_in = pre[:, :hdim]
-            y_in *= 2.0 * a_in
-            y_in -= a_in  # eq. (6)
-            y_in *= pre[:, hdim : 2 * hdim]  # x the input gate
-            s *= pre[:, 2 * hdim : 3 * hdim]  # eq. (8): forget gate x s, plus the gated input
-            s += y_in
-            np.clip(s, -60.0, 60.0, out=tmp)  # eq. (9): h = g_out * sigma_[-a, a](s)
-            np.negative(tmp, out=tmp)
-            np.exp(tmp, out=tmp)
-            tmp += 1.0
-            np.reciprocal(tmp, out=tmp)
-            tmp *= 2.0 * a_cell
-            tmp -= a_cell
-            h = x[:, p18:]
-            np.multiply(tmp, pre[:, 3 * hdim :], out=h)
-            y_out = glogistic(h @ self._w_out_t + self._b_out, -c.alpha_out, c.alpha_out)  # eq. (10)
+            np.matmul(x, self._w_xh_half, out=t)
+            t += half_z if half_z is not None else 0.5 * self.style_term(z[:, k])
+            np.tanh(t, out=t)
+            # eq. (6)-(8): s = a_in tanh(a/2) (1 + tanh(a_i/2)) / 2 + (1 + tanh(a_f/2)) / 2 s
+            np.add(t_gi, 1.0, out=u)
+            u *= t_in
+            u *= in_scale
+            t_gf += 1.0
+            s *= t_gf
+            s *= 0.5
+            s += u
+            # eq. (9): h = g_out a_cell tanh(s / 2)
+            np.multiply(s, 0.5, out=u)
+            np.tanh(u, out=u)
+            u *= cell_scale
+            t_go += 1.0
+            np.multiply(u, t_go, out=h)
+            y_out = np.tanh(h @ self._w_out_half + self._b_out_half)  # eq. (10): a_out tanh(./2)
+            y_out *= c.alpha_out
+            if c.residual:
+                y_out += 2.0 * x[:, p18 - n : p18] - x[:, p18 - 2 * n : p18 - n]
             pose = self.normalize(y_out)  # eq. (11)-(12), then (27)
             x[:, : p18 - n] = x[:, n:p18].copy()  # the context shifts by one pose
             x[:, p18 - n : p18] = pose

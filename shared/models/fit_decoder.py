@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -31,6 +31,9 @@ class DecoderTrainConfig:
     wrong_context_prob: float = 0.25  # start some rollouts from another clip's poses: learn to settle into a style
     hold_style_prob: float = 0.7  # rollouts whose styles arrive over a lossy link (last style held): signal D
     jerk_weight: float = 0.0  # weight of the output's mean |third difference| (eq. 31) added to the loss
+    mode: Literal["style", "anchored"] = "style"  # anchored: rollouts whose context takes the received poses
+    lost_mse_weight: float = 1.0  # anchored: raw MSE on the lost frames (the continuation the robot commands)
+    anchor_noise_std: float = 0.15  # anchored: the received poses carry tracker noise up to this std (standardized)
     grad_clip: float = 1.0
     threads: int = 2
     seed: int = 0
@@ -59,8 +62,13 @@ class DecoderNet(nn.Module):
         v = v / v.norm(dim=-1, keepdim=True).clamp_min(1e-6)
         return (v.reshape(-1, 18) - self.mean) / self.std
 
-    def forward(self, context: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """Free-run from context (B, p, 18) with styles (B, L, Nz): poses (B, L, 18)."""
+    def forward(self, context: torch.Tensor, z: torch.Tensor, anchors: torch.Tensor | None = None,
+                received: torch.Tensor | None = None) -> torch.Tensor:
+        """Run from context (B, p, 18) with styles (B, L, Nz): the decoder's poses (B, L, 18).
+
+        Free-running, or anchored: where received (B, L) is true, the received pose anchors[:, t] replaces the
+        decoder's own in the context (the robot's `anchored` mode).
+        """
         c = self.cfg
         b, length, _ = z.shape
         h = z.new_zeros(b, c.hidden)
@@ -74,9 +82,13 @@ class DecoderNet(nn.Module):
             s = y_in * g[:, : c.hidden] + g[:, c.hidden : 2 * c.hidden] * s  # eq. (8)
             h = g[:, 2 * c.hidden :] * c.alpha_cell * (2 * torch.sigmoid(s) - 1)  # eq. (9)
             y = c.alpha_out * (2 * torch.sigmoid(self.out(h)) - 1)  # eq. (10)
+            if c.residual:
+                y = y + 2 * ctx[:, -1] - ctx[:, -2]
             pose = self.normalize(y)
             outs.append(pose)
-            ctx = torch.cat([ctx[:, 1:], pose[:, None]], dim=1)
+            fed = pose if anchors is None or received is None else torch.where(received[:, t, None], anchors[:, t],
+                                                                              pose)
+            ctx = torch.cat([ctx[:, 1:], fed[:, None]], dim=1)
         return torch.stack(outs, dim=1)
 
     def export(self, meta: dict[str, Any] | None = None) -> Decoder:
@@ -139,6 +151,62 @@ class Sequences:
         return np.stack(ctx), np.stack(zs), np.stack(truth)
 
 
+def reception(rng: np.random.Generator, length: int) -> np.ndarray:
+    """A random reception mask (L,): Bernoulli at a random P(connect), or Gilbert-Elliott bursts of random length."""
+    if rng.random() < 0.5:
+        received = rng.random(length) < rng.uniform(0.1, 0.95)
+    else:
+        burst = rng.uniform(2.0, 30.0)  # mean lost run [frames]
+        loss = rng.uniform(0.1, 0.8)
+        p_exit = 1.0 / burst
+        p_enter = p_exit * loss / max(1.0 - loss, 1e-6)
+        received = np.empty(length, dtype=bool)
+        state = True
+        for t in range(length):
+            state = (rng.random() >= p_enter) if state else (rng.random() < p_exit)
+            received[t] = state
+    received[0] = True
+    return received
+
+
+def sample_anchored(data: Sequences, rng: np.random.Generator, batch: int, p: int, length: int, noise_std: float
+                    ) -> tuple[np.ndarray, ...]:
+    """Windows for the anchored regime: noisy context (B, p, 18), held styles (B, L, Nz), clean truth (B, L, 18),
+    noisy received poses (B, L, 18) and the reception mask (B, L)."""
+    ctx, zs, truth = data.sample(rng, batch, p, length, 0.0)
+    received = np.stack([reception(rng, length) for _ in range(batch)])
+    held = np.maximum.accumulate(np.where(received, np.arange(length), 0), axis=1)
+    zs = np.take_along_axis(zs, held[..., None], axis=1)  # the last received style fills each loss
+    sigma = rng.uniform(0.0, noise_std, size=(batch, 1, 1))  # a sensor per window: clean mocap to a Kinect
+    anchors = truth + sigma * rng.standard_normal(truth.shape)
+    ctx = ctx + sigma * rng.standard_normal(ctx.shape)
+    return ctx, zs, truth, anchors, received
+
+
+def validate_anchored(dec: Decoder, data: Sequences, p: int, length: int, n: int, noise_std: float, seed: int = 123
+                      ) -> dict[str, float]:
+    """Raw MSE on the lost frames of anchored rollouts over fixed windows and masks, and a hold's on the same."""
+    rng = np.random.default_rng(seed)
+    ctx, zs, truth, anchors, received = sample_anchored(data, rng, n, p, length, noise_std)
+    errs, holds = [], []
+    for k in range(n):
+        st = dec.init_state(ctx[k])
+        pred = np.empty_like(truth[k])
+        last = ctx[k][-1]
+        hold = np.empty_like(truth[k])
+        for t in range(length):
+            pred[t] = dec.step(st, zs[k, t])
+            if received[k, t]:
+                dec.anchor(st, anchors[k, t])
+                last = anchors[k, t]
+            hold[t] = last
+        lost = ~received[k]
+        if lost.any():
+            errs.append(float(np.mean((pred[lost] - truth[k][lost]) ** 2)))
+            holds.append(float(np.mean((hold[lost] - truth[k][lost]) ** 2)))
+    return {"mse_lost": float(np.mean(errs)), "mse_lost_hold": float(np.mean(holds))}
+
+
 def validate(dec: Decoder, data: Sequences, p: int, length: int, n: int, band_frames: int, seed: int = 123
              ) -> dict[str, float]:
     """Free-running DTW-MSE on fixed validation windows, and the same for the mean pose (the trivial predictor)."""
@@ -159,7 +227,8 @@ def fit_decoder(train: Sequences, val: Sequences, pose_std: Standardizer, cfg: D
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     rng = np.random.default_rng(cfg.seed)
-    dcfg = replace(cfg.decoder, n_style=train.styles[0].shape[1])
+    dcfg = replace(cfg.decoder, n_style=train.styles[0].shape[1],
+                   residual=cfg.decoder.residual or cfg.mode == "anchored")
     net = DecoderNet(dcfg, pose_std)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.steps, eta_min=cfg.lr * cfg.lr_final_frac)
@@ -168,15 +237,27 @@ def fit_decoder(train: Sequences, val: Sequences, pose_std: Standardizer, cfg: D
     lo, hi = cfg.rollout_frames
     for step in range(cfg.steps):
         length = int(lo + (hi - lo) * min(1.0, 2.0 * step / cfg.steps))  # reach the full length halfway
-        ctx, zs, truth = (torch.as_tensor(a, dtype=torch.float32)
-                          for a in train.sample(rng, cfg.batch_size, p, length, cfg.wrong_context_prob,
-                                                cfg.hold_style_prob))
-        pred = net(ctx, zs)
-        loss = dtw_aligned_loss(pred, truth, cfg.band_frames)
+        if cfg.mode == "anchored":
+            ctx, zs, truth, anchors, rec = (torch.as_tensor(a) for a in sample_anchored(
+                train, rng, cfg.batch_size, p, length, cfg.anchor_noise_std))
+            ctx, zs, truth, anchors = ctx.float(), zs.float(), truth.float(), anchors.float()
+            pred = net(ctx, zs, anchors, rec)
+            lost = (~rec).float()[..., None]
+            command = torch.where(rec[..., None], anchors, pred)  # what the robot plays: received, else predicted
+            loss = cfg.lost_mse_weight * (((pred - truth) ** 2) * lost).sum() / (lost.sum() * 18).clamp_min(1.0)
+            loss = loss + dtw_aligned_loss(command, truth, cfg.band_frames)
+            out = command
+        else:
+            ctx, zs, truth = (torch.as_tensor(a, dtype=torch.float32)
+                              for a in train.sample(rng, cfg.batch_size, p, length, cfg.wrong_context_prob,
+                                                    cfg.hold_style_prob))
+            pred = net(ctx, zs)
+            loss = dtw_aligned_loss(pred, truth, cfg.band_frames)
+            out = pred
         if cfg.raw_mse_weight > 0:
             loss = loss + cfg.raw_mse_weight * ((pred - truth) ** 2).mean()
-        if cfg.jerk_weight > 0 and pred.shape[1] > 3:
-            third = pred[:, 3:] - 3 * pred[:, 2:-1] + 3 * pred[:, 1:-2] - pred[:, :-3]
+        if cfg.jerk_weight > 0 and out.shape[1] > 3:
+            third = out[:, 3:] - 3 * out[:, 2:-1] + 3 * out[:, 1:-2] - out[:, :-3]
             loss = loss + cfg.jerk_weight * third.abs().mean()
         opt.zero_grad()
         loss.backward()
@@ -186,7 +267,8 @@ def fit_decoder(train: Sequences, val: Sequences, pose_std: Standardizer, cfg: D
         row: dict[str, float] = {"step": step, "loss": float(loss.detach()), "rollout_frames": length}
         val_row = None
         if (step + 1) % max(cfg.steps // 10, 1) == 0 or step == cfg.steps - 1:
-            val_row = validate(net.export(), val, p, hi, 24, cfg.band_frames)
+            val_row = (validate_anchored(net.export(), val, p, hi, 24, cfg.anchor_noise_std)
+                       if cfg.mode == "anchored" else validate(net.export(), val, p, hi, 24, cfg.band_frames))
             row.update({f"val_{k}": v for k, v in val_row.items()})
         curve.append(row)
         if progress is not None:
