@@ -26,7 +26,7 @@ from shared.models.bundle import Models
 from shared.policies import ReactiveClamp
 from shared.search import SearchConfig
 
-SIGNALS = ("plbm", "plbm_ea", "reactive")
+SIGNALS = ("plbm", "plbm_ea", "reactive", "anchored_ea")
 METRICS = ("jerk", "mse", "mse_dtw", "lag_frames", "crossings_pre_clamp", "crossing_ticks", "clamp_ticks",
            "executed_collision_points", "contacts_table", "contacts_audience", "contacts_self", "ldlj", "sparc")
 
@@ -84,10 +84,17 @@ def collision_signals(models: Models, seq: Sequence, boundary: Box, search: Sear
     clamp.last_inside = clamp.clamp_start(seq.features[0])
     reactive = [clamp(p) for p in seq.features]
     reactive_poses = np.stack([r[0] for r in reactive])
-    return {"plbm": Commanded(plbm.poses, plbm.poses, np.zeros(len(every), dtype=bool), plbm.q),
-            "plbm_ea": Commanded(ea.poses, ea.pre_clamp, ea.clamped, ea.q),
-            "reactive": Commanded(reactive_poses, seq.features, np.array([r[1] for r in reactive]),
-                                  joint_targets(reactive_poses))}, list(ea.brain.search_ms)
+    out = {"plbm": Commanded(plbm.poses, plbm.poses, np.zeros(len(every), dtype=bool), plbm.q),
+           "plbm_ea": Commanded(ea.poses, ea.pre_clamp, ea.clamped, ea.q),
+           "reactive": Commanded(reactive_poses, seq.features, np.array([r[1] for r in reactive]),
+                                 joint_targets(reactive_poses))}
+    times = list(ea.brain.search_ms)
+    if models.anchored is not None:
+        an = run_pipeline(models, seq, every, PipelineConfig.offline(search=True, seed=seed, search_cfg=search,
+                                                                     mode="anchored"), boundary=boundary)
+        out["anchored_ea"] = Commanded(an.poses, an.pre_clamp, an.clamped, an.q)
+        times += list(an.brain.search_ms)
+    return out, times
 
 
 def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed: int = 0,
@@ -117,7 +124,7 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
     bar.close()
     metrics = [m for m in METRICS if m in rows[0]]
     results = {name: {m: five_numbers([r[m] for r in rows if r["signal"] == name]) for m in metrics}
-               for name in SIGNALS}
+               for name in SIGNALS if any(r["signal"] == name for r in rows)}
     t = np.asarray(search_ms or [0.0])
     ea_rows = [r for r in rows if r["signal"] == "plbm_ea"]
     timing = {"replans": len(search_ms), "search_ms_p50": round(float(np.percentile(t, 50)), 3),
@@ -182,9 +189,10 @@ def fig17(rows: list[dict[str, Any]], path: Path) -> Path:
     for ax, metric, title in zip(axes, ("jerk", "mse", "crossings_pre_clamp"),
                                  ("(a) jerk index", "(b) raw MSE vs truth", "(c) crossings before the clamp"),
                                  strict=True):
-        groups = [[r[metric] for r in rows if r["signal"] == s] for s in SIGNALS]
+        shown = [s for s in SIGNALS if any(r["signal"] == s for r in rows)]
+        groups = [[r[metric] for r in rows if r["signal"] == s] for s in shown]
         ax.boxplot(groups, whis=(0, 100), widths=0.6)
-        ax.set_xticks(range(1, len(SIGNALS) + 1), ["PLBM", "PLBM+EA", "reactive"])
+        ax.set_xticks(range(1, len(shown) + 1), shown, fontsize=7)
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -140,7 +140,8 @@ def run_pipeline(models: Models, seq: Sequence, received: np.ndarray, cfg: Pipel
     poses, pre, clamped, sources = [f[0] for f in first], list(seq.features[:p]), [f[1] for f in first], ["fresh"] * p
     q = [pipe.joints(f[0]) for f in first]
     for t in range(p, len(seq.features)):
-        frame = StyleInput(seq.z_g[t], None if seq.z_f is None else seq.z_f[t]) if received[t] else None
+        frame = (StyleInput(seq.z_g[t], None if seq.z_f is None else seq.z_f[t], pose=seq.features[t])
+                 if received[t] else None)
         out = pipe.tick(frame, None if seq.z_a is None else seq.z_a[t])
         poses.append(out.brain.pose)
         pre.append(out.brain.pre_clamp if out.brain.pre_clamp is not None else out.brain.pose)
@@ -166,12 +167,13 @@ def learned_associator(seq: Sequence) -> Associator:
     return a
 
 
-SIGNALS = ("A", "B", "C", "D", "E", "extrapolate", "kalman", "E_1euro", "E_buffered")
+SIGNALS = ("A", "B", "C", "D", "E", "extrapolate", "kalman", "E_1euro", "E_buffered", "anchored")
 POSE_SIGNALS = ("E", "extrapolate", "kalman", "E_1euro", "E_buffered")
 NO_LOSS = PipelineConfig.offline()
 # C the way the live robot learns: online, from the frames received (and coupled) before each tick; every lost
 # frame is filled by the recall
 ONLINE_RECALL = PipelineConfig.offline(learn=True, hold_s=0.0)
+ANCHORED = PipelineConfig.offline(mode="anchored")  # re-anchored on every received pose, the last style through losses
 
 
 def pose_signals(seq: Sequence, received: np.ndarray, tuned: Tuned) -> dict[str, np.ndarray]:
@@ -197,6 +199,8 @@ def dropout_signals(models: Models, seq: Sequence, received: np.ndarray, tuned: 
            "D": run_pipeline(models, seq, received, NO_LOSS, boundary=UNBOUNDED).poses}
     if seq.z_f is not None:
         out["C"] = run_pipeline(models, seq, received, ONLINE_RECALL, boundary=UNBOUNDED).poses
+    if models.anchored is not None:
+        out["anchored"] = run_pipeline(models, seq, received, ANCHORED, boundary=UNBOUNDED).poses
     return out | pose_signals(seq, received, tuned)
 
 

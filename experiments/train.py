@@ -131,8 +131,9 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
     if cfg.mirror:
         train_feats = train_feats + [mirror(f) for f in train_feats]
 
+    search_rows: list[dict[str, Any]] = []
     if cfg.encoder_from is not None:
-        enc, search_rows = Encoder.from_checkpoint(cfg.encoder_from), []
+        enc = Encoder.from_checkpoint(cfg.encoder_from)
     else:
         enc, search_rows = train_encoder(train_feats, val_feats, val_labels, cfg.encoder, cfg.search, "gesture")
     val_objective = objective(enc, val_feats, val_labels)

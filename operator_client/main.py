@@ -137,9 +137,9 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             frame = StyleFrame(session=cfg.session, run=run, seq=seq, t_ns=t_capture,
                                z_g=None if decoupled else z_g, z_f=z_f,
                                pose=feats if cfg.publish_pose and feats is not None and not decoupled else None,
-                               decoupled=decoupled, stamps={"publish": time.time_ns()})
+                               decoupled=decoupled)
             t_pub = time.perf_counter_ns()
-            publish(frame.encode())
+            publish(frame.encode(publish_stamp=time.time_ns))  # the stamp: just before the bytes go to Zenoh
             stats.publish_us.add((time.perf_counter_ns() - t_pub) / 1e3)
             seq += 1
             stats.frames_sent += 1

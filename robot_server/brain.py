@@ -38,6 +38,9 @@ class BrainConfig:
     style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a held style replaced by a
     # fresh one glides instead of jumping; 0 turns it off
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
+    reanchor_s: float = 0.2  # anchored decoding: when frames return after a gap, the command glides from the
+    # decoder's continuation onto the received pose with this time constant instead of jumping
+    reanchor_gap_frames: int = 3  # ... after a gap of at least this many frames (a shorter one is followed at once)
 
 
 @dataclass(frozen=True)
@@ -95,9 +98,13 @@ class Brain:
     def __init__(self, decoder: Decoder, associator: Associator, boundary: Box, rest_z: np.ndarray,
                  rest: np.ndarray | None = None, cfg: BrainConfig = BrainConfig(),
                  search_cfg: SearchConfig | None = None, geometry: ArmGeometry = DEFAULT_GEOMETRY,
-                 clock: Callable[[], float] | None = None, tick_hz: float = 30.0, seed: int = 0) -> None:
+                 clock: Callable[[], float] | None = None, tick_hz: float = 30.0, seed: int = 0,
+                 anchored: bool = False) -> None:
         self.cfg = cfg
         self.tick_hz = tick_hz
+        self.anchored = anchored  # re-anchor the decoder on every received pose (its decoder was trained for it)
+        self._offset = np.zeros(18)  # anchored: command minus received pose, decaying after a re-anchor
+        self._gap_frames = 0
         self.dec = decoder
         self.associator = associator
         self.boundary = boundary
@@ -184,6 +191,8 @@ class Brain:
             style = self._smoothed + (1.0 - np.exp(-1.0 / (self.tick_hz * tau))) * (style - self._smoothed)
         self._smoothed = style
         pose = self.dec.pose_std.invert(self.dec.step(self.state, style))
+        if self.anchored:
+            pose = self._reanchor(pose, frame if source == "fresh" else None)
         # the watchdog's rest: a smooth blend towards the rest pose, and back out when frames return
         step = 1.0 / (self.tick_hz * (self.cfg.rest_blend_s if source == "rest" else self.cfg.resume_blend_s))
         self.rest_weight = float(np.clip(self.rest_weight + (step if source == "rest" else -step), 0.0, 1.0))
@@ -196,6 +205,21 @@ class Brain:
         self.counters.ticks[source] += 1
         self.counters.clamped += int(out.clamped)
         return out
+
+    def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None) -> np.ndarray:
+        """Anchored decoding: a received pose replaces the decoder's own in its context, and the command follows it
+        (gliding from the continuation when a gap ends); without one, the decoder's continuation is the command."""
+        if frame is None or frame.pose is None:
+            self._gap_frames += 1
+            return predicted
+        received = renormalize(np.asarray(frame.pose, dtype=np.float64))
+        self.dec.anchor(self.state, self.dec.pose_std.apply(received))
+        if self._gap_frames >= self.cfg.reanchor_gap_frames:
+            self._offset = predicted - received
+        self._gap_frames = 0
+        command = renormalize(received + self._offset)
+        self._offset *= np.exp(-1.0 / (self.tick_hz * self.cfg.reanchor_s))
+        return command
 
     def _avoid(self, style: np.ndarray, out: TickOutput) -> np.ndarray:
         """Keep a committed winner for a few ticks; otherwise check the projection and search when it collides."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 
@@ -14,10 +15,19 @@ from robot_server.retarget import JointLimits, Retargeter
 from robot_server.safety import JointSafety, JointSafetyConfig
 from shared.associator import Associator
 from shared.boundary import DEFAULT_BOUNDARY, Box
+from shared.errors import ConfigError
 from shared.models.bundle import Models
 from shared.search import SearchConfig
 
 FOREVER_S = 1e9  # a watchdog time that never fires (offline experiments decide every frame's fate themselves)
+
+
+@dataclass(frozen=True)
+class DecodingConfig:
+    """How the decoder turns styles into motion."""
+
+    mode: Literal["style", "anchored"] = "style"  # style: the paper, motion from the style alone; anchored: every
+    # received pose re-anchors the decoder, which continues the motion from the last style while frames are lost
 
 
 @dataclass(frozen=True)
@@ -27,14 +37,17 @@ class PipelineConfig:
     tick_hz: float = 30.0  # brain and control rate [Hz]; the watchdog's times stay in seconds at any rate
     seed: int = 0  # the collision search's random numbers (and the robot's synthetic audience scenario)
     max_joint_speed_rad_s: float = 4.0  # per-tick joint velocity limit on every command
+    decoder: DecodingConfig = field(default_factory=DecodingConfig)
     brain: BrainConfig = field(default_factory=BrainConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
 
     @classmethod
     def offline(cls, *, search: bool = False, learn: bool = False, hold_s: float = FOREVER_S,
-                rest_s: float = FOREVER_S, seed: int = 0, search_cfg: SearchConfig | None = None) -> PipelineConfig:
-        """The experiments' settings: by default no watchdog, no learning, no search."""
-        return cls(seed=seed, brain=replace(BrainConfig(), learn=learn, search=search, hold_s=hold_s, rest_s=rest_s),
+                rest_s: float = FOREVER_S, seed: int = 0, search_cfg: SearchConfig | None = None,
+                mode: Literal["style", "anchored"] = "style") -> PipelineConfig:
+        """The experiments' settings: by default no watchdog, no learning, no search, the paper's decoding."""
+        return cls(seed=seed, decoder=DecodingConfig(mode),
+                   brain=replace(BrainConfig(), learn=learn, search=search, hold_s=hold_s, rest_s=rest_s),
                    search=search_cfg or SearchConfig())
 
 
@@ -69,8 +82,13 @@ class Pipeline:
                  initial_q: np.ndarray | None = None, clock: Callable[[], float] | None = None) -> None:
         self.cfg = cfg
         self.models = models
-        self.brain = Brain(models.decoder, associator, boundary, rest_style(models.gesture_encoder), cfg=cfg.brain,
-                           search_cfg=cfg.search, clock=clock, tick_hz=cfg.tick_hz, seed=cfg.seed)
+        anchored = cfg.decoder.mode == "anchored"
+        if anchored and models.anchored is None:
+            raise ConfigError("--decoder.mode anchored needs an anchored decoder beside the gesture checkpoint "
+                              "(<name>.anchored.decoder.npz, from plbm-train --decoder.mode anchored); none was found")
+        decoder = models.anchored if anchored and models.anchored is not None else models.decoder
+        self.brain = Brain(decoder, associator, boundary, rest_style(models.gesture_encoder), cfg=cfg.brain,
+                           search_cfg=cfg.search, clock=clock, tick_hz=cfg.tick_hz, seed=cfg.seed, anchored=anchored)
         self.limits = limits or JointLimits.default()
         self.joints = JointCommand(self.limits, cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_q, self.brain.rest)
 

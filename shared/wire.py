@@ -6,6 +6,7 @@ Decoding untrusted bytes raises `WireError` (with a short `reason` the server co
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -124,16 +125,19 @@ class StyleFrame:
     decoupled: bool = False
     stamps: dict[str, int] | None = None  # optional per-stage times, client clock [ns]: e.g. "encoded", "publish"
 
-    def encode(self) -> bytes:
-        """The msgpack bytes."""
+    def encode(self, publish_stamp: Callable[[], int] | None = None) -> bytes:
+        """The msgpack bytes; `publish_stamp()` is called last, just before serializing, for the "publish" stamp."""
         d: dict[str, Any] = {"v": SCHEMA_VERSION, "session": self.session, "run": self.run, "seq": self.seq,
                              "t_ns": self.t_ns, "decoupled": self.decoupled}
-        if self.stamps:
-            d["stamps"] = self.stamps
         for key in ("z_g", "z_f", "pose"):
             value = getattr(self, key)
             if value is not None:
                 d[key] = np.asarray(value, dtype="<f4").tobytes()
+        stamps = dict(self.stamps or {})
+        if publish_stamp is not None:
+            stamps["publish"] = publish_stamp()
+        if stamps:
+            d["stamps"] = stamps
         return msgpack.packb(d, use_bin_type=True)
 
     @classmethod

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from shared.models.checkpoint import WEIGHTS_DIR, CheckpointError
+from shared.models.checkpoint import WEIGHTS_DIR, CheckpointError, resolve
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
 
@@ -27,6 +27,7 @@ class Models:
     gesture_encoder: Encoder
     decoder: Decoder
     face_encoder: Encoder
+    anchored: Decoder | None = None  # the decoder trained for anchored decoding, when one ships beside the pair
 
     @classmethod
     def load(cls, gesture: str = "default", face: str = "default") -> Models:
@@ -39,4 +40,10 @@ class Models:
         if dec.config.n_style != enc.style_size:
             raise CheckpointError(f"decoder {g!r} expects styles of {dec.config.n_style}, encoder gives "
                                   f"{enc.style_size}: they were not trained together")
-        return cls(enc, dec, Encoder.from_checkpoint(f))
+        anchored = None
+        if resolve(f"{g}.anchored", ".decoder.npz").exists():
+            anchored = Decoder.from_checkpoint(f"{g}.anchored")
+            if anchored.config.n_style != enc.style_size:
+                raise CheckpointError(f"anchored decoder {g!r}.anchored expects styles of {anchored.config.n_style}, "
+                                      f"the encoder gives {enc.style_size}")
+        return cls(enc, dec, Encoder.from_checkpoint(f), anchored)

@@ -33,6 +33,7 @@ class DecoderTrainConfig:
     jerk_weight: float = 0.0  # weight of the output's mean |third difference| (eq. 31) added to the loss
     mode: Literal["style", "anchored"] = "style"  # anchored: rollouts whose context takes the received poses
     lost_mse_weight: float = 1.0  # anchored: raw MSE on the lost frames (the continuation the robot commands)
+    anchored_dtw_weight: float = 1.0  # anchored: weight of the DTW-aligned MSE of the commanded sequence
     anchor_noise_std: float = 0.15  # anchored: the received poses carry tracker noise up to this std (standardized)
     grad_clip: float = 1.0
     threads: int = 2
@@ -53,6 +54,9 @@ class DecoderNet(nn.Module):
         self.out = nn.Linear(cfg.hidden, cfg.n_pose)
         with torch.no_grad():
             self.gates.bias[2 * cfg.hidden : 3 * cfg.hidden].fill_(1.0)  # forget gates start open
+            if cfg.residual:  # start as the constant-velocity extrapolation itself: the correction starts at zero
+                self.out.weight.zero_()
+                self.out.bias.zero_()
         self.register_buffer("mean", torch.as_tensor(pose_std.mean, dtype=torch.float32))
         self.register_buffer("std", torch.as_tensor(pose_std.std, dtype=torch.float32))
 
@@ -245,7 +249,8 @@ def fit_decoder(train: Sequences, val: Sequences, pose_std: Standardizer, cfg: D
             lost = (~rec).float()[..., None]
             command = torch.where(rec[..., None], anchors, pred)  # what the robot plays: received, else predicted
             loss = cfg.lost_mse_weight * (((pred - truth) ** 2) * lost).sum() / (lost.sum() * 18).clamp_min(1.0)
-            loss = loss + dtw_aligned_loss(command, truth, cfg.band_frames)
+            if cfg.anchored_dtw_weight > 0:
+                loss = loss + cfg.anchored_dtw_weight * dtw_aligned_loss(command, truth, cfg.band_frames)
             out = command
         else:
             ctx, zs, truth = (torch.as_tensor(a, dtype=torch.float32)

@@ -20,8 +20,9 @@ def test_results_md_is_exactly_what_the_committed_json_gives():
 def test_placeholders():
     data = {"bandai": {"dropout": {"results": {"D": {"0.5": {"mse": {"median": 0.25}}}}, "tuned": {"v": [1, 2]}}}}
     assert lookup(data, "bandai.dropout.results.D.0.5.mse.median") == 0.25
-    assert expand("{{bandai.dropout.results.D.0.5.mse.median|.2f}} / {{bandai.dropout.tuned.v|len}}", data) == "0.25 / 2"
+    text = "{{bandai.dropout.results.D.0.5.mse.median|.2f}} / {{bandai.dropout.tuned.v|len}}"
+    assert expand(text, data) == "0.25 / 2"
     assert expand("{{bandai.dropout.results.D.0.5.mse.median / bandai.dropout.results.D.0.5.mse.median|g}}x",
                   data) == "1x"
-    with pytest.raises(KeyError, match="no 'bandai.dropout.results.E'"):
+    with pytest.raises(KeyError, match=r"no 'bandai\.dropout\.results\.E'"):
         lookup(data, "bandai.dropout.results.E.0.5.mse.median")

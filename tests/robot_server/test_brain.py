@@ -3,7 +3,7 @@ import pytest
 
 from robot_server.brain import Brain, BrainConfig, StyleInput, rest_pose, rest_style
 from shared.associator import Associator, AssociatorConfig
-from shared.boundary import DEFAULT_BOUNDARY
+from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED
 from shared.data.playback import Playback
 from shared.face_features import face_features
 from shared.metrics import collision_points
@@ -93,3 +93,29 @@ def test_the_pipeline_owns_rate_and_seed(setup):
     draws = [Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))),
                       PipelineConfig(seed=s)).brain.rng.random() for s in (1, 1, 2)]
     assert draws[0] == draws[1] != draws[2]
+
+
+def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup):
+    """Anchored: fresh ticks follow the received pose; after a 20-frame gap the command glides back, no step larger
+    than the truth's largest frame-to-frame step."""
+    from robot_server.pipeline import Pipeline, PipelineConfig
+    from shared.data.synth_gestures import GestureSynth, Segment, Subject
+
+    m = setup[0]
+    if m.anchored is None:
+        pytest.skip("no anchored decoder ships beside the default pair")
+    rng = np.random.default_rng(2)
+    feats = GestureSynth().clip([Segment("wave_right", 6.0)], Subject(), rng, noisy=False).features()
+    z = m.gesture_encoder.encode_sequence(feats)
+    assoc = Associator(AssociatorConfig(sizes=(16, 16, z.shape[1])))
+    pipe = Pipeline(m, assoc, PipelineConfig.offline(mode="anchored"), boundary=UNBOUNDED)
+    pipe.start(feats[:5], z[4])
+    gap = range(90, 110)
+    out = np.array([pipe.tick(None if t in gap else StyleInput(z[t], None, pose=feats[t])).brain.pose
+                    for t in range(5, 150)])
+    truth = feats[5:150]
+    np.testing.assert_allclose(out[:80], truth[:80], atol=1e-6)  # fresh ticks follow the received pose
+    step = np.linalg.norm(np.diff(out, axis=0), axis=1)
+    truth_step = np.linalg.norm(np.diff(truth, axis=0), axis=1).max()
+    assert step[80:130].max() <= truth_step, (step[80:130].max(), truth_step)
+    np.testing.assert_allclose(out[-1], truth[-1], atol=0.02)  # re-anchored
