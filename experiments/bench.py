@@ -70,7 +70,8 @@ def bench_train() -> dict[str, float]:
 
 
 def bench_search() -> dict[str, float]:
-    """One collision replan (waving over the ceiling), and a brain tick without replan."""
+    """One collision replan (waving over the ceiling); a brain tick without replan (DESIGN's `tick_ms`), and the same
+    with retargeting and the joint limits (the pipeline's tick)."""
     from robot_server.brain import StyleInput
     from robot_server.pipeline import Pipeline, PipelineConfig
     from shared.associator import Associator, AssociatorConfig
@@ -94,16 +95,20 @@ def bench_search() -> dict[str, float]:
     calm = GestureSynth().clip([Segment("beat", 6.0)], Subject(), rng, noisy=False).features()
     zc = m.gesture_encoder.encode_sequence(calm)
     pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, zc.shape[1]))), PipelineConfig.offline(search=True))
-    ticks = []
+    ticks, joints = [], []
     for t in range(len(zc)):
         t0 = time.perf_counter_ns()
-        out = pipe.tick(StyleInput(zc[t], None)).brain
+        out = pipe.brain.tick(StyleInput(zc[t], None))
+        t1 = time.perf_counter_ns()
+        pipe.joints(out.pose)
         if not out.replanned:
-            ticks.append((time.perf_counter_ns() - t0) / 1e6)
-    t_arr, k_arr = np.asarray(times), np.asarray(ticks[30:])
+            ticks.append((t1 - t0) / 1e6)
+            joints.append((time.perf_counter_ns() - t0) / 1e6)
+    t_arr, k_arr, j_arr = np.asarray(times), np.asarray(ticks[30:]), np.asarray(joints[30:])
     return {"search_ms_p50": pct(t_arr, 50), "search_ms_p99": pct(t_arr, 99),
             "search_ms_max": round(float(t_arr.max()), 3), "search_replans": float(len(times)),
-            "tick_ms_p50": pct(k_arr, 50), "tick_ms_p99": pct(k_arr, 99)}
+            "tick_ms_p50": pct(k_arr, 50), "tick_ms_p99": pct(k_arr, 99),
+            "pipeline_tick_ms_p50": pct(j_arr, 50), "pipeline_tick_ms_p99": pct(j_arr, 99)}
 
 
 def bench_assoc() -> dict[str, float]:

@@ -71,6 +71,17 @@ class LoopTiming:
     state_hz: float = 5.0  # robot/state publish rate
     status_every_s: float = 5.0  # one status line this often
     save_every_s: float = 10.0  # save the associator this often
+    phase_lock: bool = True  # shift the tick phase so a tick comes just after each frame arrives: the rate stays
+    # fixed, but a frame no longer waits up to a whole period for the next tick (age at use)
+    phase_target_ms: float = 2.0  # how long after a frame's arrival its tick should come
+    phase_gain: float = 0.1  # the fraction of the phase error corrected per fresh frame
+
+
+def phase_error_s(handover_s: float, target_s: float, period_s: float) -> float:
+    """How much later than wanted this tick came after its frame [s], wrapped to half a period either way (a tick
+    that came very late is as well moved later, to just after the next frame)."""
+    e = handover_s - target_s
+    return (e + period_s / 2) % period_s - period_s / 2
 
 
 def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience: Any, face_stream: Any,
@@ -109,6 +120,9 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
             taken_ns = time.time_ns()
             out.age_ms.add((taken_ns - f.t_ns) / 1e6)
             out.handover_ms.add((taken_ns - got.recv_ns) / 1e6)
+            if timing.phase_lock:
+                timer.shift(-timing.phase_gain * phase_error_s((taken_ns - got.recv_ns) / 1e9,
+                                                               timing.phase_target_ms / 1e3, timer.period_s))
         else:
             operator_frame += 1
         landmarks = audience.read(operator_frame)

@@ -50,6 +50,10 @@ class RateTimer:
         self.start = clock()
         self.ticks = 0
 
+    def shift(self, delta_s: float) -> None:
+        """Move every later deadline by `delta_s` (negative: earlier); the rate stays the same."""
+        self.start += delta_s
+
     def wait(self, stop: StopFlag | None = None) -> float:
         """Sleep until the next deadline; returns how late we woke [s] (0 when on time)."""
         self.ticks += 1

@@ -47,3 +47,12 @@ def test_source_segments_are_run_length_and_bounded():
     for k in range(2 * MAX_SEGMENTS):
         log.add_source(10 + k, "fresh" if k % 2 else "last")
     assert len(log.segments) == MAX_SEGMENTS
+
+
+def test_phase_error_wraps_to_the_nearer_tick():
+    from robot_server.loop import phase_error_s
+
+    period = 1 / 30
+    assert abs(phase_error_s(0.010, 0.002, period) - 0.008) < 1e-12  # tick 8 ms too late: move earlier
+    assert abs(phase_error_s(0.030, 0.002, period) - (0.028 - period)) < 1e-12  # nearly a period: move later
+    assert abs(phase_error_s(0.002, 0.002, period)) < 1e-12
