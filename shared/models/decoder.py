@@ -87,14 +87,17 @@ class Decoder:
         self._w_h = np.ascontiguousarray(self.w_gates[:, p18 + c.n_style :].T, dtype=f32)  # (H, 4H)
         # the rollout's form: [context | h] @ W feeds one GEMM a step, and every logistic is a tanh of half its
         # argument (sigma(a) = (1 + tanh(a / 2)) / 2), so the halves are folded into the weights
-        self._w_xh_half = np.ascontiguousarray(0.5 * np.vstack([self._w_ctx, self._w_h]))  # (p*18 + H, 4H)
         self._b_gates = self.b_gates.astype(f32)
         self._w_out_t = np.ascontiguousarray(self.w_out.T, dtype=f32)  # (H, 18)
         self._b_out = self.b_out.astype(f32)
-        self._w_out_half = 0.5 * self._w_out_t
+        # the rollout also carries g = 2 h / alpha_cell (a multiply less a step): W_h and W_out absorb the scale
+        hs = f32(0.5 * c.alpha_cell)
+        self._w_xh_half = np.ascontiguousarray(0.5 * np.vstack([self._w_ctx, hs * self._w_h]))  # (p*18 + H, 4H)
+        self._w_out_half = (0.5 * hs) * self._w_out_t
         self._b_out_half = 0.5 * self._b_out
         self._mean = self.pose_std.mean.astype(f32)
         self._std = self.pose_std.std.astype(f32)
+        self._inv_std = (1.0 / self._std).astype(f32)
 
     # the equations ----------------------------------------------------------------------------------------------
     def normalize(self, y_hat: np.ndarray) -> np.ndarray:
@@ -166,43 +169,50 @@ class Decoder:
         p18 = c.context_frames * n
         st = state.repeat(m) if state.context.shape[0] == 1 else state
         # the equations of `cell`, with every buffer allocated once and the logistics as tanh (see __post_init__)
-        x = np.empty((m, p18 + hdim), dtype=np.float32)  # (M, p*18 + H): the context, then h
+        x = np.empty((m, p18 + hdim), dtype=np.float32)  # (M, p*18 + H): the context, then g = 2 h / alpha_cell
         x[:, :p18] = st.context.reshape(m, p18)
-        x[:, p18:] = st.h
-        s = st.s.astype(np.float32, copy=True)  # (M, H)
+        x[:, p18:] = st.h / (0.5 * c.alpha_cell)
+        s_half = 0.5 * st.s.astype(np.float32)  # (M, H): s / 2, the argument of eq. (9)'s tanh
         t = np.empty((m, 4 * hdim), dtype=np.float32)  # (M, 4H): tanh(a / 2) of every pre-activation a
         u = np.empty((m, hdim), dtype=np.float32)
         out = np.empty((m, horizon, n))
         half_z = 0.5 * self.style_term(z) if z.ndim == 2 else None
-        in_scale, cell_scale = 0.5 * c.alpha_in, 0.5 * c.alpha_cell
+        in_scale = 0.25 * c.alpha_in  # the gated input, halved with s
         t_in, t_gi, t_gf, t_go = (t[:, k * hdim : (k + 1) * hdim] for k in range(4))
-        h = x[:, p18:]
+        g = x[:, p18:]
+        ctx, last, before = x[:, :p18], x[:, p18 - n : p18], x[:, p18 - 2 * n : p18 - n]
         for k in range(horizon):
             np.matmul(x, self._w_xh_half, out=t)
             t += half_z if half_z is not None else 0.5 * self.style_term(z[:, k])
             np.tanh(t, out=t)
-            # eq. (6)-(8): s = a_in tanh(a/2) (1 + tanh(a_i/2)) / 2 + (1 + tanh(a_f/2)) / 2 s
+            # eq. (6)-(8), halved: s/2 = a_in tanh(a/2) (1 + tanh(a_i/2)) / 4 + (1 + tanh(a_f/2)) / 2 * s/2
             np.add(t_gi, 1.0, out=u)
             u *= t_in
             u *= in_scale
             t_gf += 1.0
-            s *= t_gf
-            s *= 0.5
-            s += u
-            # eq. (9): h = g_out a_cell tanh(s / 2)
-            np.multiply(s, 0.5, out=u)
-            np.tanh(u, out=u)
-            u *= cell_scale
+            t_gf *= 0.5
+            s_half *= t_gf
+            s_half += u
+            # eq. (9): h = g_out a_cell tanh(s/2), carried as g = tanh(s/2) (1 + tanh(a_o/2)) = 2 h / a_cell
+            np.tanh(s_half, out=u)
             t_go += 1.0
-            np.multiply(u, t_go, out=h)
-            y_out = np.tanh(h @ self._w_out_half + self._b_out_half)  # eq. (10): a_out tanh(./2)
-            y_out *= c.alpha_out
+            np.multiply(u, t_go, out=g)
+            y = np.tanh(g @ self._w_out_half + self._b_out_half)  # eq. (10): a_out tanh(./2)
+            y *= c.alpha_out
             if c.residual:
-                y_out += 2.0 * x[:, p18 - n : p18] - x[:, p18 - 2 * n : p18 - n]
-            pose = self.normalize(y_out)  # eq. (11)-(12), then (27)
-            x[:, : p18 - n] = x[:, n:p18].copy()  # the context shifts by one pose
-            x[:, p18 - n : p18] = pose
-            out[:, k] = pose
+                y += 2.0 * last - before
+            # eq. (11)-(12), then (27), in place
+            y *= self._std
+            y += self._mean
+            v = y.reshape(m, 6, 3)
+            norm = np.sqrt(np.einsum("ijk,ijk->ij", v, v))
+            np.maximum(norm, 1e-9, out=norm)
+            v /= norm[..., None]
+            y -= self._mean
+            y *= self._inv_std
+            ctx[:, : p18 - n] = x[:, n:p18].copy()  # the context shifts by one pose
+            last[:] = y
+            out[:, k] = y
         return out
 
     def decode(self, styles: np.ndarray, context: np.ndarray) -> np.ndarray:
