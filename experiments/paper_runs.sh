@@ -32,5 +32,6 @@ if [ "$PART" != synthetic ]; then real & r=$!; fi
 [ -z "${s:-}" ] || wait "$s"
 [ -z "${r:-}" ] || wait "$r"
 $LAB report --collect $RUNS/synthetic --dataset synthetic --figures
-$LAB report --collect $RUNS/bandai --dataset bandai
+$LAB report --collect $RUNS/bandai --dataset mocap  # a folder named after the licensed data set holds no data, but
+# is kept out of the tree all the same
 $LAB report --collect $RUNS/kinect --dataset kinect

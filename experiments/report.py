@@ -22,7 +22,7 @@ PAPER = {
     "associator": "final weights 55.6% fewer than the initial ones; the recalled gesture similar to the truth",
 }
 DATASETS = {"synthetic": "the built-in synthetic test sequences (Kinect-like sensor noise; the noise-free truth known)",
-            "bandai": "the Bandai test takes (held-out styles, clean optical mocap)",
+            "mocap": "the Bandai test takes (held-out styles, clean optical mocap)",
             "kinect": "the two real Kinect v2 captures (noisy; each scored with the baselines tuned on the other)"}
 EXPERIMENTS = ("reconstruct", "associator", "dropout", "collision")
 FIGURES_OF = "synthetic"  # figures that show motion are copied from this data set only (never of licensed data)
