@@ -108,7 +108,7 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
     example = None
     bar = tqdm(total=len(seqs) * replicas, desc="collision", disable=not progress, leave=False)
     for seq in seqs:
-        fixed: dict[str, dict[str, float]] = {}  # plbm and reactive do not depend on the replica
+        fixed: dict[str, dict[str, float]] = {}  # only the searching signals (*_ea) depend on the replica's seed
         for r in range(replicas):
             signals, times = collision_signals(models, seq, boundary, search, seed + r)
             search_ms += times
@@ -116,7 +116,7 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
             if example is None:
                 example = {k: v.poses for k, v in signals.items()} | {"A": seq.features}
             for name, sig in signals.items():
-                if name not in fixed or name == "plbm_ea":
+                if name not in fixed or name.endswith("_ea"):
                     fixed[name] = {**score(sig.poses, seq.features, models, seq.clean),
                                    **safety_figures(sig, boundary, mujoco)}
                 rows.append({"sequence": seq.name, "replica": r, "signal": name, **fixed[name]})

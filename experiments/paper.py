@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -122,7 +122,6 @@ class PipelineRun:
     clamped: np.ndarray  # (T,) whether the clamp changed the command
     q: np.ndarray  # (T, 12) the joint targets sent to the robot
     pipeline: Pipeline
-    sources: list[str] = field(default_factory=list)
 
     @property
     def brain(self) -> Brain:
@@ -137,7 +136,7 @@ def run_pipeline(models: Models, seq: Sequence, received: np.ndarray, cfg: Pipel
     pipe = Pipeline(models, associator or new_associator(seq), cfg, boundary)
     pipe.start(seq.features[:p], seq.z_g[p - 1])
     first = [pipe.brain.clamp(seq.features[t]) for t in range(p)]  # the boundary condition, inside the boundary too
-    poses, pre, clamped, sources = [f[0] for f in first], list(seq.features[:p]), [f[1] for f in first], ["fresh"] * p
+    poses, pre, clamped = [f[0] for f in first], list(seq.features[:p]), [f[1] for f in first]
     q = [pipe.joints(f[0]) for f in first]
     for t in range(p, len(seq.features)):
         frame = (StyleInput(seq.z_g[t], None if seq.z_f is None else seq.z_f[t], pose=seq.features[t])
@@ -146,9 +145,8 @@ def run_pipeline(models: Models, seq: Sequence, received: np.ndarray, cfg: Pipel
         poses.append(out.brain.pose)
         pre.append(out.brain.pre_clamp if out.brain.pre_clamp is not None else out.brain.pose)
         clamped.append(out.brain.clamped)
-        sources.append(out.brain.source)
         q.append(out.q)
-    return PipelineRun(np.asarray(poses), np.asarray(pre), np.asarray(clamped), np.asarray(q), pipe, sources)
+    return PipelineRun(np.asarray(poses), np.asarray(pre), np.asarray(clamped), np.asarray(q), pipe)
 
 
 def new_associator(seq: Sequence) -> Associator:

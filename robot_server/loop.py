@@ -43,7 +43,6 @@ class TickLog:
     executed_collision_points: int = 0  # eq. (32) points of the motion the simulated robot executed
     max_joint_speed_rad_s: float = 0.0  # of the commanded joint targets
     joint_limit_violations: int = 0  # ticks with a joint of the simulated robot beyond its limits
-    ticks: int = 0
 
     def add_source(self, tick: int, source: str) -> None:
         """Extend the run-length record of sources."""
@@ -143,9 +142,11 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         out.jerk.add(std.apply(result.pose))
         if out.keep_qpos:
             out.qpos.append(qpos)
-        out.collision_points += collision_points(result.pose[None], brain.boundary, brain.geometry)
         before = 0 if result.pre_clamp is None else collision_points(result.pre_clamp[None], brain.boundary,
                                                                      brain.geometry)
+        # the clamp only ever changes a command that crossed: otherwise the command after it is the one before
+        out.collision_points += (collision_points(result.pose[None], brain.boundary, brain.geometry)
+                                 if result.clamped or result.pre_clamp is None else before)
         out.crossings_pre_clamp += before
         out.crossing_ticks += int(before > 0)
         out.executed_collision_points += collision_points(forward(qpos)[None], brain.boundary, brain.geometry)
@@ -177,7 +178,6 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                 f"{brain.counters.replans}; nodes {brain.associator.n}")
         out.late_ms.add(timer.wait(stop) * 1e3)
         tick += 1
-    out.ticks = tick
     return out
 
 
