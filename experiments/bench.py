@@ -70,31 +70,38 @@ def bench_train() -> dict[str, float]:
 
 
 def bench_search() -> dict[str, float]:
-    """One collision replan (waving over the ceiling); a brain tick without replan (DESIGN's `tick_ms`), and the same
-    with retargeting and the joint limits (the pipeline's tick)."""
+    """Collision replans of the live pipeline (waving over the ceiling, reaching to the table and across the body),
+    with the body-aware search, and the paper's points-in-box search on the same motion as the baseline; a brain tick
+    without replan (DESIGN's `tick_ms`), and the same with retargeting, the joint limits and the last line."""
     from robot_server.brain import StyleInput
     from robot_server.pipeline import Pipeline, PipelineConfig
+    from robot_server.safety import SafetyConfig
     from shared.associator import Associator, AssociatorConfig
-    from shared.boundary import DEFAULT_BOUNDARY
     from shared.data.synth_gestures import GestureSynth, Segment, Subject
     from shared.models.bundle import Models
-    from shared.search import CollisionSearch
 
     m = Models.load()
     rng = np.random.default_rng(0)
-    feats = GestureSynth().clip([Segment("wave_both", 6.0)], Subject(), rng, noisy=False).features()
+    feats = GestureSynth().clip([Segment("wave_both", 6.0), Segment("reach", 8.0)], Subject(), rng,
+                                noisy=False).features()
     z = m.gesture_encoder.encode_sequence(feats)
-    dec = m.decoder
-    search = CollisionSearch(dec, DEFAULT_BOUNDARY)
-    times = []
-    for t in range(30, 170, 2):
-        state = dec.init_state(dec.pose_std.apply(feats[t - 5 : t]))
-        if search.collisions(state, z[t]) > 0:
-            times.append(search.search(state, z[t], [], rng).elapsed_ms)
+    p = m.decoder.config.context_frames
+
+    def replans(safety: SafetyConfig) -> np.ndarray:
+        pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z.shape[1]))),
+                        PipelineConfig.offline(search=True, safety=safety))
+        pipe.start(feats[:p], z[p - 1])
+        for t in range(p, len(z)):
+            pipe.tick(StyleInput(z[t], None, pose=feats[t]))
+        return np.asarray(pipe.brain.search_ms)
+
+    t_arr = replans(SafetyConfig())
+    t_points = replans(SafetyConfig(model="box", guard=False))
     # brain ticks that do not replan: a gesture inside the boundary, all frames fresh
     calm = GestureSynth().clip([Segment("beat", 6.0)], Subject(), rng, noisy=False).features()
     zc = m.gesture_encoder.encode_sequence(calm)
-    pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, zc.shape[1]))), PipelineConfig.offline(search=True))
+    pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, zc.shape[1]))),
+                    PipelineConfig.offline(search=True, safety=SafetyConfig()))
     ticks, joints = [], []
     for t in range(len(zc)):
         t0 = time.perf_counter_ns()
@@ -104,9 +111,10 @@ def bench_search() -> dict[str, float]:
         if not out.replanned:
             ticks.append((t1 - t0) / 1e6)
             joints.append((time.perf_counter_ns() - t0) / 1e6)
-    t_arr, k_arr, j_arr = np.asarray(times), np.asarray(ticks[30:]), np.asarray(joints[30:])
+    k_arr, j_arr = np.asarray(ticks[30:]), np.asarray(joints[30:])
     return {"search_ms_p50": pct(t_arr, 50), "search_ms_p99": pct(t_arr, 99),
-            "search_ms_max": round(float(t_arr.max()), 3), "search_replans": float(len(times)),
+            "search_ms_max": round(float(t_arr.max()), 3), "search_replans": float(len(t_arr)),
+            "search_points_ms_p50": pct(t_points, 50), "search_points_ms_p99": pct(t_points, 99),
             "tick_ms_p50": pct(k_arr, 50), "tick_ms_p99": pct(k_arr, 99),
             "pipeline_tick_ms_p50": pct(j_arr, 50), "pipeline_tick_ms_p99": pct(j_arr, 99)}
 

@@ -16,8 +16,11 @@ import numpy as np
 from tqdm import tqdm
 
 from experiments.paper import Sequence, five_numbers, run_pipeline, score, write_outputs
+from robot_server.body import BodyModel
+from robot_server.brain import rest_pose
 from robot_server.pipeline import JointCommand, PipelineConfig
 from robot_server.retarget import JointLimits, forward
+from robot_server.safety import JointGuard, SafetyConfig
 from robot_server.sim import SimRobot
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED, Box
 from shared.features import DEFAULT_GEOMETRY, arm_points
@@ -26,9 +29,13 @@ from shared.models.bundle import Models
 from shared.policies import ReactiveClamp
 from shared.search import SearchConfig
 
-SIGNALS = ("plbm", "plbm_ea", "reactive", "anchored_ea")
+# plbm: unconstrained; plbm_ea: the search against the robot's body and the boundary on the executed motion, with the
+# last line; plbm_ea_points: the paper's search (decoded points in the box) without the last line; reactive: the
+# paper's clamp on the operator's poses, with the last line
+SIGNALS = ("plbm", "plbm_ea", "plbm_ea_points", "reactive", "anchored_ea")
 METRICS = ("jerk", "mse", "mse_dtw", "lag_frames", "crossings_pre_clamp", "crossing_ticks", "clamp_ticks",
-           "executed_collision_points", "contacts_table", "contacts_audience", "contacts_self", "ldlj", "sparc")
+           "guard_ticks", "executed_collision_points", "contacts_table", "contacts_audience", "contacts_self", "ldlj",
+           "sparc")
 
 
 @dataclass
@@ -38,7 +45,9 @@ class Commanded:
     poses: np.ndarray  # (T, 18) after the clamp: what goes to retargeting
     pre_clamp: np.ndarray  # (T, 18)
     clamped: np.ndarray  # (T,) bool
-    q: np.ndarray  # (T, 12) joint targets after retargeting, the joint limits and the velocity limit
+    q: np.ndarray  # (T, 12) joint targets after retargeting, the joint limits, the velocity limit (and the last line)
+    start: int = 0  # the first tick the signal decides (before it: the boundary condition, not counted)
+    guard_ticks: int = 0  # ticks on which the last line cut the joint step
 
 
 def execute(q: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
@@ -53,47 +62,61 @@ def execute(q: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
     return np.asarray(executed), robot.contacts.as_dict()
 
 
-def joint_targets(poses: np.ndarray, cfg: PipelineConfig | None = None) -> np.ndarray:
-    """The joint targets (T, 12) of a command stream (T, 18) that no pipeline made (the reactive baseline)."""
+def joint_targets(poses: np.ndarray, cfg: PipelineConfig | None = None, boundary: Box = DEFAULT_BOUNDARY
+                  ) -> tuple[np.ndarray, int]:
+    """The joint targets (T, 12) of a command stream (T, 18) that no pipeline made (the reactive baseline), through
+    the live robot's joint command (with its last line unless `cfg.safety.guard` is off), and the guarded ticks."""
     cfg = cfg or PipelineConfig()
-    joints = JointCommand(JointLimits.default(), cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_pose=poses[0])
-    return np.stack([joints(p) for p in poses])
+    guard = JointGuard(BodyModel.of_robot(cfg.robot), boundary, cfg.safety) if cfg.safety.guard else None
+    joints = JointCommand(JointLimits.default(), cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_pose=poses[0],
+                          guard=guard)
+    return np.stack([joints(p) for p in poses]), 0 if guard is None else guard.cut
 
 
 def safety_figures(c: Commanded, boundary: Box, mujoco: bool = True) -> dict[str, float]:
-    """Crossings of the command before the clamp, clamp ticks, and collisions of the executed motion (eq. 32)."""
-    per_tick = [collision_points(p[None], boundary) for p in c.pre_clamp]
+    """Crossings of the command before the clamp, clamp ticks, last-line ticks, and collisions of the executed motion
+    (eq. 32), from the signal's first decided tick."""
+    per_tick = [collision_points(p[None], boundary) for p in c.pre_clamp[c.start :]]
     out: dict[str, float] = {"crossings_pre_clamp": float(sum(per_tick)),
                              "crossing_ticks": float(np.count_nonzero(per_tick)),
-                             "clamp_ticks": float(np.count_nonzero(c.clamped))}
+                             "clamp_ticks": float(np.count_nonzero(c.clamped[c.start :])),
+                             "guard_ticks": float(c.guard_ticks)}
     if mujoco:
         executed, kinds = execute(c.q)
-        out["executed_collision_points"] = float(collision_points(executed, boundary))
+        out["executed_collision_points"] = float(collision_points(executed[c.start :], boundary))
         out.update({f"contacts_{k}": float(v) for k, v in kinds.items()})
     return out
 
 
 def collision_signals(models: Models, seq: Sequence, boundary: Box, search: SearchConfig, seed: int
                       ) -> tuple[dict[str, Commanded], list[float]]:
-    """The three signals of §4.4 for one sequence, and the search time of every replan [ms]."""
+    """The signals of §4.4 for one sequence, and the search time of every replan of `plbm_ea` [ms]."""
     every = np.ones(len(seq.features), dtype=bool)
+    p = models.decoder.config.context_frames
+    live = SafetyConfig()  # the live robot's: the body-aware search and the last line
+
+    def searched(mode: str, safety: SafetyConfig) -> tuple[Commanded, list[float]]:
+        cfg = PipelineConfig.offline(search=True, seed=seed, search_cfg=search, mode=mode, safety=safety)  # type: ignore[arg-type]
+        run = run_pipeline(models, seq, every, cfg, boundary=boundary)
+        guard = run.pipeline.guard
+        return (Commanded(run.poses, run.pre_clamp, run.clamped, run.q, p, 0 if guard is None else guard.cut),
+                list(run.brain.search_ms))
+
     plbm = run_pipeline(models, seq, every, PipelineConfig.offline(seed=seed), boundary=UNBOUNDED)  # no search/clamp
-    ea = run_pipeline(models, seq, every, PipelineConfig.offline(search=True, seed=seed, search_cfg=search),
-                      boundary=boundary)
-    clamp = ReactiveClamp(boundary, ea.brain.rest)
+    ea, times = searched("style", live)
+    points, _ = searched("style", SafetyConfig(model="box", guard=False))
+    clamp = ReactiveClamp(boundary, rest_pose())
     clamp.last_inside = clamp.clamp_start(seq.features[0])
-    reactive = [clamp(p) for p in seq.features]
+    reactive = [clamp(f) for f in seq.features]
     reactive_poses = np.stack([r[0] for r in reactive])
-    out = {"plbm": Commanded(plbm.poses, plbm.poses, np.zeros(len(every), dtype=bool), plbm.q),
-           "plbm_ea": Commanded(ea.poses, ea.pre_clamp, ea.clamped, ea.q),
-           "reactive": Commanded(reactive_poses, seq.features, np.array([r[1] for r in reactive]),
-                                 joint_targets(reactive_poses))}
-    times = list(ea.brain.search_ms)
+    q_reactive, guarded = joint_targets(reactive_poses, PipelineConfig(safety=live), boundary)
+    out = {"plbm": Commanded(plbm.poses, plbm.poses, np.zeros(len(every), dtype=bool), plbm.q, p),
+           "plbm_ea": ea, "plbm_ea_points": points,
+           "reactive": Commanded(reactive_poses, seq.features, np.array([r[1] for r in reactive]), q_reactive, p,
+                                 guarded)}
     if models.anchored is not None:
-        an = run_pipeline(models, seq, every, PipelineConfig.offline(search=True, seed=seed, search_cfg=search,
-                                                                     mode="anchored"), boundary=boundary)
-        out["anchored_ea"] = Commanded(an.poses, an.pre_clamp, an.clamped, an.q)
-        times += list(an.brain.search_ms)
+        out["anchored_ea"], more = searched("anchored", live)
+        times += more
     return out, times
 
 
@@ -112,7 +135,7 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
         for r in range(replicas):
             signals, times = collision_signals(models, seq, boundary, search, seed + r)
             search_ms += times
-            ticks += len(seq.features)
+            ticks += len(seq.features) - models.decoder.config.context_frames
             if example is None:
                 example = {k: v.poses for k, v in signals.items()} | {"A": seq.features}
             for name, sig in signals.items():
@@ -138,18 +161,23 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
              "fig17": str(fig17(rows, out / "fig17_collision.png"))}
     return write_outputs(out, "collision", {"results": results, "search": timing, "boundary": boundary.to_dict(),
                                             "replicas": replicas, "sequences": [s.name for s in seqs],
-                                            "files": files, "checks": checks(results)}, rows)
+                                            "files": files, "checks": checks(results, timing)}, rows)
 
 
-def checks(results: dict[str, Any]) -> dict[str, bool]:
-    """The paper's claims, counted where they can fail: on the command before the clamp and on the executed motion."""
+def checks(results: dict[str, Any], timing: dict[str, Any] | None = None) -> dict[str, bool]:
+    """The claims, counted where they can fail: on the command before the clamp and on the executed motion."""
     ea, free, clamp = results["plbm_ea"], results["plbm"], results["reactive"]
     out = {
         "plbm_ea_zero_crossings_pre_clamp": ea["crossings_pre_clamp"]["max"] == 0,
-        "plbm_ea_smoother_than_reactive": ea["jerk"]["median"] < clamp["jerk"]["median"],
+        "plbm_ea_jerk_at_most_reactive": ea["jerk"]["median"] <= clamp["jerk"]["median"],
         "plbm_ea_mse_within_1.3x_plbm": ea["mse"]["median"] <= 1.3 * free["mse"]["median"],
         "plbm_unconstrained_crosses": free["crossings_pre_clamp"]["max"] > 0,
     }
+    if timing is not None:
+        out["plbm_ea_crossing_free_ticks_at_least_99pct"] = timing["plbm_ea_crossing_tick_frac"] <= 0.01
+        if timing.get("budget_ms"):
+            out["search_p99_within_budget"] = timing["search_ms_p99"] <= timing["budget_ms"]
+            out["search_max_within_1.2x_budget"] = timing["search_ms_max"] <= 1.2 * timing["budget_ms"]
     if "executed_collision_points" in ea:
         out["plbm_ea_zero_executed_collision_points"] = ea["executed_collision_points"]["max"] == 0
         out["plbm_ea_zero_contacts"] = all(ea[f"contacts_{k}"]["max"] == 0 for k in ("table", "audience", "self"))

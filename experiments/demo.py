@@ -63,7 +63,8 @@ def print_summary(s: dict[str, Any]) -> None:
     print("  ticks:  " + ", ".join(f"{k} {v} ({100 * v / total:.0f}%)" for k, v in t.items()))
     print(f"  safety: crossings before the clamp {s['crossings_pre_clamp']} ({s['crossing_ticks']} ticks), clamp ticks "
           f"{s['clamp_ticks']}, replans {s['replans']}; executed collision points {s['executed_collision_points']}, "
-          f"contacts table {s['contacts_table']} audience {s['contacts_audience']} self {s['contacts_self']}")
+          f"contacts table {s['contacts_table']} audience {s['contacts_audience']} self {s['contacts_self']}; "
+          f"last-line cuts {s.get('guard_ticks', 0)}")
     print(f"  motion: jerk index {s['jerk']:.3f}")
     print(f"  timing: latency p50 {s['latency_ms']['p50']:.2f} ms p99 {s['latency_ms']['p99']:.2f} ms; tick p50 "
           f"{s['tick_ms']['p50']:.2f} ms p99 {s['tick_ms']['p99']:.2f} ms")

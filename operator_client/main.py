@@ -31,7 +31,7 @@ class OperatorConfig:
     session: str = "default"  # Zenoh session name in the key expressions
     skeleton: str = "synthetic"  # synthetic | file:PATH (BVH, MSRC-12 CSV, npz) | zenoh[:KEY] (an external tracker)
     face: str = "synthetic"  # synthetic | file:PATH (OpenFace CSV) | none
-    scenario: ScenarioKind = "identity"  # the synthetic scenario (the robot's synthetic audience plays the same)
+    scenario: ScenarioKind = "demo"  # the synthetic scenario (the robot's synthetic audience plays the same)
     scenario_sequences: int = 2  # scenes of the scenario played back to back, looped
     seed: int = 0  # scenario seed (give the robot the same)
     fps: float = 30.0  # capture and publish rate [Hz]

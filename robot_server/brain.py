@@ -19,7 +19,7 @@ from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize, slerp
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
 from shared.policies import ReactiveClamp
-from shared.search import CollisionSearch, SearchConfig, SearchResult
+from shared.search import CollisionSearch, Constraint, SearchConfig, SearchResult
 
 SOURCES: tuple[str, ...] = ("fresh", "last", "recalled", "rest")
 
@@ -99,7 +99,7 @@ class Brain:
                  rest: np.ndarray | None = None, cfg: BrainConfig = BrainConfig(),
                  search_cfg: SearchConfig | None = None, geometry: ArmGeometry = DEFAULT_GEOMETRY,
                  clock: Callable[[], float] | None = None, tick_hz: float = 30.0, seed: int = 0,
-                 anchored: bool = False) -> None:
+                 anchored: bool = False, constraint: Constraint | None = None) -> None:
         self.cfg = cfg
         self.tick_hz = tick_hz
         self.anchored = anchored  # re-anchor the decoder on every received pose (its decoder was trained for it)
@@ -113,7 +113,8 @@ class Brain:
         self.rest_z = np.asarray(rest_z, dtype=np.float64)
         self.state = decoder.init_state(decoder.pose_std.apply(self.rest))
         kwargs = {} if clock is None else {"clock": clock}
-        self.searcher = CollisionSearch(decoder, boundary, geometry, search_cfg or SearchConfig(), **kwargs)
+        self.searcher = CollisionSearch(decoder, boundary, geometry, search_cfg or SearchConfig(), constraint=constraint,
+                                        **kwargs)
         self.clamp = ReactiveClamp(boundary, self.rest, geometry)
         self.rng = np.random.default_rng(seed)
         self.counters = BrainCounters()
@@ -180,13 +181,13 @@ class Brain:
         """One tick: the newest fresh frame (or None) and the audience's face style -> the command."""
         style, source = self.choose(frame, audience_z)
         out = TickOutput(pose=self.rest, style=style, source=source)
-        if source == "rest" and self._smoothed is not None:
-            style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
-        elif self.cfg.search:
-            style = self._avoid(style, out)
         # the style fed to the decoder glides towards the chosen one: a fresh style after a hold, a recalled node
         # after another, a search winner after the original would otherwise jump
         tau = self.cfg.recall_smoothing_s if source == "recalled" else self.cfg.style_smoothing_s
+        if source == "rest" and self._smoothed is not None:
+            style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
+        elif self.cfg.search:
+            style = self._avoid(style, out, tau)
         if tau > 0 and self._smoothed is not None:
             style = self._smoothed + (1.0 - np.exp(-1.0 / (self.tick_hz * tau))) * (style - self._smoothed)
         self._smoothed = style
@@ -221,15 +222,19 @@ class Brain:
         self._offset *= np.exp(-1.0 / (self.tick_hz * self.cfg.reanchor_s))
         return command
 
-    def _avoid(self, style: np.ndarray, out: TickOutput) -> np.ndarray:
-        """Keep a committed winner for a few ticks; otherwise check the projection and search when it collides."""
+    def _avoid(self, style: np.ndarray, out: TickOutput, tau_s: float) -> np.ndarray:
+        """Keep a committed winner for a few ticks; otherwise check the projection and search when it collides.
+        Both project the style as the decoder will receive it: approached from the current one by the low-pass."""
         if self._committed is not None:
             z, left = self._committed
             self._committed = (z, left - 1) if left > 1 else None
             return z
-        if self.searcher.collisions(self.state, style) == 0:
+        glide = None
+        if tau_s > 0 and self._smoothed is not None:
+            glide = (self._smoothed, 1.0 - float(np.exp(-1.0 / (self.tick_hz * tau_s))))
+        if self.searcher.collisions(self.state, style, glide) == 0:
             return style
-        result = self.searcher.search(self.state, style, self.winners, self.rng)
+        result = self.searcher.search(self.state, style, self.winners, self.rng, glide)
         self.search_ms.append(result.elapsed_ms)
         self.winners = [*self.winners[-(self.searcher.cfg.previous_winners - 1) :], result.style]
         self._committed = (result.style, self.cfg.commit_ticks)

@@ -204,6 +204,9 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "collision_points": ticks.collision_points,
         "executed_collision_points": ticks.executed_collision_points,
         **{f"contacts_{k}": v for k, v in robot.contacts.as_dict().items()},
+        "guard_ticks": 0 if pipeline.guard is None else pipeline.guard.cut,
+        "min_clearance_m": (None if pipeline.guard is None or not np.isfinite(pipeline.guard.min_clearance_m)
+                            else round(pipeline.guard.min_clearance_m, 4)),
         "jerk": round(ticks.jerk.value, 5),
         "jerk_reactive_shadow": round(ticks.shadow_jerk.value, 5),
         "max_joint_speed_rad_s": round(ticks.max_joint_speed_rad_s, 3),

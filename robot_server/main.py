@@ -43,7 +43,7 @@ class RobotConfig:
     burst_len: float | None = None  # with --loss-rate: Gilbert-Elliott bursts of this mean length [frames]
     loss_seed: int = 0  # seed of the in-process loss decisions
     audience: str = "synthetic"  # synthetic | file:PATH (OpenFace CSV) | none: the robot camera's view of the audience
-    scenario: ScenarioKind = "identity"  # the synthetic audience's scenario (as the operator's; seed: --seed)
+    scenario: ScenarioKind = "demo"  # the synthetic audience's scenario (as the operator's; seed: --seed)
     scenario_sequences: int = 2
     models: str = "default"  # gesture checkpoint name or path prefix
     face_models: str = "default"

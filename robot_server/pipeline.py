@@ -1,5 +1,5 @@
 """The robot's pipeline, one tick at a time: brain (fill-in, association, decoding, search, clamp) -> retargeting ->
-joint limits and the velocity limit. The live loop and every experiment run this one object, built from one config
+joint limits, the velocity limit and the body-aware last line. The live loop and every experiment run this one object, built from one config
 that owns the rate and the seed. Pure: arrays and dataclasses in and out; no Zenoh, clock, files or rerun."""
 
 from __future__ import annotations
@@ -11,8 +11,9 @@ from typing import Literal
 import numpy as np
 
 from robot_server.brain import Brain, BrainConfig, StyleInput, TickOutput, rest_style
+from robot_server.body import BodyModel
 from robot_server.retarget import JointLimits, Retargeter
-from robot_server.safety import JointSafety, JointSafetyConfig
+from robot_server.safety import BodyConstraint, JointGuard, JointSafety, JointSafetyConfig, SafetyConfig
 from shared.associator import Associator
 from shared.boundary import DEFAULT_BOUNDARY, Box
 from shared.errors import ConfigError
@@ -37,33 +38,45 @@ class PipelineConfig:
     tick_hz: float = 30.0  # brain and control rate [Hz]; the watchdog's times stay in seconds at any rate
     seed: int = 0  # the collision search's random numbers (and the robot's synthetic audience scenario)
     max_joint_speed_rad_s: float = 4.0  # per-tick joint velocity limit on every command
+    robot: str = "plbm_bot"  # the robot under robot_server/assets/ whose body the safety model is read from
     decoder: DecodingConfig = field(default_factory=DecodingConfig)
     brain: BrainConfig = field(default_factory=BrainConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     @classmethod
     def offline(cls, *, search: bool = False, learn: bool = False, hold_s: float = FOREVER_S,
                 rest_s: float = FOREVER_S, seed: int = 0, search_cfg: SearchConfig | None = None,
-                mode: Literal["style", "anchored"] = "style") -> PipelineConfig:
-        """The experiments' settings: by default no watchdog, no learning, no search, the paper's decoding."""
+                mode: Literal["style", "anchored"] = "style", safety: SafetyConfig | None = None) -> PipelineConfig:
+        """The experiments' settings: by default no watchdog, no learning, no search, the paper's decoding, and no
+        last line on the joints (an experiment that counts contacts asks for the live robot's `SafetyConfig()`)."""
         return cls(seed=seed, decoder=DecodingConfig(mode),
                    brain=replace(BrainConfig(), learn=learn, search=search, hold_s=hold_s, rest_s=rest_s),
-                   search=search_cfg or SearchConfig())
+                   search=search_cfg or SearchConfig(), safety=safety or SafetyConfig(guard=False))
 
 
 class JointCommand:
-    """Limb vectors (18,) -> joint targets (12,): retargeting, then the joint limits and the velocity limit."""
+    """Limb vectors (18,) -> joint targets (12,): retargeting, the joint limits and the velocity limit, then the last
+    line (`JointGuard`) when one is given."""
 
     def __init__(self, limits: JointLimits, tick_hz: float, max_joint_speed_rad_s: float,
-                 initial_q: np.ndarray | None = None, initial_pose: np.ndarray | None = None) -> None:
+                 initial_q: np.ndarray | None = None, initial_pose: np.ndarray | None = None,
+                 guard: JointGuard | None = None) -> None:
         self.retarget = Retargeter(limits)
         start = initial_q if initial_q is not None else self.retarget(initial_pose if initial_pose is not None
                                                                       else np.tile([0.0, -1.0, 0.0], 6))
         self.safety = JointSafety(limits, start, JointSafetyConfig(max_joint_speed_rad_s, tick_hz))
+        self.guard = guard
+        self.guarded = False  # whether the last line cut the last command
 
     def __call__(self, pose: np.ndarray, head: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
         """The joint targets of one tick."""
-        return self.safety(self.retarget(pose, head))
+        last = self.safety.last.copy()
+        q = self.safety(self.retarget(pose, head))
+        if self.guard is not None:
+            q, self.guarded = self.guard(last, q)
+            self.safety.last = q.copy()
+        return q
 
 
 @dataclass
@@ -87,18 +100,29 @@ class Pipeline:
             raise ConfigError("--decoder.mode anchored needs an anchored decoder beside the gesture checkpoint "
                               "(<name>.anchored.decoder.npz, from plbm-train --decoder.mode anchored); none was found")
         decoder = models.anchored if anchored and models.anchored is not None else models.decoder
-        self.brain = Brain(decoder, associator, boundary, rest_style(models.gesture_encoder), cfg=cfg.brain,
-                           search_cfg=cfg.search, clock=clock, tick_hz=cfg.tick_hz, seed=cfg.seed, anchored=anchored)
         self.limits = limits or JointLimits.default()
-        self.joints = JointCommand(self.limits, cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_q, self.brain.rest)
+        self.boundary = boundary
+        safety = cfg.safety
+        body = BodyModel.of_robot(cfg.robot) if safety.model == "body" or safety.guard else None
+        self.constraint = (BodyConstraint(body, boundary, self.limits, cfg.max_joint_speed_rad_s / cfg.tick_hz, safety)
+                           if body is not None and safety.model == "body" else None)
+        self.guard = JointGuard(body, boundary, safety) if body is not None and safety.guard else None
+        self.brain = Brain(decoder, associator, boundary, rest_style(models.gesture_encoder), cfg=cfg.brain,
+                           search_cfg=cfg.search, clock=clock, tick_hz=cfg.tick_hz, seed=cfg.seed, anchored=anchored,
+                           constraint=self.constraint)
+        self.joints = JointCommand(self.limits, cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_q, self.brain.rest,
+                                   guard=self.guard)
 
     def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
         """Begin mid-motion (offline experiments): p raw poses as the boundary condition, joints already there."""
         self.brain.start(context_raw, style)
         self.joints = JointCommand(self.limits, self.cfg.tick_hz, self.cfg.max_joint_speed_rad_s,
-                                   initial_pose=self.brain.clamp.last_inside)
+                                   initial_pose=self.brain.clamp.last_inside, guard=self.guard)
 
     def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> PipelineOutput:
         """One tick: the newest fresh frame (or None) and the audience's face style -> the command."""
+        if self.constraint is not None:  # the search projects from the joint state the robot is in
+            self.constraint.q_now = self.joints.safety.last
+            self.constraint.yaw = self.joints.retarget.yaw
         out = self.brain.tick(frame, audience_z)
         return PipelineOutput(out, self.joints(out.pose))

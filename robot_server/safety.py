@@ -1,12 +1,18 @@
-"""Joint-level safety on every command: joint limits and a per-tick joint-velocity limit (DESIGN §7)."""
+"""Safety on every command (DESIGN §7): joint limits and a per-tick joint-velocity limit; the body-aware constraint
+the collision search keeps the motion clear of; and the last line on the executed command, which never lets a joint
+target bring an arm into the robot's body, the table or out of the boundary."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
-from robot_server.retarget import JointLimits
+from robot_server.body import BodyModel
+from robot_server.retarget import JointLimits, retarget_batch
+from shared.boundary import Box
+from shared.search import Constraint, PointBox
 
 
 @dataclass(frozen=True)
@@ -15,6 +21,19 @@ class JointSafetyConfig:
 
     max_joint_speed_rad_s: float = 4.0
     tick_hz: float = 30.0
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """What the search keeps the motion clear of, and the last line on the executed command."""
+
+    model: Literal["body", "box"] = "body"  # body: the arms' capsules against the robot's own body and the table,
+    # checked on the joint motion the robot will execute, and the boundary's points; box: the paper's points only
+    margin_m: float = 0.02  # the search keeps every arm capsule this far from everything it may touch
+    check_every: int = 4  # the search checks every n-th projected frame (and the last) against the body
+    guard: bool = True  # the last line: a joint target that would bring an arm into contact is cut short
+    guard_margin_m: float = 0.005  # ... measured on the conservative clearance bound
+    guard_steps: int = 4  # points checked along each tick's joint step
 
 
 class JointSafety:
@@ -26,11 +45,107 @@ class JointSafety:
         self.last = np.clip(np.asarray(initial, dtype=np.float64), limits.lower, limits.upper)
         self.limited = 0  # ticks on which the velocity limit cut a target
 
+    @property
+    def step_rad(self) -> float:
+        """The largest joint step per tick."""
+        return self.cfg.max_joint_speed_rad_s / self.cfg.tick_hz
+
     def __call__(self, target: np.ndarray) -> np.ndarray:
         """The safe target for this tick."""
-        step = self.cfg.max_joint_speed_rad_s / self.cfg.tick_hz
+        step = self.step_rad
         q = np.clip(np.nan_to_num(np.asarray(target, dtype=np.float64), nan=0.0), self.limits.lower, self.limits.upper)
         cut = np.clip(q, self.last - step, self.last + step)
         self.limited += int(not np.allclose(cut, q))
         self.last = cut
         return cut.copy()
+
+
+def velocity_limited(q: np.ndarray, start: np.ndarray, step: float) -> np.ndarray:
+    """Joint trajectories (M, H, 12) as the velocity limit lets them run from `start` (12,)."""
+    out = np.empty_like(q)
+    prev = np.broadcast_to(start, q[:, 0].shape)
+    for h in range(q.shape[1]):
+        prev = np.clip(q[:, h], prev - step, prev + step)
+        out[:, h] = prev
+    return out
+
+
+def outside_box(points: np.ndarray, box: Box) -> np.ndarray:
+    """(point, axis) values outside a box per configuration: points (N, ..., 3) -> (N,)."""
+    lo, hi = np.asarray(box.lower_m), np.asarray(box.upper_m)
+    flat = points.reshape(len(points), -1, 3)
+    return np.count_nonzero((flat >= hi) | (flat <= lo), axis=(1, 2))
+
+
+class BodyConstraint(Constraint):
+    """The search's constraint on the motion the robot will execute: each candidate's projection is retargeted, the
+    joint limits and the velocity limit are applied from the current joint state, and the arms' capsules are checked
+    against the robot's body and the table (with a margin), and their points against the boundary; the paper's
+    points-in-box test on the decoded limb vectors is kept beside it."""
+
+    def __init__(self, body: BodyModel, boundary: Box, limits: JointLimits, step_rad: float,
+                 cfg: SafetyConfig = SafetyConfig(), points: PointBox | None = None) -> None:
+        self.body, self.boundary, self.limits, self.step_rad, self.cfg = body, boundary, limits, step_rad, cfg
+        self.points = points or PointBox(boundary, margin_m=cfg.margin_m)
+        self.q_now = np.zeros(len(limits.lower))  # the joint state the projection starts from (set every tick)
+        self.yaw: tuple[float, float] = (0.0, 0.0)
+
+    def executed(self, poses_raw: np.ndarray) -> np.ndarray:
+        """The checked frames' joint targets (M, H', 12) of projections (M, H, 18), as the robot would run them."""
+        m, h = poses_raw.shape[:2]
+        q = retarget_batch(poses_raw.reshape(-1, 18), self.limits, self.yaw, head=self.q_now[:2]).reshape(m, h, -1)
+        q = velocity_limited(q, self.q_now, self.step_rad)
+        frames = np.unique(np.r_[np.arange(self.cfg.check_every - 1, h, self.cfg.check_every), h - 1])
+        return q[:, frames]
+
+    def _scores(self, poses_raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q = self.executed(poses_raw)
+        m, hh = q.shape[:2]
+        d, pts = self.body.evaluate(q.reshape(m * hh, -1), far_m=self.cfg.margin_m)
+        return d.reshape(m, hh, -1), outside_box(pts, self.boundary).reshape(m, hh).sum(axis=1)
+
+    def scores(self, poses_raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (16)'s C and the violations, from one evaluation. C: the paper's points outside the shrunk box, plus
+        per (pair, checked frame) nearer than the margin 1 and the intrusion into the margin in margins (deeper is
+        worse), plus the executed points outside the box. Violations: decoded and executed points outside the box
+        and (pair, checked frame) contacts (clearance below 0)."""
+        d, box = self._scores(poses_raw)
+        m = self.cfg.margin_m
+        body = np.sum(np.where(d < m, 1.0 + (m - d) / m, 0.0), axis=(1, 2))
+        cost = self.points.cost(poses_raw) + body + box
+        count = self.points.count(poses_raw) + np.count_nonzero(d < 0.0, axis=(1, 2)) + box
+        return cost, count
+
+    def cost(self, poses_raw: np.ndarray) -> np.ndarray:
+        """Eq. (16)'s C (see `scores`)."""
+        return self.scores(poses_raw)[0]
+
+    def count(self, poses_raw: np.ndarray) -> np.ndarray:
+        """The violations (see `scores`)."""
+        return self.scores(poses_raw)[1]
+
+
+class JointGuard:
+    """The last line on the executed command: the step from the last joint target to this tick's is cut short where
+    it would bring an arm nearer than the margin to the body or the table, or a point out of the boundary. A step
+    that moves away from a contact it already has is allowed (the robot can always back out)."""
+
+    def __init__(self, body: BodyModel, boundary: Box, cfg: SafetyConfig = SafetyConfig()) -> None:
+        self.body, self.boundary, self.cfg = body, boundary, cfg
+        self.fractions = np.linspace(0.0, 1.0, cfg.guard_steps + 1)
+        self.cut = 0  # ticks on which the guard shortened a step
+        self.min_clearance_m = np.inf
+
+    def __call__(self, last: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The guarded target and whether it was cut."""
+        qs = last + self.fractions[:, None] * (target - last)
+        d, pts = self.body.evaluate(qs)
+        worst = d.min(axis=1)
+        out = outside_box(pts, self.boundary)
+        ok = ((worst >= self.cfg.guard_margin_m) | (worst >= worst[0] - 1e-9)) & (out <= out[0])
+        k = int(np.argmin(ok[1:])) if not ok[1:].all() else len(ok) - 1  # leading clear steps
+        self.min_clearance_m = min(self.min_clearance_m, float(worst[k]))
+        if k == len(ok) - 1:
+            return target, False
+        self.cut += 1
+        return qs[k].copy(), True

@@ -4,6 +4,7 @@ boundary while staying close to what the original style would do. Bounded in tim
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,8 +20,8 @@ class SearchConfig:
     """Population, operators, stopping rule and budget of the search."""
 
     horizon_frames: int = 20  # H: frames projected ahead
-    population: int = 64  # M: candidates per generation (one batched rollout)
-    elite: int = 8  # winners kept as the next generation's sample
+    population: int = 32  # M: candidates per generation (one batched rollout)
+    elite: int = 6  # winners kept as the next generation's sample
     mutation_sigma: float = 0.6  # sigma of eq. (14), in standardized style units
     crossover_frac: float = 0.35  # share of a generation made by mask crossover, eq. (15)
     gamma: float = 0.5  # stop once some F_i < gamma (one collision point costs 1, so F < 0.5 means none)
@@ -53,61 +54,101 @@ def count_outside(poses_raw: np.ndarray, box: Box, geometry: ArmGeometry) -> np.
     return np.count_nonzero((pts >= hi) | (pts <= lo), axis=(1, 2, 3, 4))
 
 
+class Constraint(ABC):
+    """What the search keeps a projected motion clear of: candidates' raw limb vectors (M, H, 18) in, scores out."""
+
+    @abstractmethod
+    def cost(self, poses_raw: np.ndarray) -> np.ndarray:
+        """The collision term C of eq. (16) per candidate (M,), with the search's margin: 0 means clear."""
+
+    @abstractmethod
+    def count(self, poses_raw: np.ndarray) -> np.ndarray:
+        """Violations per candidate (M,) without the margin: what is reported as its collisions."""
+
+    def scores(self, poses_raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`cost` and `count` at once (a constraint that shares their work overrides this)."""
+        return self.cost(poses_raw), self.count(poses_raw)
+
+
+class PointBox(Constraint):
+    """The paper's constraint: elbow, wrist and hand-tip points of the decoded limb vectors inside a box (eq. 32)."""
+
+    def __init__(self, boundary: Box, geometry: ArmGeometry = DEFAULT_GEOMETRY, margin_m: float = 0.02,
+                 weight: float = 1.0) -> None:
+        self.boundary, self.geometry, self.weight = boundary, geometry, weight
+        m = margin_m
+        self.inner = Box(tuple(v + m for v in boundary.lower_m), tuple(v - m for v in boundary.upper_m))  # type: ignore[arg-type]
+
+    def cost(self, poses_raw: np.ndarray) -> np.ndarray:
+        """One per (point, axis, frame) outside the shrunk box."""
+        return self.weight * count_outside(poses_raw, self.inner, self.geometry).astype(np.float64)
+
+    def count(self, poses_raw: np.ndarray) -> np.ndarray:
+        """(point, axis, frame) values outside the box itself."""
+        return count_outside(poses_raw, self.boundary, self.geometry)
+
+
 class CollisionSearch:
-    """Evolve styles with the decoder as the simulator."""
+    """Evolve styles with the decoder as the simulator, against a constraint (by default the paper's box)."""
 
     def __init__(self, decoder: Decoder, boundary: Box, geometry: ArmGeometry = DEFAULT_GEOMETRY,
-                 cfg: SearchConfig = SearchConfig(), clock: Callable[[], float] = time.perf_counter) -> None:
+                 cfg: SearchConfig = SearchConfig(), clock: Callable[[], float] = time.perf_counter,
+                 constraint: Constraint | None = None) -> None:
         self.dec = decoder
         self.boundary = boundary
-        m = cfg.margin_m
-        self.inner = Box(tuple(v + m for v in boundary.lower_m), tuple(v - m for v in boundary.upper_m))  # type: ignore[arg-type]
         self.geometry = geometry
         self.cfg = cfg
         self.clock = clock
+        self.constraint = constraint or PointBox(boundary, geometry, cfg.margin_m, cfg.collision_weight)
 
-    def project(self, state: DecoderState, styles: np.ndarray) -> np.ndarray:
-        """Raw limb vectors (M, H, 18) of each style's projection from a copy of the state."""
-        return self.dec.pose_std.invert(self.dec.rollout(state, styles, self.cfg.horizon_frames))
+    def project(self, state: DecoderState, styles: np.ndarray, glide: tuple[np.ndarray, float] | None = None
+                ) -> np.ndarray:
+        """Raw limb vectors (M, H, 18) of each style's projection from a copy of the state; `glide` as in
+        `Decoder.rollout` (the styles are approached from the decoder's current style, as the robot does)."""
+        return self.dec.pose_std.invert(self.dec.rollout(state, styles, self.cfg.horizon_frames, glide))
 
-    def collisions(self, state: DecoderState, style: np.ndarray) -> int:
-        """Projected collision points of one style against the boundary itself."""
-        return int(count_outside(self.project(state, style[None]), self.boundary, self.geometry)[0])
+    def collisions(self, state: DecoderState, style: np.ndarray, glide: tuple[np.ndarray, float] | None = None
+                   ) -> int:
+        """Projected collisions of one style, without the margin."""
+        return int(self.constraint.count(self.project(state, style[None], glide))[0])
 
-    def search(self, state: DecoderState, style: np.ndarray, winners: list[np.ndarray], rng: np.random.Generator
-               ) -> SearchResult:
+    def search(self, state: DecoderState, style: np.ndarray, winners: list[np.ndarray], rng: np.random.Generator,
+               glide: tuple[np.ndarray, float] | None = None) -> SearchResult:
         """Find a style whose projection stays inside, close to the original's (eq. 16)."""
         cfg = self.cfg
         t0 = self.clock()
-        original = self.project(state, style[None])  # (1, H, 18)
+        original = self.project(state, style[None], glide)  # (1, H, 18)
         orig_std = self.dec.pose_std.apply(original)
-        original_collisions = int(count_outside(original, self.boundary, self.geometry)[0])
+        original_collisions = int(self.constraint.count(original)[0])
         sample = np.stack([style, *winners[-cfg.previous_winners :]])  # Z^(x)_1
         best_z, best_f, best_s, best_c = style, np.inf, 0.0, original_collisions
         evaluations, iterations, converged = 0, 0, False
+        longest_ms = 0.0  # the longest generation so far
         while iterations < cfg.max_iterations:
+            gen_start = self.clock()
             cands = self._offspring(sample, rng)
             if iterations == 0:
                 cands[: len(sample)] = sample  # the originals compete as they are
-            poses = self.project(state, cands)
+            poses = self.project(state, cands, glide)
             sim = np.mean((self.dec.pose_std.apply(poses) - orig_std) ** 2, axis=(1, 2))  # S of eq. (16)
-            col = count_outside(poses, self.inner, self.geometry)  # C of eq. (16), with the margin
-            fit = sim + cfg.collision_weight * col
+            cost, count = self.constraint.scores(poses)
+            fit = sim + cost  # S + C of eq. (16), C with the margin
             evaluations += len(cands)
             iterations += 1
             order = np.argsort(fit, kind="stable")
             if fit[order[0]] < best_f:
                 k = order[0]
                 best_z, best_f, best_s = cands[k], float(fit[k]), float(sim[k])
-                best_c = int(count_outside(poses[k : k + 1], self.boundary, self.geometry)[0])
+                best_c = int(count[k])
             sample = cands[order[: cfg.elite]]
             if best_f < cfg.gamma:
                 converged = True
                 break
             if cfg.budget_ms is not None:
-                elapsed_ms = (self.clock() - t0) * 1e3
-                # stop when another generation (about as long as the average one so far) would overrun the budget
-                if elapsed_ms * (iterations + 1) / iterations >= cfg.budget_ms:
+                now = self.clock()
+                longest_ms = max(longest_ms, (now - gen_start) * 1e3)
+                # stop when another generation as long as the longest so far would overrun the budget
+                if (now - t0) * 1e3 + longest_ms >= cfg.budget_ms:
                     break
         return SearchResult(best_z.copy(), best_f, best_s, best_c, original_collisions, iterations, evaluations,
                             (self.clock() - t0) * 1e3, converged)

@@ -13,7 +13,7 @@ import numpy as np
 
 from shared.data.scenarios import SCENARIO_SETS
 
-ScenarioKind = Literal["identity", "expression"]
+ScenarioKind = Literal["identity", "expression", "demo"]
 
 
 @dataclass(frozen=True)

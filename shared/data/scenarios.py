@@ -57,8 +57,10 @@ class ScenePlan:
 
 def plan_scene(kind: str, k: int, rng: np.random.Generator, fps: float, part_s: tuple[float, float]) -> ScenePlan:
     """Draw a scene's plan."""
-    n_parts = 3 if kind == "identity" else 4
+    n_parts = 3 if kind in ("identity", "demo") else 4
     styles = [str(s) for s in rng.choice(CONVERSATIONAL, size=n_parts, replace=False)]
+    if kind == "demo":  # the identity scenario whose middle part reaches to the table and across the body
+        styles[1] = "reach"
     durations = [float(rng.uniform(*part_s)) for _ in range(n_parts)]
     subject = Subject.sample(rng)
     frames = round(sum(durations) * fps)
@@ -67,7 +69,7 @@ def plan_scene(kind: str, k: int, rng: np.random.Generator, fps: float, part_s: 
     operator = Identity.sample(rng)
     neutral = EXPRESSION_INDEX["neutral"]
     expressive = [i for i, e in enumerate(EXPRESSIONS) if e != "neutral"]
-    if kind == "identity":
+    if kind in ("identity", "demo"):
         audiences = [Identity.sample(rng) for _ in range(n_parts)]
         audience_id = part.copy()
         expr_op = np.full(len(part), neutral)
@@ -131,4 +133,10 @@ def expression_set(seed: int = 200, n: int = 15, fps: float = 30.0, part_s: tupl
     return _scenes("expression", seed, n, fps, part_s, session)
 
 
-SCENARIO_SETS = {"identity": identity_set, "expression": expression_set}
+def demo_set(seed: int = 0, n: int = 2, fps: float = 30.0, part_s: tuple[float, float] = (8.0, 10.0),
+             session: int = 0) -> list[Scene]:
+    """The demo's scenario: identity scenes whose middle part reaches to the table and across the body."""
+    return _scenes("demo", seed, n, fps, part_s, session)
+
+
+SCENARIO_SETS = {"identity": identity_set, "expression": expression_set, "demo": demo_set}

@@ -18,11 +18,12 @@ from shared.skeleton import INDEX, JOINTS, NUM_JOINTS
 
 STYLES: tuple[str, ...] = (
     "rest", "wave_right", "wave_left", "wave_both", "beat", "circle", "box", "ball", "zigzag",
-    "point", "present", "shrug", "typing",
+    "point", "present", "shrug", "typing", "reach",
 )  # fmt: skip
 STYLE_INDEX = {name: i for i, name in enumerate(STYLES)}
-# Styles a conversation uses (typing is the decoupling distractor, rest the idle state).
-CONVERSATIONAL: tuple[str, ...] = tuple(s for s in STYLES if s not in ("rest", "typing"))
+# Styles a conversation uses (typing is the decoupling distractor, rest the idle state, reach the demo's test of the
+# robot's safety: towards the table and across the body).
+CONVERSATIONAL: tuple[str, ...] = tuple(s for s in STYLES if s not in ("rest", "typing", "reach"))
 
 
 @dataclass(frozen=True)
@@ -274,6 +275,18 @@ def _typing(t: np.ndarray, rng: np.random.Generator, p: StyleParams) -> ArmTarge
     return out
 
 
+def _reach(t: np.ndarray, rng: np.random.Generator, p: StyleParams) -> ArmTargets:
+    """Reaching for something: down and forward onto the table, then across the body to the other side, in turn."""
+    out = ArmTargets.rest(len(t))
+    env, event = _envelope(t, rng, hold_s=(0.6, 1.2), gap_s=(0.3, 0.8), rise_s=0.5)
+    table = np.array([0.10, -0.62, 0.80])  # in front, down at the table top
+    across = np.array([-0.62, -0.40, 0.38])  # the hand in front of the chest, past the body's midline
+    target = np.where((event % 2 == 0)[:, None], table, across) * np.array([1.0, 1.0, p.amplitude])
+    rest = out.wrist[:, p.dominant]
+    _arm(out, p.dominant, rest + env[:, None] * (target - rest), swivel=0.25, flex=-0.2 * env)
+    return out
+
+
 def _rest(t: np.ndarray, rng: np.random.Generator, p: StyleParams) -> ArmTargets:
     out = ArmTargets.rest(len(t))
     for arm in (0, 1):
@@ -296,6 +309,7 @@ STYLE_FUNCTIONS: dict[str, StyleFn] = {
     "present": _present,
     "shrug": _shrug,
     "typing": _typing,
+    "reach": _reach,
 }
 assert set(STYLE_FUNCTIONS) == set(STYLES)
 

@@ -158,10 +158,13 @@ class Decoder:
         """Re-anchor a batch-1 state on a received standardized pose (18,): it replaces the newest context pose."""
         state.context[0, -1] = np.asarray(pose, dtype=np.float32)
 
-    def rollout(self, state: DecoderState, z: np.ndarray, horizon: int) -> np.ndarray:
+    def rollout(self, state: DecoderState, z: np.ndarray, horizon: int,
+                glide: tuple[np.ndarray, float] | None = None) -> np.ndarray:
         """Project `horizon` frames ahead for M styles from a copy of a batch-1 state: (M, Nz) -> (M, horizon, 18).
 
-        z may also be (M, horizon, Nz), a style per frame. `state` is not changed.
+        z may also be (M, horizon, Nz), a style per frame. With `glide` = (z0, a), the style fed at frame k is
+        z0 + (1 - (1 - a)^(k+1)) (z - z0): the exponential approach the robot's style low-pass makes from its current
+        style z0 (the style term is affine in z, so this costs one blend per frame). `state` is not changed.
         """
         c = self.config
         z = np.asarray(z, dtype=np.float32)
@@ -177,13 +180,24 @@ class Decoder:
         u = np.empty((m, hdim), dtype=np.float32)
         out = np.empty((m, horizon, n))
         half_z = 0.5 * self.style_term(z) if z.ndim == 2 else None
+        half_z0, diff, blend = None, None, None
+        if glide is not None and half_z is not None:
+            half_z0 = 0.5 * self.style_term(np.asarray(glide[0], dtype=np.float32).reshape(1, -1))
+            diff = half_z - half_z0
+            blend = np.empty_like(half_z)
         in_scale = 0.25 * c.alpha_in  # the gated input, halved with s
         t_in, t_gi, t_gf, t_go = (t[:, k * hdim : (k + 1) * hdim] for k in range(4))
         g = x[:, p18:]
         ctx, last, before = x[:, :p18], x[:, p18 - n : p18], x[:, p18 - 2 * n : p18 - n]
         for k in range(horizon):
             np.matmul(x, self._w_xh_half, out=t)
-            t += half_z if half_z is not None else 0.5 * self.style_term(z[:, k])
+            if half_z0 is not None and diff is not None and blend is not None:
+                w = np.float32(1.0 - (1.0 - glide[1]) ** (k + 1))  # type: ignore[index]
+                np.multiply(diff, w, out=blend)
+                t += blend
+                t += half_z0
+            else:
+                t += half_z if half_z is not None else 0.5 * self.style_term(z[:, k])
             np.tanh(t, out=t)
             # eq. (6)-(8), halved: s/2 = a_in tanh(a/2) (1 + tanh(a_i/2)) / 4 + (1 + tanh(a_f/2)) / 2 * s/2
             np.add(t_gi, 1.0, out=u)

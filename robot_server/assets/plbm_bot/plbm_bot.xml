@@ -25,40 +25,40 @@
       <geom name="pedestal" class="shell" type="cylinder" size="0.14 0.35" pos="0 0 0.35" rgba="0.3 0.3 0.32 1"/>
       <body name="torso" pos="0 0 0.7">
         <geom name="torso" class="shell" size="0.10 0.12 0.26" pos="-0.02 0 0.29"/>
-        <body name="neck" pos="0 0 0.6">
+        <body name="neck" pos="0 0 0.6" gravcomp="1">
           <joint name="neck_yaw" axis="0 0 1" range="-1.2 1.2"/>
           <joint name="neck_pitch" axis="0 1 0" range="-0.5 0.6"/>
           <geom name="neck" class="link" size="0.03" fromto="0 0 0 0 0 0.08"/>
-          <body name="head" pos="0 0 0.16">
+          <body name="head" pos="0 0 0.16" gravcomp="1">
             <geom name="head" class="shell" size="0.07 0.11 0.09" rgba="0.15 0.15 0.18 1"/>
             <geom name="screen" type="box" size="0.002 0.09 0.065" pos="0.071 0 0" rgba="0.2 0.8 0.9 1"
                   contype="0" conaffinity="0"/>
           </body>
         </body>
-        <body name="upper_arm_l" pos="0 0.18 0.55">
+        <body name="upper_arm_l" pos="0 0.18 0.55" gravcomp="1">
           <joint name="shoulder_pitch_l" axis="0 1 0" range="-3.0 1.0"/>
           <joint name="shoulder_roll_l" axis="1 0 0" range="-0.8 2.8"/>
           <joint name="shoulder_yaw_l" axis="0 0 1" range="-2.8 2.8"/>
           <geom name="upper_arm_l" class="link" size="0.035" fromto="0 0 -0.03 0 0 -0.25"/>
-          <body name="forearm_l" pos="0 0 -0.28">
+          <body name="forearm_l" pos="0 0 -0.28" gravcomp="1">
             <joint name="elbow_l" axis="0 -1 0" range="0 2.6"/>
             <geom name="forearm_l" class="link" size="0.03" fromto="0 0 -0.03 0 0 -0.22"/>
-            <body name="hand_l" pos="0 0 -0.25">
+            <body name="hand_l" pos="0 0 -0.25" gravcomp="1">
               <joint name="wrist_l" axis="0 -1 0" range="-1.2 1.2"/>
               <geom name="hand_l" class="link" size="0.028" fromto="0 0 -0.01 0 0 -0.06" rgba="0.95 0.8 0.6 1"/>
               <site name="hand_tip_l" pos="0 0 -0.07"/>
             </body>
           </body>
         </body>
-        <body name="upper_arm_r" pos="0 -0.18 0.55">
+        <body name="upper_arm_r" pos="0 -0.18 0.55" gravcomp="1">
           <joint name="shoulder_pitch_r" axis="0 1 0" range="-3.0 1.0"/>
           <joint name="shoulder_roll_r" axis="1 0 0" range="-2.8 0.8"/>
           <joint name="shoulder_yaw_r" axis="0 0 1" range="-2.8 2.8"/>
           <geom name="upper_arm_r" class="link" size="0.035" fromto="0 0 -0.03 0 0 -0.25"/>
-          <body name="forearm_r" pos="0 0 -0.28">
+          <body name="forearm_r" pos="0 0 -0.28" gravcomp="1">
             <joint name="elbow_r" axis="0 -1 0" range="0 2.6"/>
             <geom name="forearm_r" class="link" size="0.03" fromto="0 0 -0.03 0 0 -0.22"/>
-            <body name="hand_r" pos="0 0 -0.25">
+            <body name="hand_r" pos="0 0 -0.25" gravcomp="1">
               <joint name="wrist_r" axis="0 -1 0" range="-1.2 1.2"/>
               <geom name="hand_r" class="link" size="0.028" fromto="0 0 -0.01 0 0 -0.06" rgba="0.95 0.8 0.6 1"/>
               <site name="hand_tip_r" pos="0 0 -0.07"/>

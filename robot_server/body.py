@@ -1,0 +1,385 @@
+"""The robot's body and scene as a safety model: the arms' capsules against the torso, the pedestal, the neck and head,
+the other arm and the table, read from the robot's own MuJoCo model.
+
+Batched and in numpy: joint angles (N, 12) -> forward kinematics of every body -> a lower bound on the distance of every
+arm capsule to every obstacle it may touch (signed: negative is penetration). The bound samples each arm capsule's axis
+every `spacing_m` and subtracts half a spacing, so it never overstates a clearance (the distance to a convex obstacle is
+1-Lipschitz along the axis); tests check it against MuJoCo's own `mj_geomDistance`.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from robot_server.retarget import JOINT_NAMES
+from robot_server.sim import scene_path
+from shared.errors import ConfigError
+
+ARM_PARTS = ("upper_arm", "forearm", "hand")
+SHOULDER_BODY = "upper_arm"
+# torso frame (features: x right, y up, z forward) from the robot's world (x forward, y left, z up): torso = W @ world
+WORLD_TO_TORSO = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+
+
+@functools.lru_cache(maxsize=4)
+def _of_robot(robot: str, spacing_m: float) -> BodyModel:
+    return BodyModel(mujoco.MjModel.from_xml_path(str(scene_path(robot))), spacing_m)
+
+
+def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) about a unit axis by angles (N,) (Rodrigues)."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A collidable geom an arm may touch, as a primitive in its body's frame."""
+
+    name: str
+    body: int
+    kind: str  # box | capsule | sphere | cylinder
+    pos: np.ndarray  # (3,) in the body frame
+    rot: np.ndarray  # (3, 3) geom axes in the body frame
+    size: np.ndarray  # box: half sizes; capsule/cylinder: (radius, half length); sphere: (radius,)
+
+
+@dataclass(frozen=True)
+class ArmCapsule:
+    """One arm link's capsule: its axis endpoints in its body frame, radius, and where its samples sit."""
+
+    name: str
+    arm: int  # 0 left, 1 right
+    body: int
+    a: np.ndarray
+    b: np.ndarray
+    radius: float
+    samples: int
+
+
+_KINDS = {int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
+          int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere", int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder"}
+
+
+class BodyModel:
+    """Forward kinematics and arm clearances of one MuJoCo robot, batched over joint configurations."""
+
+    @classmethod
+    def of_robot(cls, robot: str = "plbm_bot", spacing_m: float = 0.02) -> BodyModel:
+        """The safety model of a robot under assets/ (read once per process and robot)."""
+        return _of_robot(robot, spacing_m)
+
+    def __init__(self, model: mujoco.MjModel, spacing_m: float = 0.02) -> None:
+        self.model = model
+        self.spacing_m = spacing_m
+        self.body_names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(model.nbody)]
+        self.parent = model.body_parentid.copy()
+        self.body_pos = model.body_pos.copy()
+        self.body_rot = np.stack([_quat_to_mat(q) for q in model.body_quat])
+        actuated = [int(model.actuator_trnid[i, 0]) for i in range(model.nu)]
+        names = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in actuated)
+        if names != JOINT_NAMES:
+            raise ConfigError(f"the model's actuated joints {names} are not {JOINT_NAMES}")
+        # (body, joint index in JOINT_NAMES order, axis, anchor) for every hinge, in the body's joint order
+        self.hinges: list[list[tuple[int, np.ndarray, np.ndarray]]] = [[] for _ in range(model.nbody)]
+        for k, j in enumerate(actuated):
+            if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
+                raise ConfigError(f"joint {names[k]} is not a hinge")
+            self.hinges[int(model.jnt_bodyid[j])].append((k, model.jnt_axis[j] / np.linalg.norm(model.jnt_axis[j]),
+                                                          model.jnt_pos[j].copy()))
+        self.shoulders = [self.body_names.index(f"{SHOULDER_BODY}_{s}") for s in "lr"]
+        self._statics()
+        self.capsules = self._arm_capsules()
+        self.obstacles = self._obstacles()
+        self.pairs = self._pairs()  # (capsule index, obstacle index) or (capsule index, -1 - other capsule index)
+        self.pairs = self._reachable(self.pairs)
+        self.pair_names = [(self.capsules[c].name, self.obstacles[o].name if o >= 0 else self.capsules[-1 - o].name)
+                           for c, o in self.pairs]
+        self._sample_t = [np.linspace(0.0, 1.0, c.samples) for c in self.capsules]
+        self._starts = np.cumsum([0] + [c.samples for c in self.capsules])[:-1]
+        self._group()
+        self.tips = [self._site(f"hand_tip_{s}") for s in "lr"]
+
+    # -- construction ------------------------------------------------------------------------------------------------
+    def _geom_frame(self, g: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.model.geom_pos[g].copy(), _quat_to_mat(self.model.geom_quat[g])
+
+    def _arm_capsules(self) -> list[ArmCapsule]:
+        out = []
+        for arm, side in enumerate("lr"):
+            for part in ARM_PARTS:
+                name = f"{part}_{side}"
+                g = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, name)
+                if g < 0 or self.model.geom_type[g] != mujoco.mjtGeom.mjGEOM_CAPSULE:
+                    raise ConfigError(f"the robot has no capsule geom {name!r} for its arm")
+                pos, rot = self._geom_frame(g)
+                half = float(self.model.geom_size[g, 1])
+                a, b = pos - half * rot[:, 2], pos + half * rot[:, 2]
+                samples = max(2, int(np.ceil(2 * half / self.spacing_m)) + 1)
+                out.append(ArmCapsule(name, arm, int(self.model.geom_bodyid[g]), a, b,
+                                      float(self.model.geom_size[g, 0]), samples))
+        return out
+
+    def _obstacles(self) -> list[Obstacle]:
+        arm_geoms = {c.name for c in self.capsules}
+        out = []
+        for g in range(self.model.ngeom):
+            name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+            if name in arm_geoms or (self.model.geom_contype[g] == 0 and self.model.geom_conaffinity[g] == 0):
+                continue
+            kind = _KINDS.get(int(self.model.geom_type[g]))
+            if kind is None:
+                continue  # the floor plane: out of the arms' reach on a seated robot
+            pos, rot = self._geom_frame(g)
+            size = self.model.geom_size[g].copy()
+            size = {"box": size, "capsule": size[:2], "cylinder": size[:2], "sphere": size[:1]}[kind]
+            out.append(Obstacle(name, int(self.model.geom_bodyid[g]), kind, pos, rot, size))
+        return out
+
+    def _excluded(self, b1: int, b2: int) -> bool:
+        sig = set(int(s) for s in self.model.exclude_signature)
+        return ((b1 << 16) + b2) in sig or ((b2 << 16) + b1) in sig or self.parent[b1] == b2 or self.parent[b2] == b1
+
+    def _pairs(self) -> list[tuple[int, int]]:
+        pairs = []
+        for c, cap in enumerate(self.capsules):
+            for o, obs in enumerate(self.obstacles):
+                if not self._excluded(cap.body, obs.body):
+                    pairs.append((c, o))
+            for d, other in enumerate(self.capsules):
+                if cap.arm == 0 and other.arm == 1 and not self._excluded(cap.body, other.body):
+                    pairs.append((c, -1 - d))
+        return pairs
+
+    def _reachable(self, pairs: list[tuple[int, int]]) -> list[tuple[int, int]]:
+        """The pairs an arm can reach at all: a static obstacle farther from the shoulder than the capsule can ever be
+        is dropped (the audience across the table, whose zone is the boundary's job; the pedestal for an upper arm).
+        At zero every arm hangs straight, where each capsule is as far from its shoulder as it can get."""
+        pos, rot = self.fk(np.zeros((1, len(JOINT_NAMES))))
+        moving = {c.body for c in self.capsules} | {b for b in range(len(self.parent)) if self.hinges[b]}
+        keep = []
+        for c, o in pairs:
+            cap = self.capsules[c]
+            if o >= 0 and not self._moves(self.obstacles[o].body, moving):
+                shoulder = pos[:, self.shoulders[cap.arm]]
+                ends = [pos[0, cap.body] + rot[0, cap.body] @ e for e in (cap.a, cap.b)]
+                reach = max(float(np.linalg.norm(e - shoulder[0])) for e in ends) + cap.radius + 0.05
+                if float(self._sdf(o, [shoulder[:, i : i + 1] for i in range(3)], pos, rot, [])[0, 0]) > reach:
+                    continue
+            keep.append((c, o))
+        return keep
+
+    def _moves(self, body: int, moving: set[int]) -> bool:
+        while body > 0:
+            if body in moving:
+                return True
+            body = int(self.parent[body])
+        return False
+
+    def _site(self, name: str) -> tuple[int, np.ndarray]:
+        s = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, name)
+        if s < 0:
+            raise ConfigError(f"the robot has no site {name!r}")
+        return int(self.model.site_bodyid[s]), self.model.site_pos[s].copy()
+
+    # -- kinematics --------------------------------------------------------------------------------------------------
+    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (N, nbody, 3) and rotations (N, nbody, 3, 3) of every body for joint angles (N, 12)."""
+        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        n = len(q)
+        pos = np.broadcast_to(self._static_pos, (n, *self._static_pos.shape)).copy()
+        rot = np.broadcast_to(self._static_rot, (n, *self._static_rot.shape)).copy()
+        for b in self._moving_bodies:  # MuJoCo orders parents before children
+            p = self.parent[b]
+            r = rot[:, p] @ self.body_rot[b]
+            x = pos[:, p] + rot[:, p] @ self.body_pos[b]
+            for k, axis, anchor in self.hinges[b]:
+                x, r = _turn(x, r, axis, anchor, q[:, k])
+            pos[:, b], rot[:, b] = x, r
+        return pos, rot
+
+    def _statics(self) -> None:
+        """World poses of the bodies no joint moves, once; the bodies FK has to visit."""
+        n = len(self.parent)
+        pos, rot = np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1))
+        moved = np.zeros(n, dtype=bool)
+        for b in range(1, n):
+            p = self.parent[b]
+            moved[b] = moved[p] or bool(self.hinges[b])
+            rot[b] = rot[p] @ self.body_rot[b]
+            pos[b] = pos[p] + rot[p] @ self.body_pos[b]
+        self._static_pos, self._static_rot = pos, rot
+        self._moving_bodies = [b for b in range(1, n) if moved[b]]
+
+    def evaluate(self, q: np.ndarray, far_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """`clearance` and `arm_points` of joint angles (N, 12) from one forward kinematics."""
+        frames = self.fk(q)
+        return self.clearance(q, far_m, frames), self.arm_points(q, frames)
+
+    def arm_points(self, q: np.ndarray, frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Elbows, wrists and hand tips (N, 2, 3, 3) in the torso frame (shoulder-centred), as eq. (32) takes them."""
+        pos, rot = frames if frames is not None else self.fk(q)
+        out = np.empty((len(pos), 2, 3, 3))
+        centre = 0.5 * (pos[:, self.shoulders[0]] + pos[:, self.shoulders[1]])
+        for arm, side in enumerate("lr"):
+            elbow = pos[:, self.body_names.index(f"forearm_{side}")]
+            wrist = pos[:, self.body_names.index(f"hand_{side}")]
+            body, site = self.tips[arm]
+            tip = pos[:, body] + rot[:, body] @ site
+            out[:, arm] = np.stack([elbow, wrist, tip], axis=1)
+        return (out - centre[:, None, None]) @ WORLD_TO_TORSO.T
+
+    def clearance(self, q: np.ndarray, far_m: float | None = None,
+                  frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Lower bounds on the signed distance [m] of every pair in `pairs` (N, n_pairs) for joint angles (N, 12).
+
+        With `far_m`, a pair whose bound is at least `far_m` may be reported by a cheaper, looser bound (still at
+        least `far_m`): the exact test runs only where a bounding sphere says the arm may be nearer. `frames` passes
+        the `fk` of q when the caller has it.
+        """
+        pos, rot = frames if frames is not None else self.fk(q)
+        n = len(pos)
+        ends = []
+        comps: list[list[np.ndarray]] = [[], [], []]
+        for cap, t in zip(self.capsules, self._sample_t, strict=True):
+            a = pos[:, cap.body] + rot[:, cap.body] @ cap.a
+            b = pos[:, cap.body] + rot[:, cap.body] @ cap.b
+            ends.append((a, b))
+            for i in range(3):
+                comps[i].append(a[:, i : i + 1] + (b[:, i] - a[:, i])[:, None] * t)
+        xyz = [np.concatenate(c, axis=1) for c in comps]  # component arrays (N, P): faster elementwise
+        out = np.empty((n, len(self.pairs)))
+        for o, (cols, caps, sel) in self._by_obstacle.items():
+            p = [c[:, sel] for c in xyz]
+            rows: np.ndarray | None = None
+            if far_m is not None:
+                centre, radius = self._bound(o, pos, rot, ends)
+                d2 = sum((p[i] - centre[:, i : i + 1]) ** 2 for i in range(3))
+                loose = np.sqrt(np.minimum.reduceat(d2, self._sub_starts[o], axis=1)) - radius - self._slack[caps]
+                near = loose.min(axis=1) < far_m
+                if not near.any():
+                    out[:, cols] = loose
+                    continue
+                if near.mean() < 0.5:
+                    out[:, cols] = loose
+                    rows = np.nonzero(near)[0]
+            if rows is None:
+                sdf = self._sdf(o, p, pos, rot, ends)  # (N, P') for the capsules it pairs with
+                out[:, cols] = np.minimum.reduceat(sdf, self._sub_starts[o], axis=1) - self._slack[caps]
+            else:
+                sdf = self._sdf(o, [c[rows] for c in p], pos[rows], rot[rows], [(a[rows], b[rows]) for a, b in ends])
+                out[np.ix_(rows, cols)] = np.minimum.reduceat(sdf, self._sub_starts[o], axis=1) - self._slack[caps]
+        return out
+
+    def _bound(self, o: int, pos: np.ndarray, rot: np.ndarray, ends: list[tuple[np.ndarray, np.ndarray]]
+               ) -> tuple[np.ndarray, float]:
+        """A sphere (centres (N, 3), radius) around obstacle o."""
+        if o < 0:
+            a, b = ends[-1 - o]
+            cap = self.capsules[-1 - o]
+            return 0.5 * (a + b), 0.5 * float(np.linalg.norm(cap.b - cap.a)) + cap.radius
+        obs = self.obstacles[o]
+        if obs.kind == "box":
+            radius = float(np.linalg.norm(obs.size))
+        elif obs.kind == "cylinder":
+            radius = float(np.hypot(obs.size[0], obs.size[1]))
+        else:  # a sphere's size is its radius; a capsule's, radius and half length
+            radius = float(np.sum(obs.size))
+        return pos[:, obs.body] + rot[:, obs.body] @ obs.pos, radius
+
+    def _group(self) -> None:
+        """Per obstacle: the pair columns, their capsules and the sample indices to evaluate."""
+        self._slack = np.array([c.radius + 0.5 * float(np.linalg.norm(c.b - c.a)) / max(c.samples - 1, 1)
+                                for c in self.capsules])
+        self._by_obstacle: dict[int, tuple[list[int], np.ndarray, slice | np.ndarray]] = {}
+        self._sub_starts: dict[int, np.ndarray] = {}
+        for o in dict.fromkeys(o for _, o in self.pairs):
+            cols = [i for i, (_, oo) in enumerate(self.pairs) if oo == o]
+            caps = np.array([self.pairs[i][0] for i in cols])
+            idx = np.concatenate([np.arange(self._starts[c], self._starts[c] + self.capsules[c].samples) for c in caps])
+            contiguous = bool(np.all(np.diff(idx) == 1))
+            sel: slice | np.ndarray = slice(int(idx[0]), int(idx[-1]) + 1) if contiguous else idx  # a view if it can
+            self._by_obstacle[o] = (cols, caps, sel)
+            self._sub_starts[o] = np.cumsum([0] + [self.capsules[c].samples for c in caps])[:-1]
+
+    def _sdf(self, o: int, p: list[np.ndarray], pos: np.ndarray, rot: np.ndarray,
+             ends: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """Signed distance of points (x, y, z arrays (N, P)) to obstacle o (o < 0: another arm capsule's surface)."""
+        if o < 0:
+            cap = self.capsules[-1 - o]
+            a, b = ends[-1 - o]
+            return _segment_distance(p, a, b) - cap.radius
+        obs = self.obstacles[o]
+        if obs.body in self._moving_bodies:
+            centre = pos[:, obs.body] + rot[:, obs.body] @ obs.pos  # (N, 3)
+            axes = rot[:, obs.body] @ obs.rot  # (N, 3, 3), columns: the geom's axes
+            rel = [p[i] - centre[:, i : i + 1] for i in range(3)]
+            local = [rel[0] * axes[:, 0, j : j + 1] + rel[1] * axes[:, 1, j : j + 1] + rel[2] * axes[:, 2, j : j + 1]
+                     for j in range(3)]
+        else:  # a static geom: its frame is a constant (and most are axis-aligned)
+            centre0 = self._static_pos[obs.body] + self._static_rot[obs.body] @ obs.pos
+            axes0 = self._static_rot[obs.body] @ obs.rot
+            rel = [p[i] - centre0[i] for i in range(3)]
+            if np.allclose(axes0, np.eye(3)):
+                local = rel
+            else:
+                local = [rel[0] * axes0[0, j] + rel[1] * axes0[1, j] + rel[2] * axes0[2, j] for j in range(3)]
+        if obs.kind == "box":
+            return _box_sdf([np.abs(local[i]) - obs.size[i] for i in range(3)])
+        if obs.kind == "sphere":
+            return np.sqrt(local[0] ** 2 + local[1] ** 2 + local[2] ** 2) - obs.size[0]
+        if obs.kind == "capsule":
+            dz = local[2] - np.clip(local[2], -obs.size[1], obs.size[1])
+            return np.sqrt(local[0] ** 2 + local[1] ** 2 + dz**2) - obs.size[0]
+        return _box_sdf([np.sqrt(local[0] ** 2 + local[1] ** 2) - obs.size[0], np.abs(local[2]) - obs.size[1]])
+
+
+def _turn(x: np.ndarray, r: np.ndarray, axis: np.ndarray, anchor: np.ndarray, angle: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """A body frame (origin x (N, 3), axes r (N, 3, 3)) turned by a hinge about its own axis through `anchor`.
+    A hinge about a coordinate axis mixes two columns of r (fast); any other axis takes Rodrigues' formula."""
+    turn = None
+    k = int(np.argmax(np.abs(axis)))
+    if abs(axis[k]) > 1.0 - 1e-9:
+        a = angle * np.sign(axis[k])
+        c, s = np.cos(a)[:, None], np.sin(a)[:, None]
+        i, j = (k + 1) % 3, (k + 2) % 3  # right-handed: a turn about e_k takes e_i towards e_j
+        out = r.copy()
+        out[:, :, i] = c * r[:, :, i] + s * r[:, :, j]
+        out[:, :, j] = -s * r[:, :, i] + c * r[:, :, j]
+    else:
+        turn = _axis_angle(axis, angle)
+        out = r @ turn
+    if np.any(anchor):  # the origin moves only when the hinge's anchor is off the body origin
+        turn = _axis_angle(axis, angle) if turn is None else turn
+        x = x + np.einsum("nij,nj->ni", r, anchor - turn @ anchor)
+    return x, out
+
+
+def _box_sdf(d: list[np.ndarray]) -> np.ndarray:
+    """Signed distance from the per-axis excess |x| - half size (a box; two axes: a cylinder)."""
+    outside = np.sqrt(sum(np.maximum(di, 0.0) ** 2 for di in d))
+    inside = np.minimum(np.maximum.reduce(d), 0.0)
+    return outside + inside
+
+
+def _segment_distance(p: list[np.ndarray], a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points (x, y, z arrays (N, P)) to segments a-b (N, 3)."""
+    ab = b - a
+    rel = [p[i] - a[:, i : i + 1] for i in range(3)]
+    t = (rel[0] * ab[:, 0:1] + rel[1] * ab[:, 1:2] + rel[2] * ab[:, 2:3]) / np.maximum(
+        np.sum(ab * ab, axis=-1), 1e-12)[:, None]
+    t = np.clip(t, 0.0, 1.0)
+    return np.sqrt(sum((rel[i] - t * ab[:, i : i + 1]) ** 2 for i in range(3)))

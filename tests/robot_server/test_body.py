@@ -1,0 +1,135 @@
+"""The body-aware safety model: its clearances against MuJoCo's own distances, the batched retargeting, the search
+against it, and the last line driving an arm into the torso and into the table."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from robot_server.body import BodyModel
+from robot_server.brain import rest_pose
+from robot_server.pipeline import JointCommand
+from robot_server.retarget import JointLimits, Retargeter, retarget_batch
+from robot_server.safety import BodyConstraint, JointGuard, SafetyConfig, velocity_limited
+from robot_server.sim import SimRobot
+from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED
+from shared.features import renormalize
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return SimRobot()
+
+
+@pytest.fixture(scope="module")
+def body():
+    return BodyModel.of_robot()
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def test_clearance_never_overstates_mujocos_distance(robot, body):
+    m, d = robot.model, robot.data
+    rng = np.random.default_rng(0)
+    lim = robot.limits()
+    q = rng.uniform(lim.lower, lim.upper, (120, 12))
+    est = body.clearance(q)
+    far = body.clearance(q, far_m=0.03)
+    fromto = np.zeros(6)
+    gid = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for pair in body.pair_names for n in pair}
+    checked = 0
+    for i, qi in enumerate(q):
+        d.qpos[robot.qpos_adr] = qi
+        mujoco.mj_kinematics(m, d)
+        for k, (g1, g2) in enumerate(body.pair_names):
+            true = mujoco.mj_geomDistance(m, d, gid[g1], gid[g2], 1.0, fromto)
+            if true >= 1.0:
+                continue
+            assert est[i, k] <= true + 1e-9, (g1, g2)  # a lower bound
+            if true > 0:  # separated: at most half a sample spacing (and the capsule's own slack) below
+                assert est[i, k] >= true - 0.5 * body.spacing_m - 1e-6, (g1, g2, est[i, k], true)
+            checked += 1
+    assert checked > 1000
+    near = est < 0.03
+    np.testing.assert_allclose(far[near], est[near])  # the cheap bound only where it is far anyway
+    assert np.all(far[~near] >= 0.03 - 1e-12)
+
+
+def test_the_pairs_follow_the_model(body):
+    names = set(body.pair_names)
+    assert ("forearm_r", "torso") in names and ("hand_l", "hand_r") in names and ("hand_r", "table") in names
+    assert ("upper_arm_l", "torso") not in names  # excluded in the model: the shoulder sits in the torso
+    assert not any("audience" in o for _, o in names)  # out of reach; the audience zone is the boundary's
+    assert not any(a[-2:] == o[-2:] for a, o in names if o.endswith(("_l", "_r")))  # no arm against itself
+
+
+def test_batched_retargeting_equals_the_retargeter():
+    lim = JointLimits.default()
+    rng = np.random.default_rng(1)
+    poses = renormalize(rng.normal(size=(400, 18)))
+    expected = np.stack([Retargeter(lim)(p) for p in poses])
+    np.testing.assert_allclose(retarget_batch(poses, lim), expected, atol=1e-9)
+
+
+def test_velocity_limited_trajectories():
+    q = np.zeros((2, 5, 12))
+    q[:, :, 3] = 1.0
+    out = velocity_limited(q, np.zeros(12), 0.1)
+    np.testing.assert_allclose(out[0, :, 3], [0.1, 0.2, 0.3, 0.4, 0.5])
+
+
+def _right_arm(upper, fore, hand, base=None):
+    pose = (rest_pose() if base is None else base).copy()
+    pose[9:] = np.concatenate([_unit(upper), _unit(fore), _unit(hand)])
+    return pose
+
+
+# torso frame: x right, y up, z forward. The right forearm swung across the chest goes through the torso; the arm
+# reaching forward and down puts the hand into the table top.
+INTO_TORSO = _right_arm([0.05, -1.0, 0.05], [-1.0, 0.0, 0.1], [-1.0, 0.0, 0.0])
+INTO_TABLE = _right_arm([0.0, -0.45, 0.9], [0.0, -0.7, 0.7], [0.0, -1.0, 0.1])
+
+
+def _drive(target, guard):
+    """Move from the rest pose to the target over 1 s and hold it 0.5 s; the executed contacts and clearances."""
+    start = rest_pose()
+    joints = JointCommand(JointLimits.default(), 30.0, 4.0, initial_pose=start, guard=guard)
+    sim = SimRobot()
+    sim.data.qpos[sim.qpos_adr] = joints.safety.last
+    body = BodyModel.of_robot()
+    worst = np.inf
+    for k in range(45):
+        w = min(1.0, k / 30)
+        q = joints(renormalize(start + w * (target - start)))
+        sim.step_tick(q)
+        worst = min(worst, float(body.clearance(sim.qpos[None]).min()))
+    return sim.contacts, worst
+
+
+@pytest.mark.parametrize(("target", "kind"), [(INTO_TORSO, "self"), (INTO_TABLE, "table")])
+def test_the_last_line_keeps_the_executed_arm_clear(target, kind):
+    body = BodyModel.of_robot()
+    contacts, _ = _drive(target, guard=None)
+    assert getattr(contacts, kind) > 0  # without the last line the arm really goes in
+    guard = JointGuard(body, UNBOUNDED, SafetyConfig())
+    contacts, worst = _drive(target, guard)
+    assert contacts.as_dict() == {"table": 0, "audience": 0, "self": 0}
+    assert guard.cut > 0
+    assert worst > -0.01  # the conservative bound on the executed motion: at most its own slack inside
+
+
+def test_the_body_constraint_sees_what_the_points_do_not(body):
+    """A pose whose points are inside the box but whose forearm is in the torso is a violation for the body model."""
+    lim = JointLimits.default()
+    cons = BodyConstraint(body, DEFAULT_BOUNDARY, lim, 4.0 / 30.0, SafetyConfig())
+    cons.q_now = Retargeter(lim)(INTO_TORSO)
+    still = np.repeat(INTO_TORSO[None, None], 8, axis=1)  # (1, 8, 18): held
+    free = np.repeat(rest_pose()[None, None], 8, axis=1)
+    assert cons.points.count(still)[0] == 0  # the paper's test passes it
+    cost, count = cons.scores(still)
+    assert count[0] > 0
+    cons.q_now = Retargeter(lim)(rest_pose())
+    cost_free, count_free = cons.scores(free)
+    assert count_free[0] == 0 and cost_free[0] < cost[0]
