@@ -1,10 +1,13 @@
 """The robot's body and scene as a safety model: the arms' capsules against the torso, the pedestal, the neck and head,
 the other arm and the table, read from the robot's own MuJoCo model.
 
-Batched and in numpy: joint angles (N, 12) -> forward kinematics of every body -> a lower bound on the distance of every
-arm capsule to every obstacle it may touch (signed: negative is penetration). The bound samples each arm capsule's axis
-every `spacing_m` and subtracts half a spacing, so it never overstates a clearance (the distance to a convex obstacle is
-1-Lipschitz along the axis); tests check it against MuJoCo's own `mj_geomDistance`.
+Two ways to the same figures, the signed distance of every arm capsule to every geom it may touch (negative is
+penetration), and the arm points of eq. (32):
+- a few configurations (the live checks, the last line): MuJoCo's own distance query, `mj_geomDistance`, per pair;
+- many (the search's candidates, 100+ at once): batched in numpy, forward kinematics of every body and a lower bound on
+  each distance. The bound samples each arm capsule's axis every `spacing_m` and subtracts half a spacing, so it never
+  overstates a clearance (the distance to a convex geom is 1-Lipschitz along the axis). Tests hold it to MuJoCo's.
+(MuJoCo's collision margins are no distance query: `mj_collision` misses a capsule near a box's edge within the margin.)
 """
 
 from __future__ import annotations
@@ -74,7 +77,10 @@ _KINDS = {int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_CAPSU
 
 
 class BodyModel:
-    """Forward kinematics and arm clearances of one MuJoCo robot, batched over joint configurations."""
+    """Forward kinematics and arm clearances of one MuJoCo robot, for batches of joint configurations."""
+
+    exact_max = 12  # batches up to this size take MuJoCo's distance query; larger ones the numpy bound
+    reach_m = 0.1  # distances are reported up to this; farther pairs as this
 
     @classmethod
     def of_robot(cls, robot: str = "plbm_bot", spacing_m: float = 0.02) -> BodyModel:
@@ -111,6 +117,12 @@ class BodyModel:
         self._starts = np.cumsum([0] + [c.samples for c in self.capsules])[:-1]
         self._group()
         self.tips = [self._site(f"hand_tip_{s}") for s in "lr"]
+        # MuJoCo's side: its data, the geoms of every pair, the tip sites
+        self._data = mujoco.MjData(model)
+        self._qpos_adr = model.jnt_qposadr[model.actuator_trnid[:, 0]].copy()
+        gid = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g): g for g in range(model.ngeom)}
+        self._pair_geoms = [(gid[a], gid[b]) for a, b in self.pair_names]
+        self._tip_sites = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"hand_tip_{s}") for s in "lr"]
 
     # -- construction ------------------------------------------------------------------------------------------------
     def _geom_frame(self, g: int) -> tuple[np.ndarray, np.ndarray]:
@@ -223,10 +235,32 @@ class BodyModel:
         self._static_pos, self._static_rot = pos, rot
         self._moving_bodies = [b for b in range(1, n) if moved[b]]
 
-    def evaluate(self, q: np.ndarray, far_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """`clearance` and `arm_points` of joint angles (N, 12) from one forward kinematics."""
+    def evaluate(self, q: np.ndarray, exact: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The clearance of every pair (N, n_pairs), at most `reach_m`, and the arm points (N, 2, 3, 3) of joint
+        angles (N, 12): MuJoCo's distance query for a few configurations (or `exact`), the numpy bound for many."""
+        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        if exact if exact is not None else len(q) <= self.exact_max:
+            return self._exact(q)
         frames = self.fk(q)
-        return self.clearance(q, far_m, frames), self.arm_points(q, frames)
+        return np.minimum(self.clearance(q, frames=frames), self.reach_m), self.arm_points(q, frames)
+
+    def _exact(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m, d = self.model, self._data
+        out = np.empty((len(q), len(self.pairs)))
+        world = np.empty((len(q), 2, 3, 3))
+        centre = np.empty((len(q), 3))
+        fromto = np.zeros(6)
+        for i, qi in enumerate(q):
+            d.qpos[self._qpos_adr] = qi
+            mujoco.mj_kinematics(m, d)
+            for k, (a, b) in enumerate(self._pair_geoms):
+                out[i, k] = mujoco.mj_geomDistance(m, d, a, b, self.reach_m, fromto)
+            centre[i] = 0.5 * (d.xpos[self.shoulders[0]] + d.xpos[self.shoulders[1]])
+            for arm, side in enumerate("lr"):
+                world[i, arm, 0] = d.xpos[self.body_names.index(f"forearm_{side}")]
+                world[i, arm, 1] = d.xpos[self.body_names.index(f"hand_{side}")]
+                world[i, arm, 2] = d.site_xpos[self._tip_sites[arm]]
+        return np.minimum(out, self.reach_m), (world - centre[:, None, None]) @ WORLD_TO_TORSO.T
 
     def arm_points(self, q: np.ndarray, frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """Elbows, wrists and hand tips (N, 2, 3, 3) in the torso frame (shoulder-centred), as eq. (32) takes them."""
@@ -241,14 +275,9 @@ class BodyModel:
             out[:, arm] = np.stack([elbow, wrist, tip], axis=1)
         return (out - centre[:, None, None]) @ WORLD_TO_TORSO.T
 
-    def clearance(self, q: np.ndarray, far_m: float | None = None,
-                  frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-        """Lower bounds on the signed distance [m] of every pair in `pairs` (N, n_pairs) for joint angles (N, 12).
-
-        With `far_m`, a pair whose bound is at least `far_m` may be reported by a cheaper, looser bound (still at
-        least `far_m`): the exact test runs only where a bounding sphere says the arm may be nearer. `frames` passes
-        the `fk` of q when the caller has it.
-        """
+    def clearance(self, q: np.ndarray, frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """The numpy bound: lower bounds on the signed distance [m] of every pair in `pairs` (N, n_pairs) for joint
+        angles (N, 12). `frames` passes the `fk` of q when the caller has it."""
         pos, rot = frames if frames is not None else self.fk(q)
         n = len(pos)
         ends = []
@@ -262,42 +291,9 @@ class BodyModel:
         xyz = [np.concatenate(c, axis=1) for c in comps]  # component arrays (N, P): faster elementwise
         out = np.empty((n, len(self.pairs)))
         for o, (cols, caps, sel) in self._by_obstacle.items():
-            p = [c[:, sel] for c in xyz]
-            rows: np.ndarray | None = None
-            if far_m is not None:
-                centre, radius = self._bound(o, pos, rot, ends)
-                d2 = sum((p[i] - centre[:, i : i + 1]) ** 2 for i in range(3))
-                loose = np.sqrt(np.minimum.reduceat(d2, self._sub_starts[o], axis=1)) - radius - self._slack[caps]
-                near = loose.min(axis=1) < far_m
-                if not near.any():
-                    out[:, cols] = loose
-                    continue
-                if near.mean() < 0.5:
-                    out[:, cols] = loose
-                    rows = np.nonzero(near)[0]
-            if rows is None:
-                sdf = self._sdf(o, p, pos, rot, ends)  # (N, P') for the capsules it pairs with
-                out[:, cols] = np.minimum.reduceat(sdf, self._sub_starts[o], axis=1) - self._slack[caps]
-            else:
-                sdf = self._sdf(o, [c[rows] for c in p], pos[rows], rot[rows], [(a[rows], b[rows]) for a, b in ends])
-                out[np.ix_(rows, cols)] = np.minimum.reduceat(sdf, self._sub_starts[o], axis=1) - self._slack[caps]
+            sdf = self._sdf(o, [c[:, sel] for c in xyz], pos, rot, ends)  # (N, P') for the capsules it pairs with
+            out[:, cols] = np.minimum.reduceat(sdf, self._sub_starts[o], axis=1) - self._slack[caps]
         return out
-
-    def _bound(self, o: int, pos: np.ndarray, rot: np.ndarray, ends: list[tuple[np.ndarray, np.ndarray]]
-               ) -> tuple[np.ndarray, float]:
-        """A sphere (centres (N, 3), radius) around obstacle o."""
-        if o < 0:
-            a, b = ends[-1 - o]
-            cap = self.capsules[-1 - o]
-            return 0.5 * (a + b), 0.5 * float(np.linalg.norm(cap.b - cap.a)) + cap.radius
-        obs = self.obstacles[o]
-        if obs.kind == "box":
-            radius = float(np.linalg.norm(obs.size))
-        elif obs.kind == "cylinder":
-            radius = float(np.hypot(obs.size[0], obs.size[1]))
-        else:  # a sphere's size is its radius; a capsule's, radius and half length
-            radius = float(np.sum(obs.size))
-        return pos[:, obs.body] + rot[:, obs.body] @ obs.pos, radius
 
     def _group(self) -> None:
         """Per obstacle: the pair columns, their capsules and the sample indices to evaluate."""

@@ -113,8 +113,8 @@ class Brain:
         self.rest_z = np.asarray(rest_z, dtype=np.float64)
         self.state = decoder.init_state(decoder.pose_std.apply(self.rest))
         kwargs = {} if clock is None else {"clock": clock}
-        self.searcher = CollisionSearch(decoder, boundary, geometry, search_cfg or SearchConfig(), constraint=constraint,
-                                        **kwargs)
+        self.searcher = CollisionSearch(decoder, boundary, geometry, search_cfg or SearchConfig(),
+                                        constraint=constraint, **kwargs)
         self.clamp = ReactiveClamp(boundary, self.rest, geometry)
         self.rng = np.random.default_rng(seed)
         self.counters = BrainCounters()

@@ -1,6 +1,7 @@
 """The robot's pipeline, one tick at a time: brain (fill-in, association, decoding, search, clamp) -> retargeting ->
-joint limits, the velocity limit and the body-aware last line. The live loop and every experiment run this one object, built from one config
-that owns the rate and the seed. Pure: arrays and dataclasses in and out; no Zenoh, clock, files or rerun."""
+joint limits, the velocity limit and the body-aware last line. The live loop and every experiment run this one object,
+built from one config that owns the rate and the seed. Pure: arrays and dataclasses in and out; no Zenoh, clock, files
+or rerun (the robot's geometry is read once from its MuJoCo model)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,8 @@ from typing import Literal
 
 import numpy as np
 
-from robot_server.brain import Brain, BrainConfig, StyleInput, TickOutput, rest_style
 from robot_server.body import BodyModel
+from robot_server.brain import Brain, BrainConfig, StyleInput, TickOutput, rest_style
 from robot_server.retarget import JointLimits, Retargeter
 from robot_server.safety import BodyConstraint, JointGuard, JointSafety, JointSafetyConfig, SafetyConfig
 from shared.associator import Associator

@@ -101,7 +101,7 @@ class BodyConstraint(Constraint):
     def _scores(self, poses_raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         q = self.executed(poses_raw)
         m, hh = q.shape[:2]
-        d, pts = self.body.evaluate(q.reshape(m * hh, -1), far_m=self.cfg.margin_m)
+        d, pts = self.body.evaluate(q.reshape(m * hh, -1))
         return d.reshape(m, hh, -1), outside_box(pts, self.boundary).reshape(m, hh).sum(axis=1)
 
     def scores(self, poses_raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

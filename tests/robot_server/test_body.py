@@ -30,38 +30,37 @@ def _unit(v):
     return v / np.linalg.norm(v)
 
 
-def test_clearance_never_overstates_mujocos_distance(robot, body):
-    m, d = robot.model, robot.data
+def test_the_batched_bound_never_overstates_mujocos_distance(robot, body):
     rng = np.random.default_rng(0)
     lim = robot.limits()
-    q = rng.uniform(lim.lower, lim.upper, (120, 12))
-    est = body.clearance(q)
-    far = body.clearance(q, far_m=0.03)
+    q = rng.uniform(lim.lower, lim.upper, (300, 12))
+    exact, points_exact = body.evaluate(q, exact=True)  # MuJoCo's mj_geomDistance per pair
+    bound, points = body.evaluate(q, exact=False)  # the numpy bound the search uses
+    np.testing.assert_allclose(points, points_exact, atol=1e-9)  # the same kinematics
+    assert np.all(bound <= exact + 1e-9)  # a lower bound
+    separated = (exact > 0) & (exact < body.reach_m)
+    assert separated.sum() > 300
+    assert np.all(bound[separated] >= exact[separated] - 0.5 * body.spacing_m - 1e-6)  # at most half a spacing
+
+
+def test_the_exact_path_is_mujocos_distance(robot, body):
+    m, d = robot.model, robot.data
+    q = np.random.default_rng(1).uniform(robot.limits().lower, robot.limits().upper, (10, 12))
+    got = body.evaluate(q)[0]  # ten configurations: the exact path
     fromto = np.zeros(6)
-    gid = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for pair in body.pair_names for n in pair}
-    checked = 0
     for i, qi in enumerate(q):
         d.qpos[robot.qpos_adr] = qi
         mujoco.mj_kinematics(m, d)
         for k, (g1, g2) in enumerate(body.pair_names):
-            true = mujoco.mj_geomDistance(m, d, gid[g1], gid[g2], 1.0, fromto)
-            if true >= 1.0:
-                continue
-            assert est[i, k] <= true + 1e-9, (g1, g2)  # a lower bound
-            if true > 0:  # separated: at most half a sample spacing (and the capsule's own slack) below
-                assert est[i, k] >= true - 0.5 * body.spacing_m - 1e-6, (g1, g2, est[i, k], true)
-            checked += 1
-    assert checked > 1000
-    near = est < 0.03
-    np.testing.assert_allclose(far[near], est[near])  # the cheap bound only where it is far anyway
-    assert np.all(far[~near] >= 0.03 - 1e-12)
+            ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in (g1, g2)]
+            assert got[i, k] == pytest.approx(min(mujoco.mj_geomDistance(m, d, *ids, 1.0, fromto), body.reach_m))
 
 
 def test_the_pairs_follow_the_model(body):
     names = set(body.pair_names)
     assert ("forearm_r", "torso") in names and ("hand_l", "hand_r") in names and ("hand_r", "table") in names
     assert ("upper_arm_l", "torso") not in names  # excluded in the model: the shoulder sits in the torso
-    assert not any("audience" in o for _, o in names)  # out of reach; the audience zone is the boundary's
+    assert ("hand_r", "hand_l") not in names  # each arm-arm pair once
     assert not any(a[-2:] == o[-2:] for a, o in names if o.endswith(("_l", "_r")))  # no arm against itself
 
 
