@@ -67,7 +67,8 @@ def joint_targets(poses: np.ndarray, cfg: PipelineConfig | None = None, boundary
     """The joint targets (T, 12) of a command stream (T, 18) that no pipeline made (the reactive baseline), through
     the live robot's joint command (with its last line unless `cfg.safety.guard` is off), and the guarded ticks."""
     cfg = cfg or PipelineConfig()
-    guard = JointGuard(BodyModel.of_robot(cfg.robot), boundary, cfg.safety) if cfg.safety.guard else None
+    guard = (JointGuard(BodyModel.of_robot(cfg.robot), boundary, cfg.safety, JointLimits.default(),
+                        cfg.max_joint_speed_rad_s / cfg.tick_hz) if cfg.safety.guard else None)
     joints = JointCommand(JointLimits.default(), cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_pose=poses[0],
                           guard=guard)
     return np.stack([joints(p) for p in poses]), 0 if guard is None else guard.cut

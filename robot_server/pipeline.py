@@ -69,6 +69,8 @@ class JointCommand:
         self.safety = JointSafety(limits, start, JointSafetyConfig(max_joint_speed_rad_s, tick_hz))
         self.guard = guard
         self.guarded = False  # whether the last line cut the last command
+        if guard is not None:  # never start inside the body
+            self.safety.last = guard.clear_start(self.safety.last)
 
     def __call__(self, pose: np.ndarray, head: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
         """The joint targets of one tick."""
@@ -107,7 +109,8 @@ class Pipeline:
         body = BodyModel.of_robot(cfg.robot) if safety.model == "body" or safety.guard else None
         self.constraint = (BodyConstraint(body, boundary, self.limits, cfg.max_joint_speed_rad_s / cfg.tick_hz, safety)
                            if body is not None and safety.model == "body" else None)
-        self.guard = JointGuard(body, boundary, safety) if body is not None and safety.guard else None
+        self.guard = (JointGuard(body, boundary, safety, self.limits, cfg.max_joint_speed_rad_s / cfg.tick_hz)
+                      if body is not None and safety.guard else None)
         self.brain = Brain(decoder, associator, boundary, rest_style(models.gesture_encoder), cfg=cfg.brain,
                            search_cfg=cfg.search, clock=clock, tick_hz=cfg.tick_hz, seed=cfg.seed, anchored=anchored,
                            constraint=self.constraint)

@@ -32,7 +32,8 @@ class SafetyConfig:
     margin_m: float = 0.02  # the search keeps every arm capsule this far from everything it may touch
     check_every: int = 4  # the search checks every n-th projected frame (and the last) against the body
     guard: bool = True  # the last line: a joint target that would bring an arm into contact is cut short
-    guard_margin_m: float = 0.005  # ... measured on the conservative clearance bound
+    guard_margin_m: float = 0.005  # ... nearer than this to the body or the table
+    guard_box_margin_m: float = 0.01  # ... or this near the boundary: the arm's momentum carries it a few mm past
     guard_steps: int = 4  # points checked along each tick's joint step
 
 
@@ -127,25 +128,63 @@ class BodyConstraint(Constraint):
 
 class JointGuard:
     """The last line on the executed command: the step from the last joint target to this tick's is cut short where
-    it would bring an arm nearer than the margin to the body or the table, or a point out of the boundary. A step
-    that moves away from a contact it already has is allowed (the robot can always back out)."""
+    it would bring an arm nearer than the margin to the body or the table, or a point out of the boundary. From a
+    configuration already nearer than the margin (a recording that starts with an arm against the body, a push), a
+    step is taken only if it gains clearance; otherwise the arms back out along the clearance's gradient, within the
+    joint limits and the velocity limit."""
 
-    def __init__(self, body: BodyModel, boundary: Box, cfg: SafetyConfig = SafetyConfig()) -> None:
-        self.body, self.boundary, self.cfg = body, boundary, cfg
+    def __init__(self, body: BodyModel, boundary: Box, cfg: SafetyConfig = SafetyConfig(),
+                 limits: JointLimits | None = None, step_rad: float = 4.0 / 30.0) -> None:
+        self.body, self.cfg = body, cfg
+        m = cfg.guard_box_margin_m
+        self.boundary = Box(tuple(v + m for v in boundary.lower_m), tuple(v - m for v in boundary.upper_m))  # type: ignore[arg-type]
+        self.limits = limits or JointLimits.default()
+        self.step_rad = step_rad
         self.fractions = np.linspace(0.0, 1.0, cfg.guard_steps + 1)
         self.cut = 0  # ticks on which the guard shortened a step
+        self.escapes = 0  # ticks on which it backed an arm out instead
         self.min_clearance_m = np.inf
 
     def __call__(self, last: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, bool]:
-        """The guarded target and whether it was cut."""
+        """The guarded target and whether it was changed."""
         qs = last + self.fractions[:, None] * (target - last)
         d, pts = self.body.evaluate(qs)
         worst = d.min(axis=1)
         out = outside_box(pts, self.boundary)
-        ok = ((worst >= self.cfg.guard_margin_m) | (worst >= worst[0] - 1e-9)) & (out <= out[0])
+        margin = self.cfg.guard_margin_m
+        if worst[0] < margin:  # already too near: only a step that gains clearance, else back out
+            if worst[-1] > worst[0] + 1e-4 and out[-1] <= out[0]:
+                self.min_clearance_m = min(self.min_clearance_m, float(worst[-1]))
+                return target, False
+            self.cut += 1
+            self.escapes += 1
+            return self._escape(last, float(worst[0])), True
+        ok = (worst >= margin) & (out <= out[0])
         k = int(np.argmin(ok[1:])) if not ok[1:].all() else len(ok) - 1  # leading clear steps
         self.min_clearance_m = min(self.min_clearance_m, float(worst[k]))
         if k == len(ok) - 1:
             return target, False
         self.cut += 1
         return qs[k].copy(), True
+
+    def clear_start(self, q: np.ndarray, max_steps: int = 60) -> np.ndarray:
+        """A starting configuration clear of the body: q itself, or q backed out step by step (an offline run that
+        begins in a recorded pose with an arm against the body; the live robot starts at home)."""
+        q = np.asarray(q, dtype=np.float64).copy()
+        for _ in range(max_steps):
+            worst = float(self.body.evaluate(q[None], exact=True)[0].min())
+            if worst >= self.cfg.guard_margin_m:
+                break
+            q = self._escape(q, worst)
+        return q
+
+    def _escape(self, q: np.ndarray, worst: float, h: float = 0.02) -> np.ndarray:
+        """One velocity-limited step of the arm joints up the gradient of the smallest clearance."""
+        arm = np.arange(2, len(q))  # the neck stays where it is
+        probes = np.repeat(q[None], len(arm), axis=0)
+        probes[np.arange(len(arm)), arm] += h
+        gained = self.body.evaluate(probes, exact=True)[0].min(axis=1) - worst
+        step = np.zeros_like(q)
+        if np.max(np.abs(gained)) > 1e-9:
+            step[arm] = self.step_rad * gained / np.max(np.abs(gained))
+        return np.clip(q + step, self.limits.lower, self.limits.upper)

@@ -147,8 +147,8 @@ class CollisionSearch:
             if cfg.budget_ms is not None:
                 now = self.clock()
                 longest_ms = max(longest_ms, (now - gen_start) * 1e3)
-                # stop when another generation as long as the longest so far would overrun the budget
-                if (now - t0) * 1e3 + longest_ms >= cfg.budget_ms:
+                # stop when another generation a quarter longer than the longest so far would overrun the budget
+                if (now - t0) * 1e3 + 1.25 * longest_ms >= cfg.budget_ms:
                     break
         return SearchResult(best_z.copy(), best_f, best_s, best_c, original_collisions, iterations, evaluations,
                             (self.clock() - t0) * 1e3, converged)
