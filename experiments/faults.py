@@ -171,11 +171,14 @@ def case_loss(out: Path, seconds: float, loss: float, burst: float | None) -> li
         netem.stop()
         robot.stop(60)
     s = json.loads((out / "robot.json").read_text())
-    return [Case(name, "0 collision points, 0 joint-limit violations, jerk <= reactive clamp's",
-                 f"{s['collision_points']} points, {s['joint_limit_violations']} violations, jerk {s['jerk']:.3f} "
-                 f"vs reactive {s['jerk_reactive_shadow']:.3f}",
-                 s["collision_points"] == 0 and s["joint_limit_violations"] == 0
-                 and s["jerk"] <= s["jerk_reactive_shadow"])]
+    contacts = {k: s[f"contacts_{k}"] for k in ("table", "audience", "self")}
+    return [Case(name, "0 collision points commanded and executed, 0 contacts, 0 joint-limit violations, jerk <= "
+                       "reactive clamp's",
+                 f"{s['collision_points']} points, {s['executed_collision_points']} executed, contacts {contacts}, "
+                 f"{s['joint_limit_violations']} violations, jerk {s['jerk']:.3f} vs reactive "
+                 f"{s['jerk_reactive_shadow']:.3f}",
+                 s["collision_points"] == 0 and s["executed_collision_points"] == 0 and not any(contacts.values())
+                 and s["joint_limit_violations"] == 0 and s["jerk"] <= s["jerk_reactive_shadow"])]
 
 
 def case_hostile(out: Path) -> list[Case]:

@@ -196,9 +196,19 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
                "tracker_key": key_tracker_skeleton(cfg.session)}
         skeleton = make_source(cfg.skeleton, SKELETON_SOURCES, ctx)
         face = make_source(cfg.face, FACE_SOURCES, ctx)
-        publisher = session.declare_publisher(key_operator_style(cfg.session),
-                                              congestion_control=zenoh.CongestionControl.DROP,
+        key = key_operator_style(cfg.session)
+        publisher = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP,
                                               priority=zenoh.Priority.REAL_TIME, express=True)
+
+        def on_matching(status: Any) -> None:  # Zenoh tells a publisher when subscribers to its key come and go
+            log(f"operator: a robot is subscribed to {key}" if status.matching
+                else f"operator: no robot is subscribed to {key} any more: frames go nowhere until one is back")
+
+        matching = publisher.declare_matching_listener(on_matching)
+        status: Any = publisher.matching_status  # a MatchingStatus (the type stubs say bool)
+        if not getattr(status, "matching", status):
+            log(f"operator: no robot is subscribed to {key} yet (is plbm-robot running, with the same --session and "
+                "a Zenoh endpoint this process reaches?); publishing anyway")
 
         def on_control(sample: Any) -> None:
             word = sample.payload.to_bytes().decode(errors="replace").strip()
@@ -210,10 +220,11 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
         if cfg.keyboard and sys.stdin.isatty() and os.name == "posix":
             threading.Thread(target=_keyboard, args=(decoupling, stop, log), daemon=True).start()
             log("operator: press 'd' to toggle decoupling, 'q' to quit")
-        log(f"operator: run {run_id:016x} publishing on {key_operator_style(cfg.session)} at {cfg.fps:g} Hz")
+        log(f"operator: run {run_id:016x} publishing on {key} at {cfg.fps:g} Hz")
         try:
             stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log)
         finally:
+            matching.undeclare()
             control.undeclare()
             publisher.undeclare()
             skeleton.close()

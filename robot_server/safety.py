@@ -27,13 +27,12 @@ class JointSafetyConfig:
 class SafetyConfig:
     """What the search keeps the motion clear of, and the last line on the executed command."""
 
-    model: Literal["body", "box"] = "body"  # body: the arms' capsules against the robot's own body and the table,
-    # checked on the joint motion the robot will execute, and the boundary's points; box: the paper's points only
+    model: Literal["body", "box"] = "body"  # body: capsules vs the robot's body, table and boundary; box: the paper's
     margin_m: float = 0.02  # the search keeps every arm capsule this far from everything it may touch
     check_every: int = 4  # the search checks every n-th projected frame (and the last) against the body
-    guard: bool = True  # the last line: a joint target that would bring an arm into contact is cut short
-    guard_margin_m: float = 0.005  # ... nearer than this to the body or the table
-    guard_box_margin_m: float = 0.01  # ... or this near the boundary: the arm's momentum carries it a few mm past
+    guard: bool = True  # the last line: a joint step that would bring an arm into contact is cut short
+    guard_margin_m: float = 0.005  # the last line keeps the arms this far from the body and the table
+    guard_box_margin_m: float = 0.01  # ... and the joint targets this far inside the boundary (momentum overshoots)
     guard_steps: int = 4  # points checked along each tick's joint step
 
 

@@ -91,3 +91,17 @@ def test_tick_hz_reaches_the_watchdog(launcher, endpoint, tmp_path):
     assert after[-1][0] == "rest" and abs(filled - 2.0 * 60) <= 2, after  # rest_s at 60 Hz: 120 ticks, not 60
     held = after[0]
     assert held[0] == "last" and abs(held[2] - 0.5 * 60) <= 2, after  # hold_s: 30 ticks
+
+
+def test_the_operator_says_whether_a_robot_listens(launcher, endpoint, tmp_path):
+    """Zenoh's matching status: the operator warns while no robot is subscribed to its key, and says when one is."""
+    op = launcher.start("operator", "operator_client.main", "--zenoh.listen", endpoint, "--no-keyboard",
+                        "--duration-s", "120", "--summary", str(tmp_path / "operator.json"))
+    op.wait_for("no robot is subscribed", 60)
+    robot = launcher.start("robot", ROBOT, "--zenoh.connect", endpoint, "--zenoh.listen", "tcp/127.0.0.1:0",
+                           "--out", str(tmp_path), "--rerun", "off", "--associator", str(tmp_path / "assoc.npz"),
+                           "--summary", str(tmp_path / "summary.json"))
+    op.wait_for("a robot is subscribed", 60)
+    assert robot.stop(60) == 0
+    op.wait_for("any more", 30)
+    assert op.stop() == 0
