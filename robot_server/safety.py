@@ -31,8 +31,8 @@ class SafetyConfig:
     margin_m: float = 0.02  # the search keeps every arm capsule this far from everything it may touch
     check_every: int = 4  # the search checks every n-th projected frame (and the last) against the body
     guard: bool = True  # the last line: a joint step that would bring an arm into contact is cut short
-    guard_margin_m: float = 0.005  # the last line keeps the arms this far from the body and the table
-    guard_box_margin_m: float = 0.01  # ... and the joint targets this far inside the boundary (momentum overshoots)
+    guard_margin_m: float = 0.01  # the last line keeps the arms this far from the body and the table
+    guard_box_margin_m: float = 0.02  # ... and the joint targets this far inside the boundary (fast arms overshoot)
     guard_steps: int = 4  # points checked along each tick's joint step
 
 
