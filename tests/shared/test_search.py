@@ -39,3 +39,14 @@ def test_budget_stops_the_search(models):
                         clock=lambda: float(next(ticks)))
     r = s.search(state, z, [], np.random.default_rng(0))
     assert r.iterations <= 3 and not r.converged
+
+
+def test_a_gliding_rollout_is_the_rollout_of_the_glided_styles(models):
+    """The search projects a style as the robot's low-pass feeds it: from the current style, a fraction a a frame."""
+    dec = models.decoder
+    state = dec.init_state(np.zeros((dec.config.context_frames, 18)))
+    rng = np.random.default_rng(0)
+    z, z0 = rng.normal(size=(4, dec.config.n_style)), rng.normal(size=dec.config.n_style)
+    w = 1 - 0.7 ** (np.arange(10) + 1)
+    per_frame = z0 + w[None, :, None] * (z - z0)[:, None]
+    np.testing.assert_allclose(dec.rollout(state, z, 10, (z0, 0.3)), dec.rollout(state, per_frame, 10), atol=1e-5)
