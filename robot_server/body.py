@@ -117,12 +117,12 @@ class BodyModel:
         self._starts = np.cumsum([0] + [c.samples for c in self.capsules])[:-1]
         self._group()
         self.tips = [self._site(f"hand_tip_{s}") for s in "lr"]
+        self._elbow_wrist = [[self.body_names.index(f"{part}_{s}") for part in ("forearm", "hand")] for s in "lr"]
         # MuJoCo's side: its data, the geoms of every pair, the tip sites
         self._data = mujoco.MjData(model)
         self._qpos_adr = model.jnt_qposadr[model.actuator_trnid[:, 0]].copy()
         gid = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g): g for g in range(model.ngeom)}
         self._pair_geoms = [(gid[a], gid[b]) for a, b in self.pair_names]
-        self._tip_sites = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"hand_tip_{s}") for s in "lr"]
 
     # -- construction ------------------------------------------------------------------------------------------------
     def _geom_frame(self, g: int) -> tuple[np.ndarray, np.ndarray]:
@@ -200,11 +200,12 @@ class BodyModel:
             body = int(self.parent[body])
         return False
 
-    def _site(self, name: str) -> tuple[int, np.ndarray]:
+    def _site(self, name: str) -> tuple[int, int, np.ndarray]:
+        """A site's id, its body and its position in that body."""
         s = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, name)
         if s < 0:
             raise ConfigError(f"the robot has no site {name!r}")
-        return int(self.model.site_bodyid[s]), self.model.site_pos[s].copy()
+        return s, int(self.model.site_bodyid[s]), self.model.site_pos[s].copy()
 
     # -- kinematics --------------------------------------------------------------------------------------------------
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -256,10 +257,9 @@ class BodyModel:
             for k, (a, b) in enumerate(self._pair_geoms):
                 out[i, k] = mujoco.mj_geomDistance(m, d, a, b, self.reach_m, fromto)
             centre[i] = 0.5 * (d.xpos[self.shoulders[0]] + d.xpos[self.shoulders[1]])
-            for arm, side in enumerate("lr"):
-                world[i, arm, 0] = d.xpos[self.body_names.index(f"forearm_{side}")]
-                world[i, arm, 1] = d.xpos[self.body_names.index(f"hand_{side}")]
-                world[i, arm, 2] = d.site_xpos[self._tip_sites[arm]]
+            for arm in range(2):
+                world[i, arm, :2] = d.xpos[self._elbow_wrist[arm]]
+                world[i, arm, 2] = d.site_xpos[self.tips[arm][0]]
         return np.minimum(out, self.reach_m), (world - centre[:, None, None]) @ WORLD_TO_TORSO.T
 
     def arm_points(self, q: np.ndarray, frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
@@ -267,12 +267,10 @@ class BodyModel:
         pos, rot = frames if frames is not None else self.fk(q)
         out = np.empty((len(pos), 2, 3, 3))
         centre = 0.5 * (pos[:, self.shoulders[0]] + pos[:, self.shoulders[1]])
-        for arm, side in enumerate("lr"):
-            elbow = pos[:, self.body_names.index(f"forearm_{side}")]
-            wrist = pos[:, self.body_names.index(f"hand_{side}")]
-            body, site = self.tips[arm]
-            tip = pos[:, body] + rot[:, body] @ site
-            out[:, arm] = np.stack([elbow, wrist, tip], axis=1)
+        for arm in range(2):
+            _, body, site = self.tips[arm]
+            out[:, arm, :2] = pos[:, self._elbow_wrist[arm]]
+            out[:, arm, 2] = pos[:, body] + rot[:, body] @ site
         return (out - centre[:, None, None]) @ WORLD_TO_TORSO.T
 
     def clearance(self, q: np.ndarray, frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
