@@ -71,10 +71,8 @@ def velocity_limited(q: np.ndarray, start: np.ndarray, step: float) -> np.ndarra
 
 
 def outside_box(points: np.ndarray, box: Box) -> np.ndarray:
-    """(point, axis) values outside a box per configuration: points (N, ..., 3) -> (N,)."""
-    lo, hi = np.asarray(box.lower_m), np.asarray(box.upper_m)
-    flat = points.reshape(len(points), -1, 3)
-    return np.count_nonzero((flat >= hi) | (flat <= lo), axis=(1, 2))
+    """(point, axis) values outside a box per configuration (eq. 32): points (N, ..., 3) -> (N,)."""
+    return np.count_nonzero(box.outside(points.reshape(len(points), -1, 3)), axis=(1, 2))
 
 
 class BodyConstraint(Constraint):
