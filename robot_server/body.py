@@ -180,11 +180,10 @@ class BodyModel:
         is dropped (the audience across the table, whose zone is the boundary's job; the pedestal for an upper arm).
         At zero every arm hangs straight, where each capsule is as far from its shoulder as it can get."""
         pos, rot = self.fk(np.zeros((1, len(JOINT_NAMES))))
-        moving = {c.body for c in self.capsules} | {b for b in range(len(self.parent)) if self.hinges[b]}
         keep = []
         for c, o in pairs:
             cap = self.capsules[c]
-            if o >= 0 and not self._moves(self.obstacles[o].body, moving):
+            if o >= 0 and self.obstacles[o].body not in self._moving_bodies:
                 shoulder = pos[:, self.shoulders[cap.arm]]
                 ends = [pos[0, cap.body] + rot[0, cap.body] @ e for e in (cap.a, cap.b)]
                 reach = max(float(np.linalg.norm(e - shoulder[0])) for e in ends) + cap.radius + 0.05
@@ -192,13 +191,6 @@ class BodyModel:
                     continue
             keep.append((c, o))
         return keep
-
-    def _moves(self, body: int, moving: set[int]) -> bool:
-        while body > 0:
-            if body in moving:
-                return True
-            body = int(self.parent[body])
-        return False
 
     def _site(self, name: str) -> tuple[int, int, np.ndarray]:
         """A site's id, its body and its position in that body."""
