@@ -106,7 +106,8 @@ def bench(only: list[str] | None = None, json_out: JsonFlag = False) -> None:
 
 
 def demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = None, seed: int = 0,
-         video: bool = True, decouple: str = "12-16", json_out: JsonFlag = False) -> None:
+         video: bool = True, decouple: str = "12-16", skeleton: str = "synthetic", face: str = "auto",
+         json_out: JsonFlag = False) -> None:
     """Launch robot server, netem and operator client on loopback, run a short session, print the summary.
 
     Args:
@@ -116,12 +117,15 @@ def demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = No
         seed: scenario and loss seed.
         video: render the robot into <out>/robot.mp4.
         decouple: the operator's decoupling schedule (seconds), so the session shows recall too.
+        skeleton: the operator: synthetic, camera[:INDEX] or video:PATH (MediaPipe; a video loops for the session
+            and the tracked images are drawn into <out>/preview.mp4), file:PATH.
+        face: the operator's face source (auto: the skeleton's camera or video, else synthetic).
         json_out: print the summary as JSON.
     """
     from experiments.demo import print_summary, run_demo
 
-    summary = run_demo(duration_s, loss_rate, out, seed, video, decouple, log=print if not json_out else
-                       (lambda *_: None))
+    summary = run_demo(duration_s, loss_rate, out, seed, video, decouple, skeleton=skeleton, face=face,
+                       log=print if not json_out else (lambda *_: None))
     if json_out:
         print(json.dumps(summary, indent=2))
     else:

@@ -14,8 +14,11 @@ from shared.errors import PlbmError
 
 def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = None, seed: int = 0,
              video: bool = True, decouple: str = "", robot_args: tuple[str, ...] = (),
-             log: Any = print) -> dict[str, Any]:
+             skeleton: str = "synthetic", face: str = "auto", log: Any = print) -> dict[str, Any]:
     """Launch the three processes, run `duration_s` of operator frames, stop them cleanly, return the summary.
+
+    A camera or video operator (`skeleton`) is tracked by MediaPipe in the operator process; a video loops for the
+    session, and the tracked images go to `<out>/preview.mp4`.
 
     The robot's summary JSON gains the operator's and netem's exit summaries and the exit codes.
     """
@@ -34,9 +37,12 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
                                "--zenoh.connect", endpoint, "--summary", str(out / "netem.json"))
         netem.wait_for("netem:", 30.0)
         time.sleep(0.5)  # let the routes form: frames put before a subscriber's route exists are lost
+        tracked = skeleton.partition(":")[0] in ("camera", "video")
         operator = launcher.start("operator", "operator_client.main", "--duration-s", str(duration_s), "--seed",
                                   str(seed), "--zenoh.connect", endpoint, "--summary", str(out / "operator.json"),
-                                  "--no-keyboard", *(("--decouple", decouple) if decouple else ()))
+                                  "--no-keyboard", *(("--decouple", decouple) if decouple else ()),
+                                  "--skeleton", skeleton, "--face", face,
+                                  *(("--loop", "--preview", str(out / "preview.mp4")) if tracked else ()))
         log(f"demo: robot, netem (loss {loss_rate:g}) and operator running on {endpoint}; {duration_s:g} s ...")
         operator.popen.wait(duration_s + 60.0)
         time.sleep(0.5)
@@ -49,6 +55,9 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
         summary[name] = json.loads(p.read_text()) if p.exists() else None
     summary["exit_codes"] = codes
     summary["loss_rate"] = loss_rate
+    summary["skeleton"] = skeleton
+    if tracked and (out / "preview.mp4").exists():
+        summary.setdefault("artifacts", {})["preview"] = str(out / "preview.mp4")
     summary_path.write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -68,6 +77,21 @@ def print_summary(s: dict[str, Any]) -> None:
     print(f"  motion: jerk index {s['jerk']:.3f}")
     print(f"  timing: latency p50 {s['latency_ms']['p50']:.2f} ms p99 {s['latency_ms']['p99']:.2f} ms; tick p50 "
           f"{s['tick_ms']['p50']:.2f} ms p99 {s['tick_ms']['p99']:.2f} ms")
+    stages = s.get("stages_ms", {})
+    order = ("queue", "tracking", "encoding", "publish", "transport", "handover", "capture_to_command")
+    if "tracking" in stages:
+        print("  stages: " + ", ".join(f"{k} {stages[k]['p50']:.1f}/{stages[k]['p99']:.1f}" for k in order
+                                       if k in stages) + " ms (p50/p99)")
+    tracker = (s.get("operator") or {}).get("tracker")
+    if tracker:
+        print(f"  tracker: {tracker['source']} ({tracker['model']}), tracked {100 * tracker['tracked_frac']:.0f}% "
+              f"of {tracker['frames']} images ({tracker['images_dropped']} dropped while busy), tracking p50 "
+              f"{tracker['track_ms']['p50']:.1f} ms a frame")
+    head = s.get("head")
+    if head and head["frames_with_head"]:
+        print(f"  head:   {head['frames_with_head']} frames carried it; the neck turned yaw "
+              f"{head['yaw_rad'][0]:+.2f}..{head['yaw_rad'][1]:+.2f} rad, pitch {head['pitch_rad'][0]:+.2f}.."
+              f"{head['pitch_rad'][1]:+.2f} rad")
     print(f"  associator: {s['associator']}")
     print(f"  exit codes: {s['exit_codes']}")
     for k, v in s["artifacts"].items():

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from operator_client.camera import TrackerConfig
 from operator_client.sources import FACE_SOURCES, SKELETON_SOURCES, FaceSource, SkeletonSource, make_source
 from shared.data.playback import Playback, ScenarioKind
 from shared.errors import ConfigError
@@ -29,8 +30,13 @@ class OperatorConfig:
     """The operator client."""
 
     session: str = "default"  # Zenoh session name in the key expressions
-    skeleton: str = "synthetic"  # synthetic | file:PATH (BVH, MSRC-12 CSV, npz) | zenoh[:KEY] (an external tracker)
-    face: str = "synthetic"  # synthetic | file:PATH (OpenFace CSV) | none
+    skeleton: str = "synthetic"  # camera[:INDEX] | video:PATH (MediaPipe, offline) | synthetic | file:PATH (BVH,
+    # MSRC-12 CSV, npz) | zenoh[:KEY] (an external tracker)
+    face: str = "auto"  # auto (the skeleton's camera or video, else synthetic) | camera[:INDEX] | video:PATH |
+    # synthetic | file:PATH (OpenFace CSV) | none
+    loop: bool = False  # a video source starts again at its end (otherwise the client exits when it ends)
+    preview: Path | None = None  # write the tracked images, with the skeleton and face drawn over them, to this .mp4
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
     scenario: ScenarioKind = "demo"  # the synthetic scenario (the robot's synthetic audience plays the same)
     scenario_sequences: int = 2  # scenes of the scenario played back to back, looped
     seed: int = 0  # scenario seed (give the robot the same)
@@ -58,6 +64,14 @@ def parse_schedule(text: str) -> list[tuple[float, float]]:
             raise ConfigError(f"--decouple {part!r}: need 0 <= start < end")
         out.append((a, b))
     return out
+
+
+def face_spec(cfg: OperatorConfig) -> str:
+    """The face source: `auto` follows a camera or video skeleton, and is the synthetic face otherwise."""
+    if cfg.face != "auto":
+        return cfg.face
+    kind = cfg.skeleton.partition(":")[0]
+    return cfg.skeleton if kind in ("camera", "video") else "synthetic"
 
 
 class Decoupling:
@@ -88,6 +102,7 @@ class OperatorStats:
     encode_us: Window = field(default_factory=Window)  # capture and style encoding, the last hour
     publish_us: Window = field(default_factory=Window)  # the frame's msgpack encoding and the Zenoh put
     late_ms: Window = field(default_factory=Window)
+    ended: str = ""  # why the source stopped, when it did
 
     def summary(self, run: int, seconds: float) -> dict[str, Any]:
         """The exit summary."""
@@ -101,7 +116,7 @@ class OperatorStats:
                 "encode_us_p99": round(float(np.percentile(enc, 99)), 1),
                 "publish_us_p50": round(float(np.percentile(pub, 50)), 1),
                 "publish_us_p99": round(float(np.percentile(pub, 99)), 1),
-                "late_ms_p99": round(float(np.percentile(late, 99)), 2)}
+                "late_ms_p99": round(float(np.percentile(late, 99)), 2), "ended": self.ended}
 
 
 def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSource, models: Models, publish: Any,
@@ -123,6 +138,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         t_start = time.perf_counter_ns()
         t_capture = time.time_ns()
         feats = skeleton.read()
+        extras = skeleton.extras()
         landmarks = face.read()
         z_g = None
         if feats is not None:
@@ -134,10 +150,12 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         decoupled = decoupling(t_s)
         if z_g is not None or decoupled:
             stats.encode_us.add((time.perf_counter_ns() - t_start) / 1e3)
-            frame = StyleFrame(session=cfg.session, run=run, seq=seq, t_ns=t_capture,
+            head = extras.get("head")
+            frame = StyleFrame(session=cfg.session, run=run, seq=seq, t_ns=extras.get("t_ns", t_capture),
                                z_g=None if decoupled else z_g, z_f=z_f,
                                pose=feats if cfg.publish_pose and feats is not None and not decoupled else None,
-                               decoupled=decoupled)
+                               decoupled=decoupled, head=None if decoupled or head is None else head,
+                               stamps={**extras.get("stamps", {}), "encoded": time.time_ns()})
             t_pub = time.perf_counter_ns()
             publish(frame.encode(publish_stamp=time.time_ns))  # the stamp: just before the bytes go to Zenoh
             stats.publish_us.add((time.perf_counter_ns() - t_pub) / 1e3)
@@ -149,7 +167,15 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             log(f"operator: {stats.frames_sent} frames sent ({stats.frames_sent / max(t_s, 1e-9):.1f} Hz), "
                 f"{'DECOUPLED' if decoupled else 'coupled'}, encode p50 "
                 f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs")
-        stats.late_ms.add(timer.wait(stop) * 1e3)
+        if skeleton.ended:
+            stats.ended = skeleton.ended
+            log(f"operator: {skeleton.ended}; exiting" + (" (--loop plays a video again)" if "ended" in
+                                                          skeleton.ended else ""))
+            break
+        if skeleton.paced:  # a camera's frames set the pace: publish each as soon as it is tracked
+            skeleton.wait(2 * timer.period_s)
+        else:
+            stats.late_ms.add(timer.wait(stop) * 1e3)
     return stats
 
 
@@ -190,12 +216,17 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
     t_start = time.monotonic()
     with zenoh.open(conf) as session:
         playback = None
-        if "synthetic" in (cfg.skeleton.split(":")[0], cfg.face.split(":")[0]):
+        if "synthetic" in (cfg.skeleton.split(":")[0], face_spec(cfg).split(":")[0]):
             playback = Playback.build(cfg.scenario, cfg.seed, cfg.scenario_sequences, cfg.fps)
         ctx = {"playback": playback, "fps": cfg.fps, "session": session,
-               "tracker_key": key_tracker_skeleton(cfg.session)}
+               "tracker_key": key_tracker_skeleton(cfg.session), "tracker": cfg.tracker, "loop": cfg.loop,
+               "preview": cfg.preview}
         skeleton = make_source(cfg.skeleton, SKELETON_SOURCES, ctx)
-        face = make_source(cfg.face, FACE_SOURCES, ctx)
+        try:
+            face = make_source(face_spec(cfg), FACE_SOURCES, ctx)
+        except BaseException:
+            skeleton.close()
+            raise
         key = key_operator_style(cfg.session)
         publisher = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP,
                                               priority=zenoh.Priority.REAL_TIME, express=True)
@@ -231,6 +262,7 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
             face.close()
     summary = stats.summary(run_id, time.monotonic() - t_start)
     summary["toggles"] = decoupling.toggles
+    summary.update(skeleton.stats())
     write_json(cfg.summary, summary)
     return summary
 

@@ -6,7 +6,7 @@ import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -17,13 +17,30 @@ from shared.features import limb_vectors
 from shared.skeleton import JOINTS, fill_torso, map_joint_names, place_hand_tips, require_joints, to_canonical
 from shared.wire import SkeletonFrame, WireError
 
+if TYPE_CHECKING:
+    from operator_client.camera import LiveTracker
+
 
 class SkeletonSource(ABC):
     """Yields the operator's limb-vector features (18,) once per capture frame, or None when none is new."""
 
+    paced = False  # whether frames come at the source's own pace (a camera): the loop waits for them, not a timer
+    ended = ""  # why no more frames will come ("" while they do)
+
     @abstractmethod
     def read(self) -> np.ndarray | None:
         """The newest frame's features."""
+
+    def wait(self, timeout_s: float) -> None:  # noqa: B027 (a timer-paced source never waits)
+        """Block until a new frame is ready or `timeout_s` passes (paced sources)."""
+
+    def extras(self) -> dict[str, Any]:
+        """What the last frame read carries besides features: `t_ns` (capture time), `stamps`, `head` (yaw, pitch)."""
+        return {}
+
+    def stats(self) -> dict[str, Any]:
+        """The source's own figures for the exit summary."""
+        return {}
 
     def close(self) -> None:  # noqa: B027 (most sources hold nothing)
         """Release what the source holds."""
@@ -108,6 +125,87 @@ class ZenohSkeleton(SkeletonSource):
         self._sub.undeclare()
 
 
+class TrackedSkeleton(SkeletonSource):
+    """The skeleton of a person tracked in a camera or a video (`camera[:INDEX]`, `video:PATH`)."""
+
+    paced = True
+
+    def __init__(self, tracker: LiveTracker) -> None:
+        self.tracker = tracker
+        self._count = 0
+        self._extras: dict[str, Any] = {}
+
+    @property
+    def ended(self) -> str:  # type: ignore[override]
+        """Why the images stopped."""
+        return self.tracker.ended
+
+    def wait(self, timeout_s: float) -> None:
+        """Until the tracker has a newer image."""
+        self.tracker.wait_newer(self._count, timeout_s)
+
+    def read(self) -> np.ndarray | None:
+        """The newest tracked image's features, once; None when no person (of ours) is tracked in it."""
+        got = self.tracker.wait_newer(self._count, 0.0)
+        if got is None:
+            return None
+        self._count = got.index
+        t = got.tracked
+        self._extras = {"t_ns": got.capture_ns, "stamps": {"track": got.track_start_ns, "tracked": got.tracked_ns},
+                        "head": None if t is None else t.head}
+        return None if t is None else t.features
+
+    def extras(self) -> dict[str, Any]:
+        """The image's capture time, the tracker's stamps and the head's angles."""
+        return self._extras
+
+    def stats(self) -> dict[str, Any]:
+        """The tracker's figures."""
+        return {"tracker": self.tracker.stats()}
+
+    def close(self) -> None:
+        """Stop the camera and the tracker."""
+        self.tracker.close()
+
+
+class TrackedFace(FaceSource):
+    """The face of the person a `LiveTracker` follows (the skeleton's tracker, or its own)."""
+
+    def __init__(self, tracker: LiveTracker, owned: bool) -> None:
+        self.tracker = tracker
+        self.owned = owned
+        self._count = 0
+
+    def read(self) -> np.ndarray | None:
+        """The newest tracked face, once."""
+        got = self.tracker.wait_newer(self._count, 0.0)
+        if got is None:
+            return None
+        self._count = got.index
+        return None if got.tracked is None else got.tracked.face
+
+    def close(self) -> None:
+        """Stop the tracker when it is this source's own."""
+        if self.owned:
+            self.tracker.close()
+
+
+def _tracker(spec: str, ctx: dict[str, Any]) -> LiveTracker:
+    """One tracker per camera or video: the skeleton and the face of the same spec share it."""
+    trackers: dict[str, LiveTracker] = ctx.setdefault("trackers", {})
+    if spec not in trackers:
+        from operator_client.camera import LiveTracker, open_frames
+
+        cfg = ctx["tracker"]
+        trackers[spec] = LiveTracker(open_frames(spec, cfg, ctx.get("loop", False)), cfg, ctx.get("preview"))
+    return trackers[spec]
+
+
+def _tracked_face(spec: str, ctx: dict[str, Any]) -> TrackedFace:
+    owned = spec not in ctx.get("trackers", {})
+    return TrackedFace(_tracker(spec, ctx), owned)
+
+
 SourceFactory = Callable[[str, dict[str, Any]], Any]
 
 SKELETON_SOURCES: dict[str, SourceFactory] = {
@@ -115,11 +213,15 @@ SKELETON_SOURCES: dict[str, SourceFactory] = {
     "synthetic": lambda arg, ctx: LoopedSkeleton(ctx["playback"].features),
     "file": lambda arg, ctx: LoopedSkeleton(np.concatenate([c.features() for c in load_clips([arg], fps=ctx["fps"])])),
     "zenoh": lambda arg, ctx: ZenohSkeleton(ctx["session"], arg or ctx["tracker_key"]),
+    "camera": lambda arg, ctx: TrackedSkeleton(_tracker(f"camera:{arg or 0}", ctx)),
+    "video": lambda arg, ctx: TrackedSkeleton(_tracker(f"video:{arg}", ctx)),
 }
 FACE_SOURCES: dict[str, SourceFactory] = {
     "synthetic": lambda arg, ctx: LoopedFace(ctx["playback"].face_operator),
     "file": lambda arg, ctx: LoopedFace(load_openface(arg, fps=ctx["fps"]).landmarks),
     "none": lambda arg, ctx: NoFace(),
+    "camera": lambda arg, ctx: _tracked_face(f"camera:{arg or 0}", ctx),
+    "video": lambda arg, ctx: _tracked_face(f"video:{arg}", ctx),
 }
 
 
@@ -128,6 +230,6 @@ def make_source(spec: str, registry: dict[str, SourceFactory], ctx: dict[str, An
     kind, _, arg = spec.partition(":")
     if kind not in registry:
         raise ConfigError(f"unknown source {spec!r}; known kinds: {sorted(registry)} (e.g. file:PATH)")
-    if kind == "file" and not (arg and Path(arg).exists()):
+    if kind in ("file", "video") and not (arg and Path(arg).exists()):
         raise ConfigError(f"source {spec!r}: no such file")
     return registry[kind](arg, ctx)

@@ -51,6 +51,7 @@ class StyleInput:
     z_f: np.ndarray | None  # operator face style
     decoupled: bool = False
     pose: np.ndarray | None = None  # the operator's pose, for pose-based baselines only
+    head: tuple[float, float] | None = None  # the operator's head yaw and pitch [rad], when the frame carries them
 
 
 @dataclass

@@ -12,7 +12,7 @@ import numpy as np
 
 from robot_server.brain import StyleInput
 from robot_server.pipeline import Pipeline
-from robot_server.receiver import Receiver
+from robot_server.receiver import Receiver, frame_stages_ms
 from robot_server.retarget import forward
 from robot_server.sim import SimRobot
 from shared.metrics import RunningJerk, Window, collision_points
@@ -43,6 +43,9 @@ class TickLog:
     executed_collision_points: int = 0  # eq. (32) points of the motion the simulated robot executed
     max_joint_speed_rad_s: float = 0.0  # of the commanded joint targets
     joint_limit_violations: int = 0  # ticks with a joint of the simulated robot beyond its limits
+    head_frames: int = 0  # fresh frames that carried the operator's head
+    neck_lo: np.ndarray = field(default_factory=lambda: np.zeros(2))  # the neck's commanded range (yaw, pitch) [rad]
+    neck_hi: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def add_source(self, tick: int, source: str) -> None:
         """Extend the run-length record of sources."""
@@ -115,7 +118,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                 run = f.run
                 recorder.event(tick, f"new operator run {f.run:016x}")
             operator_frame = f.seq
-            frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose)
+            frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose, f.head)
             taken_ns = time.time_ns()
             out.age_ms.add((taken_ns - f.t_ns) / 1e6)
             out.handover_ms.add((taken_ns - got.recv_ns) / 1e6)
@@ -132,6 +135,8 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         robot.step_tick(q)
         if got is not None:
             out.capture_to_command_ms.add((time.time_ns() - got.frame.t_ns) / 1e6)
+        out.head_frames += int(frame is not None and frame.head is not None)
+        out.neck_lo, out.neck_hi = np.minimum(out.neck_lo, q[:2]), np.maximum(out.neck_hi, q[:2])
         out.max_joint_speed_rad_s = max(out.max_joint_speed_rad_s, float(np.abs(q - previous_q).max()) * tick_hz)
         qpos = robot.qpos
         out.joint_limit_violations += int(np.any(qpos < limits.lower - 0.02) or np.any(qpos > limits.upper + 0.02))
@@ -153,6 +158,8 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         if result.search is not None:
             out.search_ms.add(result.search.elapsed_ms)
         recorder.tick(tick, pose=result.pose, operator_pose=None if frame is None else frame.pose,
+                      operator_head=None if frame is None else frame.head, neck=q[:2],
+                      stages_ms=None if got is None else frame_stages_ms(got.frame, got.recv_ns),
                       source=result.source, style=result.style, tick_ms=compute_ms,
                       search_ms=None if result.search is None else result.search.elapsed_ms,
                       search_fitness=None if result.search is None else result.search.fitness)
@@ -211,8 +218,11 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "jerk_reactive_shadow": round(ticks.shadow_jerk.value, 5),
         "max_joint_speed_rad_s": round(ticks.max_joint_speed_rad_s, 3),
         "joint_limit_violations": ticks.joint_limit_violations,
+        "head": {"frames_with_head": ticks.head_frames,
+                 "yaw_rad": [round(float(ticks.neck_lo[0]), 4), round(float(ticks.neck_hi[0]), 4)],
+                 "pitch_rad": [round(float(ticks.neck_lo[1]), 4), round(float(ticks.neck_hi[1]), 4)]},
         "latency_ms": percentiles(receiver.latency_ms),
-        "stages_ms": {**{k: percentiles(w) for k, w in receiver.stage_ms.items()},
+        "stages_ms": {**{k: percentiles(w) for k, w in receiver.stage_ms.items() if len(w)},
                       "handover": percentiles(ticks.handover_ms),
                       "capture_to_command": percentiles(ticks.capture_to_command_ms)},
         "age_at_use_ms": percentiles(ticks.age_ms),

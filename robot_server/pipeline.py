@@ -116,6 +116,7 @@ class Pipeline:
                            constraint=self.constraint)
         self.joints = JointCommand(self.limits, cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_q, self.brain.rest,
                                    guard=self.guard)
+        self.head = (0.0, 0.0)  # the neck's target: the operator's head, held and rested like the arms
 
     def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
         """Begin mid-motion (offline experiments): p raw poses as the boundary condition, joints already there."""
@@ -129,4 +130,8 @@ class Pipeline:
             self.constraint.q_now = self.joints.safety.last
             self.constraint.yaw = self.joints.retarget.yaw
         out = self.brain.tick(frame, audience_z)
-        return PipelineOutput(out, self.joints(out.pose))
+        if out.source in ("rest", "recalled") or (frame is not None and frame.decoupled):
+            self.head = (0.0, 0.0)  # the link is gone or the operator decoupled: the head faces ahead
+        elif out.source == "fresh" and frame is not None and frame.head is not None:
+            self.head = frame.head
+        return PipelineOutput(out, self.joints(out.pose, self.head))

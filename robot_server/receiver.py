@@ -12,6 +12,21 @@ from shared.loss import LossModel
 from shared.metrics import Window
 from shared.wire import SeqFilter, StyleFrame, WireError
 
+# The stages of a frame's way, each from one stamp to the next (the operator's clock up to "publish"): the image
+# waiting for the tracker, tracking, style encoding, the publish call, then the link to this process's callback.
+STAGES: tuple[tuple[str, str, str], ...] = (
+    ("queue", "capture", "track"), ("tracking", "track", "tracked"), ("encoding", "tracked", "encoded"),
+    ("publish", "encoded", "publish"), ("operator", "capture", "publish"), ("transport", "publish", "recv"),
+)
+
+
+def frame_stages_ms(frame: StyleFrame, recv_ns: int) -> dict[str, float]:
+    """How long each stage of `STAGES` took for one frame [ms], for the stages its stamps span."""
+    times = {**(frame.stamps or {}), "capture": frame.t_ns, "recv": recv_ns}
+    if "tracked" not in times and "encoded" in times:
+        times["tracked"] = frame.t_ns  # no tracker: encoding starts at the capture
+    return {name: (times[b] - times[a]) / 1e6 for name, a, b in STAGES if a in times and b in times}
+
 
 @dataclass
 class Received:
@@ -41,8 +56,8 @@ class Receiver:
         self.shim_dropped = 0
         self.overwritten = 0
         self.latency_ms = Window()  # capture (the operator's t_ns) -> this callback
-        # the link's stages: operator capture -> publish (its own stamps), publish -> this callback, decode
-        self.stage_ms: dict[str, Window] = {k: Window() for k in ("operator", "transport", "decode")}
+        # the frame's stages (`STAGES`, from its stamps) and the decode here
+        self.stage_ms: dict[str, Window] = {k: Window() for k in (*(s[0] for s in STAGES), "decode")}
         self.events: list[str] = []
         self.accepted_ids: list[tuple[int, int]] = []
 
@@ -80,10 +95,8 @@ class Receiver:
             if self.log_seqs:
                 self.accepted_ids.append((frame.run, frame.seq))
             self.latency_ms.add((recv_ns - frame.t_ns) / 1e6)
-            published = (frame.stamps or {}).get("publish")
-            if published is not None:
-                self.stage_ms["operator"].add((published - frame.t_ns) / 1e6)
-                self.stage_ms["transport"].add((recv_ns - published) / 1e6)
+            for stage, ms in frame_stages_ms(frame, recv_ns).items():
+                self.stage_ms[stage].add(ms)
             self.stage_ms["decode"].add(decode_ms)
             if self._slot is not None:
                 self.overwritten += 1

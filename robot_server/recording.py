@@ -67,6 +67,12 @@ class RerunRecorder(Recorder):
         self.rec.log("signals/style", rr.BarChart(np.asarray(values["style"], dtype=np.float32)))
         self.rec.log("signals/pose", rr.Scalars(np.asarray(values["pose"], dtype=np.float64)))
         self.rec.log("timing/tick_ms", rr.Scalars([values["tick_ms"]]))
+        if values.get("neck") is not None:  # the neck's command, and the operator's head when a frame carried it
+            self.rec.log("head/commanded", rr.Scalars(np.asarray(values["neck"], dtype=np.float64)))
+        if values.get("operator_head") is not None:
+            self.rec.log("head/operator", rr.Scalars(np.asarray(values["operator_head"], dtype=np.float64)))
+        for stage, ms in (values.get("stages_ms") or {}).items():
+            self.rec.log(f"timing/{stage}_ms", rr.Scalars([ms]))
         if values.get("search_ms") is not None:
             self.rec.log("search/ms", rr.Scalars([values["search_ms"]]))
             self.rec.log("search/fitness", rr.Scalars([values["search_fitness"]]))

@@ -102,6 +102,16 @@ def _stamps(raw: Any) -> dict[str, int] | None:
     return dict(raw)
 
 
+def _head(d: dict[str, Any]) -> tuple[float, float] | None:
+    """The optional head angles: two finite values within half a turn."""
+    v = _vector(d, "head", 2, required=False)
+    if v is None:
+        return None
+    if np.abs(v).max() > math.pi:
+        raise WireError("out_of_range", f"'head' angles {v.tolist()} beyond +-pi rad")
+    return float(v[0]), float(v[1])
+
+
 def _int(d: dict[str, Any], key: str, lo: int, hi: int) -> int:
     v = d.get(key)
     if isinstance(v, bool) or not isinstance(v, int):
@@ -124,12 +134,14 @@ class StyleFrame:
     pose: np.ndarray | None = None  # the 18 limb-vector values of the newest frame
     decoupled: bool = False
     stamps: dict[str, int] | None = None  # optional per-stage times, client clock [ns]: e.g. "encoded", "publish"
+    head: tuple[float, float] | None = None  # optional: the operator's head yaw (> 0: to their left) and pitch (> 0:
+    # down) relative to their torso [rad]; receivers that predate it ignore it
 
     def encode(self, publish_stamp: Callable[[], int] | None = None) -> bytes:
         """The msgpack bytes; `publish_stamp()` is called last, just before serializing, for the "publish" stamp."""
         d: dict[str, Any] = {"v": SCHEMA_VERSION, "session": self.session, "run": self.run, "seq": self.seq,
                              "t_ns": self.t_ns, "decoupled": self.decoupled}
-        for key in ("z_g", "z_f", "pose"):
+        for key in ("z_g", "z_f", "pose", "head"):
             value = getattr(self, key)
             if value is not None:
                 d[key] = np.asarray(value, dtype="<f4").tobytes()
@@ -184,6 +196,7 @@ class StyleFrame:
             pose=_vector(d, "pose", sizes.get("pose", 18), required=False),
             decoupled=decoupled,
             stamps=_stamps(d.get("stamps")),
+            head=_head(d),
         )
 
 

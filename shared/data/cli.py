@@ -24,7 +24,8 @@ def inspect(paths: Annotated[list[Path], tyro.conf.Positional], json_out: Annota
     """Report what a recording holds: format, rate, frames, joints mapped, limb lengths.
 
     Args:
-        paths: files or folders (BVH, MSRC-12 or Kinect v2 CSV, corpus npz, OpenFace CSV).
+        paths: files or folders (BVH, MSRC-12 or Kinect v2 CSV, corpus npz, OpenFace CSV, a video of a person:
+            mp4, avi, mov, mkv, tracked with MediaPipe).
         json_out: print JSON (one object per clip; one object if one clip).
         units: BVH units (m, cm, mm, in, cmu); detected from the skeleton's size when omitted.
         fps: resample to this rate first [Hz]; the file's own rate when omitted.
@@ -48,6 +49,9 @@ def inspect(paths: Annotated[list[Path], tyro.conf.Positional], json_out: Annota
         if lengths:
             print(f"  limbs [m]: {lengths}; hand above shoulder in {100 * r['hand_above_shoulder_frac']:.0f}% "
                   f"of frames; missing joints: {', '.join(r['joints_missing']) or 'none'}")
+        if "tracked_frac" in r:
+            print(f"  tracked in {100 * r['tracked_frac']:.0f}% of the frames (the face in "
+                  f"{100 * r.get('face_frac', 0):.0f}%)")
 
 
 def _is_openface(path: Path) -> bool:
@@ -60,7 +64,7 @@ def convert(paths: Annotated[list[Path], tyro.conf.Positional], out: Path, fps: 
     """Convert recordings to one canonical .npz (joints (N, 20, 3) in metres, take index, labels).
 
     Args:
-        paths: files or folders (BVH, MSRC-12 CSV).
+        paths: files or folders (BVH, MSRC-12 CSV, videos of a person).
         out: the .npz file to write.
         fps: target rate [Hz].
         units: BVH units; detected when omitted.

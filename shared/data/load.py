@@ -9,6 +9,7 @@ from shared.data.bvh import load_bvh
 from shared.data.clip import Clip
 from shared.data.msrc import load_skeleton_csv
 from shared.errors import DataError
+from shared.tracking.video import VIDEO_SUFFIXES
 
 
 def _load_bvh(path: Path, fps: float | None, units: str | None) -> list[Clip]:
@@ -25,10 +26,17 @@ def _load_npz(path: Path, fps: float | None, units: str | None) -> list[Clip]:
     return load_corpus(path).clips
 
 
+def _load_video(path: Path, fps: float | None, units: str | None) -> list[Clip]:
+    from shared.tracking.video import track_video  # MediaPipe is imported only when a video is read
+
+    return [track_video(path, fps=fps)]
+
+
 LOADERS: dict[str, Callable[[Path, float | None, str | None], list[Clip]]] = {
     ".bvh": _load_bvh,
     ".csv": _load_csv,
     ".npz": _load_npz,
+    **dict.fromkeys(VIDEO_SUFFIXES, _load_video),
 }
 
 
@@ -46,7 +54,7 @@ def expand_paths(paths: list[str | Path]) -> list[Path]:
 
 
 def load_clips(paths: list[str | Path], fps: float | None = 30.0, units: str | None = None) -> list[Clip]:
-    """Load every clip from files and folders (BVH, MSRC-12 or Kinect v2 CSV, corpus npz)."""
+    """Load every clip from files and folders (BVH, MSRC-12 or Kinect v2 CSV, corpus npz, a video of a person)."""
     clips: list[Clip] = []
     for path in expand_paths(paths):
         loader = LOADERS.get(path.suffix.lower())

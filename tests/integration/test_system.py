@@ -105,3 +105,33 @@ def test_the_operator_says_whether_a_robot_listens(launcher, endpoint, tmp_path)
     assert robot.stop(60) == 0
     op.wait_for("any more", 30)
     assert op.stop() == 0
+
+
+def test_a_person_on_video_drives_the_arms_and_the_head(launcher, endpoint, tmp_path):
+    """The real tracker in the operator on the committed clip of a real person, the robot on the other end."""
+    pytest.importorskip("mediapipe")
+    from tests.conftest import REPO
+
+    clip = REPO / "tests" / "data" / "video" / "singer_seated_640x360.mp4"
+    robot = _robot(launcher, endpoint, tmp_path)
+    robot.wait_for("robot: listening", 60)
+    time.sleep(0.5)
+    op = _operator(launcher, endpoint, tmp_path, "operator", "--skeleton", f"video:{clip}",
+                   "--preview", str(tmp_path / "preview.mp4"))
+    assert op.popen.wait(90) == 0, op.text()
+    assert "ended after 125 frames; exiting" in op.text()  # the video's end: a message and a clean exit
+    time.sleep(0.3)
+    assert robot.stop(60) == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    o = json.loads((tmp_path / "operator.json").read_text())
+    assert o["tracker"]["tracked_frac"] >= 0.9 and o["tracker"]["face_frac"] >= 0.9
+    assert o["frames_sent"] >= 60 and s["accepted"] == o["frames_sent"]
+    assert s["head"]["frames_with_head"] >= 0.9 * s["accepted"]
+    yaw, pitch = s["head"]["yaw_rad"], s["head"]["pitch_rad"]
+    assert max(-yaw[0], yaw[1], -pitch[0], pitch[1]) > 0.03  # the neck moved with her head
+    stages = s["stages_ms"]
+    assert {"queue", "tracking", "encoding", "publish", "transport", "handover", "capture_to_command"} <= set(stages)
+    assert stages["capture_to_command"]["p50"] > stages["tracking"]["p50"] > 5.0
+    assert s["executed_collision_points"] == 0
+    assert s["contacts_table"] == s["contacts_self"] == s["contacts_audience"] == 0
+    assert (tmp_path / "preview.mp4").stat().st_size > 10_000

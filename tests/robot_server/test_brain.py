@@ -119,3 +119,27 @@ def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup):
     truth_step = np.linalg.norm(np.diff(truth, axis=0), axis=1).max()
     assert step[80:130].max() <= truth_step, (step[80:130].max(), truth_step)
     np.testing.assert_allclose(out[-1], truth[-1], atol=0.02)  # re-anchored
+
+
+def test_the_neck_follows_the_operators_head_within_its_limits_and_rests(setup):
+    """The head's yaw and pitch drive the neck at most at the velocity limit and within the joint limits; the
+    watchdog holds them through a loss and rests them after rest_s, like the arms; decoupled, the head faces ahead."""
+    from robot_server.pipeline import Pipeline, PipelineConfig
+
+    m, _, z_g, z_f, z_a = setup
+    cfg = PipelineConfig(brain=BrainConfig(hold_s=0.5, rest_s=1.0, learn=False))
+    pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))), cfg)
+    step = cfg.max_joint_speed_rad_s / cfg.tick_hz
+    neck = [pipe.tick(StyleInput(z_g[t], z_f[t], head=(2.0, 0.3)), z_a[t]).q[:2] for t in range(30)]
+    neck_a = np.array(neck)
+    assert np.abs(np.diff(neck_a, axis=0)).max() <= step + 1e-9  # the velocity limit
+    np.testing.assert_allclose(neck_a[-1], [1.2, 0.3])  # yaw at its limit (2.0 asked), pitch where asked
+    held = [pipe.tick(None).q[:2] for _ in range(10)]  # a loss shorter than hold_s: the head stays
+    np.testing.assert_allclose(held[-1], [1.2, 0.3])
+    for _ in range(60):  # past rest_s
+        rested = pipe.tick(None).q[:2]
+    np.testing.assert_allclose(rested, [0.0, 0.0], atol=1e-9)
+    pipe.tick(StyleInput(z_g[40], z_f[40], head=(-0.4, 0.0)), z_a[40])
+    for t in range(41, 60):
+        q = pipe.tick(StyleInput(None, z_f[t], decoupled=True, head=(-0.4, 0.0)), z_a[t]).q
+    np.testing.assert_allclose(q[:2], [0.0, 0.0], atol=1e-9)

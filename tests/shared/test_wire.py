@@ -40,8 +40,16 @@ def test_stage_stamps_are_optional_and_old_frames_still_decode():
     assert g.stamps == {"publish": 456, "encoded": 300}
     assert StyleFrame.decode(_frame().encode(), "default", SIZES).stamps is None
     d = msgpack.unpackb(_frame().encode())
-    d["head"] = [0.1, 0.2]  # a field this receiver does not know is ignored
+    d["gaze"] = [0.1, 0.2]  # a field this receiver does not know is ignored
     assert StyleFrame.decode(msgpack.packb(d), "default", SIZES).seq == 7
+
+
+def test_the_head_is_optional_and_round_trips():
+    g = StyleFrame.decode(_frame(head=(0.25, -0.1)).encode(), "default", SIZES)
+    assert g.head == pytest.approx((0.25, -0.1), abs=1e-6)
+    assert StyleFrame.decode(_frame().encode(), "default", SIZES).head is None
+    old = msgpack.unpackb(_frame(head=(0.25, -0.1)).encode())  # what a receiver that predates it reads
+    assert set(old) - {"v", "session", "run", "seq", "t_ns", "decoupled", "z_g", "z_f", "pose"} == {"head"}
 
 
 def test_decoupled_frames_carry_no_gesture():
@@ -70,7 +78,11 @@ def _mutate(**fields):
     (_mutate(seq=-1), "out_of_range"), (_mutate(seq="7"), "bad_type"), (_mutate(run=True), "bad_type"),
     (_mutate(decoupled="no"), "bad_type"), (_mutate(pose=np.zeros(17, "<f4").tobytes()), "bad_size"),
     (_mutate(stamps=[1, 2]), "bad_type"), (_mutate(stamps={"publish": -1}), "bad_type"),
-    (_mutate(stamps={"publish": 1.5}), "bad_type"), (_mutate(stamps={str(k): k for k in range(9)}), "bad_type"),
+    (_mutate(stamps={"publish": 1.5}), "bad_type"),
+    (_mutate(head=[0.1, 0.2]), "bad_type"), (_mutate(head=np.zeros(3, "<f4").tobytes()), "bad_size"),
+    (_mutate(head=np.array([4.0, 0.0], "<f4").tobytes()), "out_of_range"),
+    (_mutate(head=np.array([np.nan, 0.0], "<f4").tobytes()), "non_finite"),
+    (_mutate(stamps={str(k): k for k in range(9)}), "bad_type"),
 ])
 def test_rejects_with_reason(payload, reason):
     with pytest.raises(WireError) as info:

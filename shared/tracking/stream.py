@@ -1,0 +1,207 @@
+"""A tracker's landmarks frame by frame as what the operator sends: the skeleton with briefly held joints, one person
+kept, the face's 68 points and the head's filtered yaw and pitch. Pure: landmarks and times in, a `Tracked` out."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.errors import PlbmError
+from shared.features import limb_vectors
+from shared.skeleton import INDEX, NUM_JOINTS, REQUIRED
+from shared.tracking.landmarks import (
+    HIP_L,
+    HIP_R,
+    Landmarks,
+    face_68,
+    face_forward,
+    hand_direction,
+    head_angles,
+    pose_head_forward,
+    skeleton_from_pose,
+    torso_axes_camera,
+)
+
+_REQUIRED = [INDEX[n] for n in REQUIRED]
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """How landmarks become frames: visibility, holding, keeping one person, the head."""
+
+    min_visibility: float = 0.5  # a pose landmark less visible than this is not seen
+    hold_s: float = 0.3  # an unseen joint keeps its last seen place (relative to the shoulders) this long, then the
+    # frame is untracked if the features need it
+    switch_m: float = 0.25  # a person whose hips appear this far (in image widths) from the tracked one's...
+    switch_after_s: float = 1.0  # ...is taken only after the tracked one has been gone this long
+    face_match: float = 0.6  # a face counts as the tracked person's when its centre lies within this many face widths
+    # of the pose's nose
+    head_min_cutoff_hz: float = 1.0  # the One Euro filter on yaw and pitch (Casiez et al. 2012): the cutoff at rest...
+    head_beta: float = 0.3  # ...and how fast it opens with speed [1/rad]
+    head_neutral_s: float = 1.0  # the pitch the head has over the first seconds is its rest (the camera's height);
+    head_neutral_max_rad: float = 0.35  # a bigger offset is not believed (the operator was looking away)
+
+
+class OneEuro:
+    """The One Euro filter of Casiez, Roussel and Vogel (CHI 2012), the trackers' standard: low lag when moving, little
+    jitter at rest. One value per call with its time."""
+
+    def __init__(self, min_cutoff_hz: float, beta: float, d_cutoff_hz: float = 1.0) -> None:
+        self.min_cutoff_hz, self.beta, self.d_cutoff_hz = min_cutoff_hz, beta, d_cutoff_hz
+        self.x: float | None = None
+        self.dx = 0.0
+        self.t_s = 0.0
+
+    @staticmethod
+    def _alpha(cutoff_hz: float, dt_s: float) -> float:
+        tau = 1.0 / (2 * math.pi * cutoff_hz)
+        return 1.0 / (1.0 + tau / dt_s)
+
+    def __call__(self, x: float, t_s: float) -> float:
+        """The filtered value at `t_s` [s]."""
+        if self.x is None or t_s <= self.t_s:
+            self.x, self.t_s = x, t_s
+            return x
+        dt = t_s - self.t_s
+        a_d = self._alpha(self.d_cutoff_hz, dt)
+        self.dx = a_d * (x - self.x) / dt + (1 - a_d) * self.dx
+        a = self._alpha(self.min_cutoff_hz + self.beta * abs(self.dx), dt)
+        self.x = a * x + (1 - a) * self.x
+        self.t_s = t_s
+        return self.x
+
+    def reset(self) -> None:
+        """Forget the past (after the person was lost)."""
+        self.x = None
+        self.dx = 0.0
+
+
+@dataclass
+class Tracked:
+    """One frame as the operator uses it."""
+
+    joints: np.ndarray  # (20, 3) canonical skeleton [m, y up]; NaN where untracked
+    features: np.ndarray | None  # (18,) limb vectors, None when a joint they need is untracked
+    face: np.ndarray | None  # (68, 2) [pixels]
+    head: tuple[float, float] | None  # yaw, pitch [rad] relative to the torso, filtered; None when unknown
+    held: int  # joints carried from an earlier frame
+
+
+@dataclass
+class TrackingStats:
+    """What the tracker saw."""
+
+    frames: int = 0
+    tracked: int = 0  # frames with features
+    no_person: int = 0
+    held_joints: int = 0  # joint-frames filled from an earlier frame
+    untracked: int = 0  # frames with a person but a needed joint unseen too long
+    switches_refused: int = 0  # frames of another person refused while the tracked one may come back
+    faces: int = 0  # frames with the tracked person's face
+    faces_refused: int = 0  # faces that were not the tracked person's
+
+    def as_dict(self) -> dict[str, int | float]:
+        """The counters, and the tracked fraction."""
+        return {"frames": self.frames, "tracked": self.tracked,
+                "tracked_frac": round(self.tracked / max(self.frames, 1), 4),
+                "no_person": self.no_person, "untracked": self.untracked, "held_joints": self.held_joints,
+                "switches_refused": self.switches_refused, "face_frac": round(self.faces / max(self.frames, 1), 4),
+                "faces_refused": self.faces_refused}
+
+
+class SkeletonTracker:
+    """Landmarks of successive images -> `Tracked` frames of one person."""
+
+    def __init__(self, cfg: TrackingConfig = TrackingConfig()) -> None:
+        self.cfg = cfg
+        self.stats = TrackingStats()
+        self._offsets = np.full((NUM_JOINTS, 3), np.nan)  # last seen place of each joint, relative to the shoulders
+        self._seen_s = np.full(NUM_JOINTS, -np.inf)
+        self._person_xy: np.ndarray | None = None  # where the tracked person's hips were in the image (normalized)
+        self._person_s = -np.inf
+        self._yaw = OneEuro(cfg.head_min_cutoff_hz, cfg.head_beta)
+        self._pitch = OneEuro(cfg.head_min_cutoff_hz, cfg.head_beta)
+        self._start_s: float | None = None
+        self._pitches: list[float] = []
+        self.pitch_neutral_rad = 0.0
+
+    def _same_person(self, lm: Landmarks, t_s: float) -> bool:
+        if lm.pose_image is None:
+            return True
+        xy = 0.5 * (lm.pose_image[HIP_L, :2] + lm.pose_image[HIP_R, :2]) * np.array([1.0, lm.height / lm.width])
+        if (self._person_xy is not None and t_s - self._person_s < self.cfg.switch_after_s
+                and float(np.linalg.norm(xy - self._person_xy)) > self.cfg.switch_m):
+            return False
+        self._person_xy, self._person_s = xy, t_s
+        return True
+
+    def _face_is_theirs(self, lm: Landmarks) -> bool:
+        if lm.face is None or lm.pose_image is None:
+            return lm.face is not None
+        scale = np.array([lm.width, lm.height], dtype=np.float64)
+        pts = lm.face[:, :2] * scale
+        width = float(np.ptp(pts[:, 0]))
+        nose = lm.pose_image[0, :2] * scale
+        return float(np.linalg.norm(pts.mean(axis=0) - nose)) <= self.cfg.face_match * max(width, 1.0)
+
+    def __call__(self, lm: Landmarks, t_s: float) -> Tracked | None:
+        """One image's landmarks at `t_s` [s]; None when no person (of ours) is in view."""
+        self.stats.frames += 1
+        if lm.pose_world is None:
+            self.stats.no_person += 1
+            self._lose()
+            return None
+        if not self._same_person(lm, t_s):
+            self.stats.switches_refused += 1
+            return None
+        hands = tuple(None if h is None else hand_direction(h, lm.width, lm.height) for h in (lm.hand_left,
+                                                                                            lm.hand_right))
+        joints, seen = skeleton_from_pose(lm.pose_world, (hands[0], hands[1]), self.cfg.min_visibility)
+        origin = joints[INDEX["ShoulderCenter"]]
+        self._offsets[seen] = joints[seen] - origin
+        self._seen_s[seen] = t_s
+        unseen = ~seen
+        fresh = unseen & (t_s - self._seen_s <= self.cfg.hold_s)
+        joints[fresh] = origin + self._offsets[fresh]
+        joints[unseen & ~fresh] = np.nan
+        held = int(fresh.sum())
+        self.stats.held_joints += held
+        features = None
+        if np.isfinite(joints[_REQUIRED]).all() and np.isfinite(joints[[INDEX["HandLeft"], INDEX["HandRight"]]]).all():
+            try:
+                features = limb_vectors(joints[None])[0]
+            except PlbmError:  # a degenerate skeleton (a limb of zero length) is no frame
+                features = None
+        if features is None:
+            self.stats.untracked += 1
+        else:
+            self.stats.tracked += 1
+        face = None
+        forward = None
+        if self._face_is_theirs(lm):
+            assert lm.face is not None
+            face = face_68(lm.face, lm.width, lm.height)
+            self.stats.faces += 1
+            forward = face_forward(lm.face, lm.width, lm.height)
+        elif lm.face is not None:
+            self.stats.faces_refused += 1
+        if forward is None and seen[INDEX["Head"]]:
+            forward = pose_head_forward(lm.pose_world)
+        head = None if forward is None else self._head(forward, lm.pose_world, t_s)
+        return Tracked(joints, features, face, head, held)
+
+    def _head(self, forward: np.ndarray, world: np.ndarray, t_s: float) -> tuple[float, float]:
+        yaw, pitch = head_angles(forward, torso_axes_camera(world))
+        if self._start_s is None:
+            self._start_s = t_s
+        if t_s - self._start_s <= self.cfg.head_neutral_s:
+            self._pitches.append(pitch)
+            neutral = float(np.median(self._pitches))
+            self.pitch_neutral_rad = neutral if abs(neutral) <= self.cfg.head_neutral_max_rad else 0.0
+        return self._yaw(yaw, t_s), self._pitch(pitch - self.pitch_neutral_rad, t_s)
+
+    def _lose(self) -> None:
+        self._yaw.reset()
+        self._pitch.reset()
