@@ -190,6 +190,13 @@ def bench_transport() -> dict[str, float]:
     return measure_transport()
 
 
+def bench_tracker() -> dict[str, float]:
+    """The camera tracker on a real video at 640x360, and capture -> command through the real processes."""
+    from experiments.tracker_bench import bench_tracker as measure
+
+    return measure()
+
+
 def run(only: list[str] | None = None) -> dict[str, float]:
     """Run the benchmark groups (all, or the named ones); one flat dict of figures."""
     unknown = set(only or []) - set(GROUPS)
@@ -231,4 +238,5 @@ def bench_fuzz(n: int = 100_000) -> dict[str, float]:
 
 
 GROUPS: dict[str, Bench] = {"models": bench_models, "train": bench_train, "search": bench_search,
-                            "assoc": bench_assoc, "transport": bench_transport, "fuzz": bench_fuzz}
+                            "assoc": bench_assoc, "transport": bench_transport, "fuzz": bench_fuzz,
+                            "tracker": bench_tracker}

@@ -100,14 +100,11 @@ class PoseFace(Backend):
     def _face(self, rgb: np.ndarray) -> np.ndarray | None:
         h, w = rgb.shape[:2]
         x0, y0, side = self.roi if self.roi is not None else (0, 0, 0)
-        crop = rgb[max(y0, 0):y0 + side, max(x0, 0):x0 + side] if side else rgb
+        crop = rgb[y0:y0 + side, x0:x0 + side] if side else rgb
         ch, cw = crop.shape[:2]
-        if min(ch, cw) < 16:
-            crop, x0, y0, ch, cw = rgb, 0, 0, h, w
         mesh = _array(next(iter(self.face.process(np.ascontiguousarray(crop)).multi_face_landmarks or []), None))
         if mesh is None:
             return None
-        x0, y0 = max(x0, 0), max(y0, 0)
         return np.stack([(mesh[:, 0] * cw + x0) / w, (mesh[:, 1] * ch + y0) / h, mesh[:, 2] * cw / w], axis=1)
 
     def _update_roi(self, pose: np.ndarray | None, w: int, h: int) -> None:
@@ -116,9 +113,10 @@ class PoseFace(Backend):
             return
         px = pose[:, :2] * np.array([w, h])
         ears = float(np.linalg.norm(px[7] - px[8]))
-        side = int(max(self.FACE_ROI_EARS * ears, 48))
+        side = int(min(max(self.FACE_ROI_EARS * ears, 48), w, h))
         cx, cy = px[0]
-        self.roi = (int(cx - side / 2), int(cy - side / 2), side)
+        # a square inside the image (the face mesh takes square crops), shifted rather than cut at the border
+        self.roi = (int(np.clip(cx - side / 2, 0, w - side)), int(np.clip(cy - side / 2, 0, h - side)), side)
 
     def process(self, rgb: np.ndarray) -> Landmarks:
         """Both graphs on one image."""
