@@ -14,7 +14,8 @@ from shared.errors import PlbmError
 
 def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = None, seed: int = 0,
              video: bool = True, decouple: str = "", robot_args: tuple[str, ...] = (),
-             skeleton: str = "synthetic", face: str = "auto", log: Any = print) -> dict[str, Any]:
+             skeleton: str = "synthetic", face: str = "auto", view: str = "off", view_port: int = 9090,
+             log: Any = print) -> dict[str, Any]:
     """Launch the three processes, run `duration_s` of operator frames, stop them cleanly, return the summary.
 
     A camera or video operator (`skeleton`) is tracked by MediaPipe in the operator process; a video loops for the
@@ -31,8 +32,13 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
         robot = launcher.start(
             "robot", "robot_server.main", "--via-netem", "--zenoh.listen", endpoint, "--out", str(out),
             "--associator", str(out / "associator.npz"), "--summary", str(summary_path), "--seed", str(seed),
-            *(("--video", str(out / "robot.mp4")) if video else ()), *robot_args)
+            *(("--video", str(out / "robot.mp4")) if video else ()),
+            *(("--view", view, "--view-port", str(view_port)) if view != "off" else ()), *robot_args)
         robot.wait_for("robot: listening", 60.0)
+        if view != "off":
+            url = next(line.split("live view at ", 1)[1] for line in robot.text().splitlines()
+                       if "live view at" in line)
+            log(f"demo: watch the robot live at {url}")
         netem = launcher.start("netem", "netem.main", "--loss-rate", str(loss_rate), "--seed", str(seed),
                                "--zenoh.connect", endpoint, "--summary", str(out / "netem.json"))
         netem.wait_for("netem:", 30.0)

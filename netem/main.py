@@ -33,6 +33,7 @@ class NetemConfig:
     seed: int = 0  # the decisions are a function of (seed, run, seq)
     duration_s: float | None = None
     summary: Path | None = None
+    json: bool = False  # print the exit summary as JSON (the summary file is JSON either way)
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 
 
@@ -163,9 +164,15 @@ def run(cfg: NetemConfig, stop: StopFlag | None = None, log: Any = print) -> dic
     return summary
 
 
+def human_summary(s: dict[str, Any]) -> str:
+    """The exit summary in a line."""
+    return (f"netem: {s['seconds']:.1f} s, forwarded {s['forwarded']} of {s['received']} frames (dropped "
+            f"{s['dropped']}, observed loss {s['loss_rate_observed']:.3f})")
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of `plbm-netem`: run, then print the exit summary as one JSON line."""
-    return entry_point("plbm-netem", NetemConfig, run, __doc__, argv)
+    """Entry point of `plbm-netem`: run, then print the exit summary (JSON with --json)."""
+    return entry_point("plbm-netem", NetemConfig, run, __doc__, argv, human_summary)
 
 
 if __name__ == "__main__":

@@ -49,6 +49,7 @@ class OperatorConfig:
     face_models: str = "default"  # face encoder checkpoint name or path
     status_every_s: float = 5.0  # one status line this often
     summary: Path | None = None  # write the exit summary here as JSON
+    json: bool = False  # print the exit summary as JSON (otherwise a few lines for a person)
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 
 
@@ -267,9 +268,22 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
     return summary
 
 
+def human_summary(s: dict[str, Any]) -> str:
+    """The exit summary for a person."""
+    lines = [f"operator: sent {s['frames_sent']} frames in {s['seconds']:.1f} s ({s['rate_hz']:.1f} Hz), "
+             f"{s['frames_decoupled']} decoupled; encoding p50 {s['encode_us_p50'] / 1e3:.2f} ms"
+             + (f"; {s['ended']}" if s.get("ended") else "")]
+    t = s.get("tracker")
+    if t:
+        lines.append(f"operator: {t['source']} ({t['model']}): tracked {100 * t['tracked_frac']:.0f}% of "
+                     f"{t['frames']} images, face in {100 * t['face_frac']:.0f}%, {t['images_dropped']} dropped while "
+                     f"busy; tracking p50 {t['track_ms']['p50']:.1f} ms, p99 {t['track_ms']['p99']:.1f} ms")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of `plbm-operator`: run, then print the exit summary as one JSON line."""
-    return entry_point("plbm-operator", OperatorConfig, run, __doc__, argv)
+    """Entry point of `plbm-operator`: run, then print the exit summary (JSON with --json)."""
+    return entry_point("plbm-operator", OperatorConfig, run, __doc__, argv, human_summary)
 
 
 if __name__ == "__main__":

@@ -162,7 +162,12 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                       stages_ms=None if got is None else frame_stages_ms(got.frame, got.recv_ns),
                       source=result.source, style=result.style, tick_ms=compute_ms,
                       search_ms=None if result.search is None else result.search.elapsed_ms,
-                      search_fitness=None if result.search is None else result.search.fitness)
+                      search_fitness=None if result.search is None else result.search.fitness, qpos=qpos,
+                      safety={"crossings_pre_clamp": out.crossings_pre_clamp,
+                              "executed_collision_points": out.executed_collision_points,
+                              "contacts": robot.contacts.table + robot.contacts.audience + robot.contacts.self,
+                              "last_line_cuts": 0 if pipeline.guard is None else pipeline.guard.cut,
+                              "replans": brain.counters.replans})
         for event in receiver.events:
             recorder.event(tick, event)
             log(f"robot: {event}")

@@ -15,7 +15,7 @@ from robot_server.audience import AUDIENCE_SOURCES, make_audience
 from robot_server.loop import LoopTiming, robot_loop, summarize
 from robot_server.pipeline import Pipeline, PipelineConfig
 from robot_server.receiver import Receiver
-from robot_server.recording import make_recorder, render_video
+from robot_server.recording import ViewConfig, make_recorder, render_video
 from robot_server.sim import SimRobot
 from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY
@@ -51,11 +51,14 @@ class RobotConfig:
     associator_save_every_s: float = 10.0
     out: Path | None = None  # session folder; default runs/<time>/
     rerun: str = "file"  # file | spawn | connect ADDR | off
+    # the live page's flags without a prefix: --view web, --view-host, --view-port, --view-camera-every-s
+    view: Annotated[ViewConfig, Flat] = field(default_factory=ViewConfig)
     video: Path | None = None  # render the robot offscreen into this .mp4 after the session
     summary: Path | None = None  # write the exit summary here (default <out>/summary.json)
     state_hz: float = 5.0  # robot/state publish rate
     status_every_s: float = 5.0
     log_seqs: bool = False  # list every accepted (run, seq) in the summary (to compare with offline loss masks)
+    json: bool = False  # print the exit summary as JSON (otherwise a few lines; the summary file is JSON either way)
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 
 
@@ -93,7 +96,9 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
     receiver = Receiver(cfg.session, {"z_g": models.gesture_encoder.style_size,
                                       "z_f": models.face_encoder.style_size}, loss, cfg.log_seqs)
     rrd = out_dir / "session.rrd"
-    recorder = make_recorder(cfg.rerun, rrd, DEFAULT_BOUNDARY)
+    recorder = make_recorder(cfg.rerun, rrd, DEFAULT_BOUNDARY, cfg.view, robot)
+    if recorder.url:
+        log(f"robot: live view at {recorder.url}")
     key = key_netem_style(cfg.session) if cfg.via_netem else key_operator_style(cfg.session)
     conf = build_config(cfg.zenoh, default_listen=[ROBOT_ENDPOINT], default_connect=[])
     timing = LoopTiming(cfg.duration_s, cfg.state_hz, cfg.status_every_s, cfg.associator_save_every_s)
@@ -108,7 +113,8 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
             sub = session.declare_subscriber(key, receiver.on_sample)
             state_pub = session.declare_publisher(key_robot_state(cfg.session),
                                                   congestion_control=zenoh.CongestionControl.DROP)
-            log(f"robot: listening on {key}; {models.decoder.meta.get('data', 'models')}")
+            log(f"robot: {models.provenance()}")
+            log(f"robot: listening on {key} (session {cfg.session!r}), ready for the operator")
             try:
                 ticks = robot_loop(pipeline, receiver, robot, audience, models.face_encoder.stream(), recorder, stop,
                                    timing, cfg.video is not None, lambda st: state_pub.put(encode_state(st)), save,
@@ -121,7 +127,16 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
         if cfg.associator is not None:
             associator.save(cfg.associator)
     seconds = time.monotonic() - t_start
-    video = render_video(ticks.qpos, cfg.video, tick_hz) if cfg.video is not None and ticks.qpos else None
+    log(f"robot: stopped after {seconds:.1f} s")
+    video = None
+    if cfg.video is not None and ticks.qpos:
+        log(f"robot: rendering the video {cfg.video} ({len(ticks.qpos) // 2} frames) ...")
+        try:
+            video = render_video(ticks.qpos, cfg.video, tick_hz,
+                                 progress=lambda done: log(f"robot: rendering the video: {done:.0%}"))
+        except Exception as exc:  # a process edge: the session's summary and recording are kept without the video
+            log(f"robot: the video could not be rendered ({type(exc).__name__}: {exc}); is MUJOCO_GL=egl set and "
+                "libEGL installed?")
     summary_path = cfg.summary or out_dir / "summary.json"
     summary = {
         **summarize(receiver, pipeline, robot, ticks, seconds),
@@ -133,9 +148,29 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
     return summary
 
 
+def human_summary(s: dict[str, Any]) -> str:
+    """The exit summary for a person: what happened, whether it was safe, how fast; the rest is in the file."""
+    t = s["ticks"]
+    total = max(sum(t.values()), 1)
+    stages = s["stages_ms"]
+    c2c = stages.get("capture_to_command")
+    lines = [
+        f"robot: {s['seconds']:.1f} s, {s['accepted']} frames accepted of {s['received']}"
+        + (f" (rejected: {s['rejected']})" if s["rejected"] else ""),
+        "robot: ticks " + ", ".join(f"{k} {v} ({100 * v / total:.0f}%)" for k, v in t.items()),
+        f"robot: safety: executed collision points {s['executed_collision_points']}, contacts table "
+        f"{s['contacts_table']} audience {s['contacts_audience']} self {s['contacts_self']}; replans "
+        f"{s['replans']}, last-line cuts {s['guard_ticks']}",
+        f"robot: timing: tick p99 {s['tick_ms']['p99']:.1f} ms"
+        + (f", capture to command p50 {c2c['p50']:.1f} ms p99 {c2c['p99']:.1f} ms" if c2c and s["accepted"] else ""),
+        "robot: " + ", ".join(f"{k} {v}" for k, v in s["artifacts"].items() if v),
+    ]
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of `plbm-robot`: run, then print the exit summary as one JSON line."""
-    return entry_point("plbm-robot", RobotConfig, run, __doc__, argv)
+    """Entry point of `plbm-robot`: run, then print the exit summary (JSON with --json)."""
+    return entry_point("plbm-robot", RobotConfig, run, __doc__, argv, human_summary)
 
 
 if __name__ == "__main__":

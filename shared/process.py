@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
-from typing import TypeVar
+from typing import Any, TypeVar
 
 T = TypeVar("T")
 
@@ -114,16 +114,18 @@ def cli_main(prog: str, body: Callable[[], object], blas_threads: int | None = B
 
 
 def entry_point(prog: str, config_type: type[T], run: Callable[[T], object], description: str | None,
-                argv: list[str] | None = None) -> int:
-    """The one start-up path of the processes: flags from the config dataclass, run it, print the exit summary as
-    one JSON line, with `cli_main`'s error policy."""
+                argv: list[str] | None = None, human: Callable[[Any], str] | None = None) -> int:
+    """The one start-up path of the processes: flags from the config dataclass, run it, then print the exit summary:
+    a few lines for a person (`human`), or the JSON with `--json` (the summary file always has the JSON), with
+    `cli_main`'s error policy."""
     def body() -> None:
         import json
 
         import tyro
 
         cfg = tyro.cli(config_type, args=argv, prog=prog, description=description)
-        print(json.dumps(run(cfg)))
+        summary = run(cfg)
+        print(json.dumps(summary) if human is None or getattr(cfg, "json", False) else human(summary))
 
     return cli_main(prog, body)
 

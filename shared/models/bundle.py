@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 
 from shared.models.checkpoint import WEIGHTS_DIR, CheckpointError, resolve
@@ -28,6 +29,27 @@ class Models:
     decoder: Decoder
     face_encoder: Encoder
     anchored: Decoder | None = None  # the decoder trained for anchored decoding, when one ships beside the pair
+    names: tuple[str, str] = ("", "")  # the gesture and face checkpoints' names as given (after `default`)
+
+    def provenance(self) -> str:
+        """Which weights run and what they were trained on, in words."""
+        def origin(name: str) -> str:
+            return "shipped with the project" if "/" not in name and "\\" not in name else f"from {name}"
+
+        data = str(self.decoder.meta.get("data", "unknown data"))
+        real = re.search(r"(\d+) real clips", data)
+        synthetic = re.search(r"synthetic gesture corpus \(seed \d+, (\d+) clips\)", data)
+        parts = []
+        if synthetic:
+            parts.append(f"{synthetic.group(1)} clips of the built-in synthetic gestures")
+        if real:
+            parts.append(f"{real.group(1)} motion-capture clips")
+        trained = " and ".join(parts) or data
+        note = self.decoder.meta.get("licence_note")
+        face = str(getattr(self.face_encoder, "meta", {}).get("data", "unknown data"))
+        return (f"gesture models {self.names[0]!r} ({origin(self.names[0])}), trained on {trained}"
+                + (f"; {note}" if note else "") + f"; face model {self.names[1]!r}, trained on {face}; "
+                "nothing is read from a data folder at run time")
 
     @classmethod
     def load(cls, gesture: str = "default", face: str = "default") -> Models:
@@ -46,4 +68,4 @@ class Models:
             if anchored.config.n_style != enc.style_size:
                 raise CheckpointError(f"anchored decoder {g!r}.anchored expects styles of {anchored.config.n_style}, "
                                       f"the encoder gives {enc.style_size}")
-        return cls(enc, dec, Encoder.from_checkpoint(f), anchored)
+        return cls(enc, dec, Encoder.from_checkpoint(f), anchored, (g, f))

@@ -163,8 +163,8 @@ BACKENDS: dict[str, Callable[[TrackerModel], Backend]] = {"pose_face": PoseFace,
 def open_backend(cfg: TrackerModel) -> Backend:
     """The backend `cfg` names, or a `ConfigError` that says why not."""
     if cfg.model_complexity != 1:
-        raise ConfigError(f"--tracker.model-complexity {cfg.model_complexity}: only 1 is offline (MediaPipe downloads "
-                          "the models of 0 and 2 at run time, which fails without internet)")
+        raise ConfigError(f"--tracker.models.model-complexity {cfg.model_complexity}: only 1 is offline (MediaPipe "
+                          "downloads the models of 0 and 2 at run time, which fails without internet)")
     if cfg.model not in BACKENDS:
         raise ConfigError(f"unknown tracker model {cfg.model!r}; known: {sorted(BACKENDS)}")
     with quiet_stderr():  # the graphs start, and run once on a blank image (their first run prints notes too)

@@ -125,7 +125,10 @@ def test_a_person_on_video_drives_the_arms_and_the_head(launcher, endpoint, tmp_
     s = json.loads((tmp_path / "summary.json").read_text())
     o = json.loads((tmp_path / "operator.json").read_text())
     assert o["tracker"]["tracked_frac"] >= 0.9 and o["tracker"]["face_frac"] >= 0.9
-    assert o["frames_sent"] >= 60 and s["accepted"] == o["frames_sent"]
+    tracker = o["tracker"]
+    assert tracker["images"] == 125 and tracker["frames"] + tracker["images_dropped"] == 125
+    # in real time: a busy machine drops images while the tracker works, and sends what it tracked
+    assert o["frames_sent"] >= 30 and s["accepted"] == o["frames_sent"]
     assert s["head"]["frames_with_head"] >= 0.9 * s["accepted"]
     yaw, pitch = s["head"]["yaw_rad"], s["head"]["pitch_rad"]
     assert max(-yaw[0], yaw[1], -pitch[0], pitch[1]) > 0.03  # the neck moved with her head

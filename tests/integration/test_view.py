@@ -1,0 +1,73 @@
+"""The live page in a real browser: the robot serves rerun's web viewer; headless Chromium (DevTools protocol) opens
+the URL it prints and must show the running session, not a blank or loading page. The screenshot stays in the test's
+folder (tmp_path/view.png) for a person to look at."""
+
+from __future__ import annotations
+
+import re
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from experiments.launch import free_port
+from tests.integration.devtools import browser, chromium
+
+pytestmark = pytest.mark.integration
+
+
+def _port_pair() -> int:
+    """A free port whose next port is free too (the page, then the data stream)."""
+    for _ in range(50):
+        p = free_port()
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", p + 1))
+                return p
+            except OSError:
+                continue
+    raise RuntimeError("no two free ports in a row")
+
+
+def _live_pixels(png: bytes) -> tuple[int, int]:
+    """Pixels of the table's wood and of the robot's blue shell: neither is on a blank or loading page."""
+    import cv2
+
+    im = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)
+    r, g, b = im[..., 0], im[..., 1], im[..., 2]
+    wood = (r > 100) & (g > 60) & (g < 125) & (b < 80) & (r - b > 50)
+    blue = (b > r + 40) & (b > 120)
+    return int(wood.sum()), int(blue.sum())
+
+
+def test_the_live_page_shows_the_running_session(launcher, tmp_path):
+    pytest.importorskip("websocket")
+    assert chromium() is not None, "chromium is missing: make test installs it (apt-get install chromium)"
+    port = _port_pair()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    robot = launcher.start("robot", "robot_server.main", "--view", "web", "--view-port", str(port),
+                           "--zenoh.listen", endpoint, "--out", str(tmp_path), "--associator",
+                           str(tmp_path / "assoc.npz"), "--summary", str(tmp_path / "summary.json"),
+                           "--duration-s", "150")
+    robot.wait_for("live view at", 60)
+    url = re.search(r"live view at (\S+)", robot.text()).group(1)
+    assert url.startswith(f"http://127.0.0.1:{port}/?url=")
+    launcher.start("operator", "operator_client.main", "--zenoh.connect", endpoint, "--no-keyboard",
+                   "--duration-s", "140")
+    shot = tmp_path / "view.png"
+    with browser(tmp_path / "chromium") as page:
+        page.call("Page.enable")
+        page.call("Page.navigate", url=url)
+        deadline = time.monotonic() + 120  # the viewer's wasm takes a while on two cores
+        seen = (0, 0)
+        while time.monotonic() < deadline:
+            time.sleep(5)
+            seen = _live_pixels(page.screenshot(shot))
+            if seen[0] > 3000 and seen[1] > 1000:
+                break
+        title = page.title()
+    assert "Rerun" in title, title
+    assert seen[0] > 3000 and seen[1] > 1000, f"the page shows no live robot (wood, blue pixels: {seen}); see {shot}"
+    assert robot.stop(60) == 0
+    assert (tmp_path / "session.rrd").stat().st_size > 10_000  # the recording goes on beside the page

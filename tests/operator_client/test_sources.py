@@ -1,0 +1,93 @@
+"""The camera path without a camera or MediaPipe: a fake capture that fails, a fake tracker backend, the real
+operator loop. The recorded landmarks (tests/data/video/landmarks.npz) stand in for MediaPipe's output."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+
+import operator_client.camera as camera
+from operator_client.camera import LiveTracker, TrackerConfig
+from operator_client.main import Decoupling, OperatorConfig, face_spec, operator_loop
+from operator_client.sources import TrackedFace, TrackedSkeleton
+from shared.models.bundle import Models
+from shared.process import StopFlag
+from shared.tracking.landmarks import Landmarks
+from shared.wire import StyleFrame
+from tests.conftest import REPO
+
+
+class FakeCapture:
+    """A camera that gives `good` images, then nothing."""
+
+    def __init__(self, index: int, good: int = 40) -> None:
+        self.left = good
+
+    def isOpened(self) -> bool:
+        return True
+
+    def get(self, prop: int) -> float:
+        return 30.0
+
+    def read(self) -> tuple[bool, np.ndarray | None]:
+        import time
+
+        time.sleep(1 / 30)
+        self.left -= 1
+        return (True, np.zeros((360, 640, 3), np.uint8)) if self.left >= 0 else (False, None)
+
+    def release(self) -> None:
+        pass
+
+
+class RecordedBackend:
+    """Gives the recorded landmarks in turn, whatever the image."""
+
+    def __init__(self) -> None:
+        z = np.load(REPO / "tests" / "data" / "video" / "landmarks.npz")
+        self.frames = [Landmarks(640, 360, z["pose_world"][k].astype(float), z["pose_image"][k].astype(float),
+                                 z["face"][k].astype(float)) for k in range(len(z["frame"]))]
+        self.k = 0
+
+    def process(self, rgb: np.ndarray) -> Landmarks:
+        self.k += 1
+        return self.frames[self.k % len(self.frames)]
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_camera_that_stops_ends_the_client_with_a_message_and_its_frames_sent(monkeypatch):
+    import cv2
+
+    fake_cv2 = types.SimpleNamespace(VideoCapture=FakeCapture, CAP_PROP_FPS=cv2.CAP_PROP_FPS, resize=cv2.resize,
+                                     INTER_AREA=cv2.INTER_AREA, cvtColor=cv2.cvtColor, COLOR_BGR2RGB=cv2.COLOR_BGR2RGB)
+    monkeypatch.setattr(camera, "_cv2", lambda: fake_cv2)
+    cfg = TrackerConfig(camera_fail_s=0.3)
+    frames = camera.CameraFrames(0, cfg.camera_fail_s, cfg.width)
+    frames.start()
+    tracker = LiveTracker(frames, cfg, backend=RecordedBackend())  # type: ignore[arg-type]
+    skeleton, face = TrackedSkeleton(tracker), TrackedFace(tracker, owned=False)
+    sent: list[bytes] = []
+    log: list[str] = []
+    op = OperatorConfig(skeleton="camera", duration_s=20.0)
+    try:
+        stats = operator_loop(op, skeleton, face, Models.load(), sent.append, Decoupling([]), StopFlag(install=False),
+                              run=7, log=log.append)
+    finally:
+        skeleton.close()
+    assert "camera 0 gave no image for 0.3 s" in stats.ended
+    assert any("camera 0 gave no image" in line and "exiting" in line for line in log)
+    assert 30 <= stats.frames_sent <= 40  # one frame per tracked image, as they come
+    frames_out = [StyleFrame.decode(b) for b in sent]
+    assert all(f.head is not None and f.pose is not None for f in frames_out)
+    assert all(f.t_ns <= f.stamps["track"] <= f.stamps["tracked"] <= f.stamps["encoded"] for f in frames_out)
+    assert frames_out[-1].z_f is not None  # the face style from the tracked face
+
+
+def test_the_face_follows_a_camera_or_video_skeleton():
+    assert face_spec(OperatorConfig(skeleton="camera:1")) == "camera:1"
+    assert face_spec(OperatorConfig(skeleton="video:a.mp4")) == "video:a.mp4"
+    assert face_spec(OperatorConfig(skeleton="file:a.bvh")) == "synthetic"
+    assert face_spec(OperatorConfig(skeleton="camera", face="none")) == "none"
