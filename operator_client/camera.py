@@ -201,12 +201,13 @@ class LiveTracker:
     """Frames -> MediaPipe -> `SkeletonTracker`, on its own thread; readers take the newest result by count."""
 
     def __init__(self, frames: Frames, cfg: TrackerConfig, preview: Path | None = None,
-                 backend: Backend | None = None) -> None:
+                 backend: Backend | None = None, view: Any = None) -> None:
         self.frames = frames
         self.cfg = cfg
         self.backend = backend if backend is not None else open_backend(cfg.models)
         self.mapper = SkeletonTracker(cfg.mapping)
         self.preview = Preview(preview, frames.fps) if preview is not None else None
+        self.view = view  # the live page (`operator_client.view.OperatorView`), or None
         self.track_ms = Window()
         self.queue_ms = Window()  # capture -> the tracker took the image
         self._cond = threading.Condition()
@@ -247,6 +248,8 @@ class LiveTracker:
                     self._cond.notify_all()
                 if self.preview is not None:  # after the result is out: drawing never delays a frame
                     self.preview.write(image, landmarks, tracked)
+                if self.view is not None:
+                    self.view.frame(self.count, image, landmarks, tracked, (done_ns - start_ns) / 1e6)
         except Exception as exc:  # the tracker thread's edge: the operator loop reports it and exits cleanly
             self.error = f"the tracker failed: {type(exc).__name__}: {exc}"
         finally:
@@ -281,6 +284,11 @@ class LiveTracker:
             self.preview.close()
 
 
+BONES = (("ShoulderLeft", "ElbowLeft"), ("ElbowLeft", "WristLeft"), ("ShoulderRight", "ElbowRight"),
+         ("ElbowRight", "WristRight"), ("ShoulderLeft", "ShoulderRight"), ("ShoulderLeft", "HipLeft"),
+         ("ShoulderRight", "HipRight"), ("HipLeft", "HipRight"))  # what the preview and the live page draw
+
+
 class Preview:
     """What the operator sees: the tracked images with the skeleton, the face points and the head's angles drawn."""
 
@@ -300,10 +308,7 @@ class Preview:
             from shared.tracking.landmarks import POSE_JOINTS
 
             pts = {name: (int(pose[i, 0] * w), int(pose[i, 1] * h)) for name, i in POSE_JOINTS.items()}
-            chains = [("ShoulderLeft", "ElbowLeft"), ("ElbowLeft", "WristLeft"), ("ShoulderRight", "ElbowRight"),
-                      ("ElbowRight", "WristRight"), ("ShoulderLeft", "ShoulderRight"), ("ShoulderLeft", "HipLeft"),
-                      ("ShoulderRight", "HipRight"), ("HipLeft", "HipRight")]
-            for a, b in chains:
+            for a, b in BONES:
                 color = (80, 220, 80) if "Left" in a or "Left" in b else (60, 140, 255)
                 cv2.line(canvas, pts[a], pts[b], color, 3, cv2.LINE_AA)
             for p in pts.values():

@@ -9,12 +9,14 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+import tyro
 
 from operator_client.camera import TrackerConfig
 from operator_client.sources import FACE_SOURCES, SKELETON_SOURCES, FaceSource, SkeletonSource, make_source
+from operator_client.view import OperatorView, OperatorViewConfig
 from shared.data.playback import Playback, ScenarioKind
 from shared.errors import ConfigError
 from shared.face_features import face_features
@@ -23,6 +25,8 @@ from shared.models.bundle import Models
 from shared.process import RateTimer, StopFlag, entry_point, write_json
 from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
 from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config
+
+Flat = tyro.conf.arg(name="", prefix_name=False)
 
 
 @dataclass
@@ -37,6 +41,8 @@ class OperatorConfig:
     loop: bool = False  # a video source starts again at its end (otherwise the client exits when it ends)
     preview: Path | None = None  # write the tracked images, with the skeleton and face drawn over them, to this .mp4
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    # the live page's flags without a prefix: --view web, --view-host, --view-port, --view-image-hz
+    view: Annotated[OperatorViewConfig, Flat] = field(default_factory=OperatorViewConfig)
     scenario: ScenarioKind = "demo"  # the synthetic scenario (the robot's synthetic audience plays the same)
     scenario_sequences: int = 2  # scenes of the scenario played back to back, looped
     seed: int = 0  # scenario seed (give the robot the same)
@@ -219,9 +225,13 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
         playback = None
         if "synthetic" in (cfg.skeleton.split(":")[0], face_spec(cfg).split(":")[0]):
             playback = Playback.build(cfg.scenario, cfg.seed, cfg.scenario_sequences, cfg.fps)
+        view = OperatorView(cfg.view) if cfg.view.view == "web" else None
+        if view is not None:
+            log(f"operator: live view at {view.url}" + ("" if cfg.skeleton.partition(":")[0] in ("camera", "video")
+                                                        else " (it shows a camera or video source; this is none)"))
         ctx = {"playback": playback, "fps": cfg.fps, "session": session,
                "tracker_key": key_tracker_skeleton(cfg.session), "tracker": cfg.tracker, "loop": cfg.loop,
-               "preview": cfg.preview}
+               "preview": cfg.preview, "view": view}
         skeleton = make_source(cfg.skeleton, SKELETON_SOURCES, ctx)
         try:
             face = make_source(face_spec(cfg), FACE_SOURCES, ctx)
@@ -261,6 +271,8 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
             publisher.undeclare()
             skeleton.close()
             face.close()
+            if view is not None:
+                view.close()
     summary = stats.summary(run_id, time.monotonic() - t_start)
     summary["toggles"] = decoupling.toggles
     summary.update(skeleton.stats())

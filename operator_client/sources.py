@@ -197,7 +197,8 @@ def _tracker(spec: str, ctx: dict[str, Any]) -> LiveTracker:
         from operator_client.camera import LiveTracker, open_frames
 
         cfg = ctx["tracker"]
-        trackers[spec] = LiveTracker(open_frames(spec, cfg, ctx.get("loop", False)), cfg, ctx.get("preview"))
+        trackers[spec] = LiveTracker(open_frames(spec, cfg, ctx.get("loop", False)), cfg, ctx.get("preview"),
+                                     view=ctx.get("view"))
     return trackers[spec]
 
 

@@ -30,7 +30,7 @@ class ViewConfig:
     view_camera_every_s: float = 2.0  # the robot's own camera image, this often (rendered on a thread of its own)
 
 
-def blueprint(operator: bool = False) -> Any:
+def blueprint() -> Any:
     """The page's layout: what to look at first (the robot in 3D beside the operator's received skeleton) is largest;
     the sources, latency and safety counters below; the robot's own camera at the side."""
     import rerun.blueprint as rrb
@@ -41,11 +41,6 @@ def blueprint(operator: bool = False) -> Any:
     def plot(origin: str, name: str) -> Any:
         return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=recent)
 
-    if operator:
-        return rrb.Blueprint(rrb.Horizontal(
-            rrb.Spatial2DView(origin="camera", name="Camera and tracked skeleton"),
-            rrb.Vertical(plot("head", "Head yaw, pitch [rad]"), plot("timing", "Tracking [ms]")),
-            column_shares=[3, 2]), collapse_panels=True)
     return rrb.Blueprint(rrb.Vertical(
         rrb.Horizontal(rrb.Spatial3DView(origin="world",
                                          name="Robot as executed, with the operator as received beside it",

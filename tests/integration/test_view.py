@@ -71,3 +71,40 @@ def test_the_live_page_shows_the_running_session(launcher, tmp_path):
     assert seen[0] > 3000 and seen[1] > 1000, f"the page shows no live robot (wood, blue pixels: {seen}); see {shot}"
     assert robot.stop(60) == 0
     assert (tmp_path / "session.rrd").stat().st_size > 10_000  # the recording goes on beside the page
+
+
+def test_the_operator_page_shows_the_camera_and_the_tracked_skeleton(launcher, tmp_path):
+    pytest.importorskip("websocket")
+    pytest.importorskip("mediapipe")
+    assert chromium() is not None, "chromium is missing: make test installs it (apt-get install chromium)"
+    from tests.conftest import REPO
+
+    port = _port_pair()
+    clip = REPO / "tests" / "data" / "video" / "singer_seated_640x360.mp4"
+    op = launcher.start("operator", "operator_client.main", "--zenoh.listen", f"tcp/127.0.0.1:{free_port()}",
+                        "--no-keyboard", "--duration-s", "120", "--skeleton", f"video:{clip}", "--loop",
+                        "--view", "web", "--view-port", str(port))
+    op.wait_for("live view at", 60)
+    url = re.search(r"live view at (\S+)", op.text()).group(1)
+    shot = tmp_path / "operator_view.png"
+    import cv2
+
+    def seen(png: bytes) -> tuple[int, int]:
+        im = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)
+        r, g, b = im[..., 0], im[..., 1], im[..., 2]
+        maroon = (r > 110) & (g < 70) & (b < 100) & (r - g > 60)  # her sari and the carpet, in the camera image
+        green = (g > 180) & (r < 120) & (b < 120)  # the left arm's bones drawn over it
+        return int(maroon.sum()), int(green.sum())
+
+    with browser(tmp_path / "chromium") as page:
+        page.call("Page.enable")
+        page.call("Page.navigate", url=url)
+        deadline = time.monotonic() + 120
+        found = (0, 0)
+        while time.monotonic() < deadline:
+            time.sleep(5)
+            found = seen(page.screenshot(shot))
+            if found[0] > 3000 and found[1] > 30:
+                break
+    assert found[0] > 3000 and found[1] > 30, f"no camera image with a skeleton on the page {found}; see {shot}"
+    assert op.stop() == 0

@@ -1,0 +1,81 @@
+"""The operator's live page: rerun's web viewer, served by the client, showing the camera with the tracked skeleton and
+face over it, the head's angles and the tracking time (the one module of the client that touches rerun)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Literal
+from urllib.parse import quote
+
+import numpy as np
+
+from shared.tracking.landmarks import POSE_JOINTS, Landmarks
+from shared.tracking.stream import Tracked
+
+
+@dataclass(frozen=True)
+class OperatorViewConfig:
+    """The operator's live page."""
+
+    view: Literal["off", "web"] = "off"  # web: serve the page and print its URL (a camera or video source)
+    view_host: str = "127.0.0.1"  # where its data is served (loopback by default)
+    view_port: int = 9092  # the page's port (the robot's default is 9090); its data stream takes the next one
+    view_image_hz: float = 5.0  # camera images sent to the page per second (the skeleton goes with every frame)
+
+
+def blueprint() -> Any:
+    """The camera with what was tracked first and largest; the head and the tracking time beside it."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(rrb.Horizontal(
+        rrb.Spatial2DView(origin="camera", name="Camera and tracked skeleton"),
+        rrb.Vertical(rrb.TimeSeriesView(origin="head", name="Head yaw, pitch [rad]"),
+                     rrb.TimeSeriesView(origin="timing", name="Tracking [ms]")),
+        column_shares=[3, 2]), collapse_panels=True)
+
+
+class OperatorView:
+    """Serves the page and logs each tracked image's results (called on the tracker's thread)."""
+
+    def __init__(self, cfg: OperatorViewConfig) -> None:
+        import rerun as rr
+
+        self.rr, self.cfg = rr, cfg
+        self.rec = rr.RecordingStream("plbm-operator")
+        server = rr.GrpcServerSink(cfg.view_host, cfg.view_port + 1, server_memory_limit="128MiB", newest_first=True)
+        self.rec.set_sinks(server, default_blueprint=blueprint())
+        rr.serve_web_viewer(web_port=cfg.view_port, open_browser=False, connect_to=server.uri)
+        self.url = f"http://{cfg.view_host}:{cfg.view_port}/?url={quote(server.uri, safe='')}"
+        self._last_image_s = -np.inf
+
+    def frame(self, index: int, image: np.ndarray, landmarks: Landmarks, tracked: Tracked | None,
+              track_ms: float) -> None:
+        """One tracked image (BGR, as tracked) and what was found in it."""
+        from operator_client.camera import BONES
+
+        rr, rec = self.rr, self.rec
+        rec.set_time("frame", sequence=index)
+        now = time.monotonic()
+        if now - self._last_image_s >= 1.0 / self.cfg.view_image_hz:
+            self._last_image_s = now
+            rec.log("camera/image", rr.Image(np.ascontiguousarray(image[:, :, ::-1])).compress(jpeg_quality=70))
+        h, w = image.shape[:2]
+        if landmarks.pose_image is not None:
+            px = {name: landmarks.pose_image[i, :2] * (w, h) for name, i in POSE_JOINTS.items()}
+            rec.log("camera/skeleton", rr.LineStrips2D([[px[a], px[b]] for a, b in BONES], radii=2.0,
+                                                       colors=[(80, 220, 80) if "Left" in a + b else (255, 140, 60)
+                                                               for a, b in BONES]))
+        else:
+            rec.log("camera/skeleton", rr.Clear(recursive=False))
+        if tracked is not None and tracked.face is not None:
+            rec.log("camera/face", rr.Points2D(tracked.face, radii=1.0, colors=(255, 255, 0)))
+        if tracked is not None and tracked.head is not None:
+            rec.log("head/yaw", rr.Scalars([tracked.head[0]]))
+            rec.log("head/pitch", rr.Scalars([tracked.head[1]]))
+        rec.log("timing/track_ms", rr.Scalars([track_ms]))
+
+    def close(self) -> None:
+        """Stop serving."""
+        self.rec.flush()
+        self.rec.disconnect()
