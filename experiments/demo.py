@@ -52,7 +52,9 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
         log(f"demo: robot, netem (loss {loss_rate:g}) and operator running on {endpoint}; {duration_s:g} s ...")
         operator.popen.wait(duration_s + 60.0)
         time.sleep(0.5)
-        codes = {"operator": operator.popen.returncode, "netem": netem.stop(), "robot": robot.stop(timeout_s=120.0)}
+        # the robot renders its video after the session (about 20 frames a second here, slower beside a browser)
+        codes = {"operator": operator.popen.returncode, "netem": netem.stop(),
+                 "robot": robot.stop(timeout_s=120.0 + (4.0 * duration_s if video else 0.0))}
     if not summary_path.exists():
         raise PlbmError(f"the robot wrote no summary; its log:\n{robot.text()}")
     summary = json.loads(summary_path.read_text())

@@ -128,6 +128,14 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
             associator.save(cfg.associator)
     seconds = time.monotonic() - t_start
     log(f"robot: stopped after {seconds:.1f} s")
+    summary_path = cfg.summary or out_dir / "summary.json"
+    summary = {
+        **summarize(receiver, pipeline, robot, ticks, seconds),
+        **({"accepted_seqs": [[f"{r:016x}", q] for r, q in receiver.accepted_ids]} if cfg.log_seqs else {}),
+        "artifacts": {"rrd": str(rrd) if cfg.rerun == "file" else None, "video": None,
+                      "summary": str(summary_path)},
+    }
+    write_json(summary_path, summary)  # before the video: a session stopped while it renders keeps its summary
     video = None
     if cfg.video is not None and ticks.qpos:
         log(f"robot: rendering the video {cfg.video} ({len(ticks.qpos) // 2} frames) ...")
@@ -137,14 +145,9 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
         except Exception as exc:  # a process edge: the session's summary and recording are kept without the video
             log(f"robot: the video could not be rendered ({type(exc).__name__}: {exc}); is MUJOCO_GL=egl set and "
                 "libEGL installed?")
-    summary_path = cfg.summary or out_dir / "summary.json"
-    summary = {
-        **summarize(receiver, pipeline, robot, ticks, seconds),
-        **({"accepted_seqs": [[f"{r:016x}", q] for r, q in receiver.accepted_ids]} if cfg.log_seqs else {}),
-        "artifacts": {"rrd": str(rrd) if cfg.rerun == "file" else None, "video": str(video) if video else None,
-                      "summary": str(summary_path)},
-    }
-    write_json(summary_path, summary)
+    if video is not None:
+        summary["artifacts"]["video"] = str(video)
+        write_json(summary_path, summary)
     return summary
 
 
