@@ -77,6 +77,15 @@ class Launcher:
         self.procs.append(proc)
         return proc
 
+    def start_robot(self, endpoint: str, *extra: str) -> Proc:
+        """A robot listening on `endpoint`, recording nothing, its summary in `<out>/summary.json`; returned once it
+        listens."""
+        robot = self.start("robot", "robot_server.main", "--zenoh.listen", endpoint, "--out", str(self.out),
+                           "--rerun", "off", "--associator", str(self.out / "assoc.npz"),
+                           "--summary", str(self.out / "summary.json"), *extra)
+        robot.wait_for("robot: listening", 60)
+        return robot
+
     def stop_all(self) -> dict[str, int]:
         """Stop every process still running (the last started first)."""
         return {p.name: p.stop() for p in reversed(self.procs)}

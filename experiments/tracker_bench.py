@@ -63,10 +63,7 @@ def bench_tracker(seconds: float = 30.0, clip: Path = CLIP) -> dict[str, float]:
     out = Path(tempfile.mkdtemp(prefix="plbm-tracker-"))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with launched(out) as launcher:
-        robot = launcher.start("robot", "robot_server.main", "--zenoh.listen", endpoint, "--out", str(out),
-                               "--rerun", "off", "--associator", str(out / "assoc.npz"),
-                               "--summary", str(out / "summary.json"))
-        robot.wait_for("robot: listening", 60)
+        robot = launcher.start_robot(endpoint)
         time.sleep(0.5)
         op = launcher.start("operator", "operator_client.main", "--zenoh.connect", endpoint, "--no-keyboard",
                             "--skeleton", f"video:{clip}", "--loop", "--duration-s", str(seconds),

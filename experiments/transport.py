@@ -111,10 +111,7 @@ def measure_transport(seconds: float = 60.0) -> dict[str, float]:
     out = Path(tempfile.mkdtemp(prefix="plbm-transport-"))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with launched(out) as launcher:
-        robot = launcher.start("robot", "robot_server.main", "--zenoh.listen", endpoint, "--out", str(out),
-                               "--rerun", "off", "--associator", str(out / "assoc.npz"),
-                               "--summary", str(out / "summary.json"))
-        robot.wait_for("robot: listening", 60)
+        robot = launcher.start_robot(endpoint)
         op = launcher.start("operator", "operator_client.main", "--zenoh.connect", endpoint, "--no-keyboard",
                             "--duration-s", str(seconds), "--summary", str(out / "operator.json"))
         op.wait_for("publishing", 60)

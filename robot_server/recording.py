@@ -255,7 +255,8 @@ def render_video(qpos: list[np.ndarray], path: Path, tick_hz: float, every: int 
                  progress: Any = None) -> Path:
     """Replay the recorded joint angles offscreen into an .mp4 (front and side views), one frame per `every` ticks.
 
-    Rendering after the session keeps the (software, ~20 fps) renderer out of the control loop.
+    Rendering after the session keeps the renderer (software, about 30 frames a second here) out of the control
+    loop.
     """
     import cv2
     import mujoco

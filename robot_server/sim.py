@@ -115,6 +115,9 @@ class SimRobot:
         if self._renderer is None or (self._renderer.width, self._renderer.height) != (width, height):
             self._renderer = mujoco.Renderer(self.model, height, width)
         self._renderer.update_scene(self.data, camera=camera)
+        # without shadows and reflections: 8 times faster in a software renderer (7.7 -> 60 views a second here)
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         return self._renderer.render()
 
     def close(self) -> None:

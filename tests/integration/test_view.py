@@ -41,6 +41,32 @@ def _live_pixels(png: bytes) -> tuple[int, int]:
     return int(wood.sum()), int(blue.sum())
 
 
+def _wait_for_page(url: str, profile, shot, enough) -> tuple[int, int]:
+    """Open `url` in headless Chromium; screenshots every 5 s until `enough(counts)` (or 120 s) and the last counts."""
+    with browser(profile) as page:
+        page.call("Page.enable")
+        page.call("Page.navigate", url=url)
+        deadline = time.monotonic() + 120  # the viewer's wasm takes a while on two cores
+        seen = (0, 0)
+        while time.monotonic() < deadline:
+            time.sleep(5)
+            seen = enough.counts(page.screenshot(shot))
+            if enough(seen):
+                break
+        assert "Rerun" in page.title(), page.title()
+    return seen
+
+
+class Enough:
+    """Pixel counts of two colours in a screenshot, and whether both reach their minimum."""
+
+    def __init__(self, counts, minimum: tuple[int, int]) -> None:
+        self.counts, self.minimum = counts, minimum
+
+    def __call__(self, seen: tuple[int, int]) -> bool:
+        return seen[0] > self.minimum[0] and seen[1] > self.minimum[1]
+
+
 def test_the_live_page_shows_the_running_session(launcher, tmp_path):
     pytest.importorskip("websocket")
     assert chromium() is not None, "chromium is missing: make test installs it (apt-get install chromium)"
@@ -56,19 +82,9 @@ def test_the_live_page_shows_the_running_session(launcher, tmp_path):
     launcher.start("operator", "operator_client.main", "--zenoh.connect", endpoint, "--no-keyboard",
                    "--duration-s", "140")
     shot = tmp_path / "view.png"
-    with browser(tmp_path / "chromium") as page:
-        page.call("Page.enable")
-        page.call("Page.navigate", url=url)
-        deadline = time.monotonic() + 120  # the viewer's wasm takes a while on two cores
-        seen = (0, 0)
-        while time.monotonic() < deadline:
-            time.sleep(5)
-            seen = _live_pixels(page.screenshot(shot))
-            if seen[0] > 3000 and seen[1] > 1000:
-                break
-        title = page.title()
-    assert "Rerun" in title, title
-    assert seen[0] > 3000 and seen[1] > 1000, f"the page shows no live robot (wood, blue pixels: {seen}); see {shot}"
+    enough = Enough(_live_pixels, (3000, 1000))
+    seen = _wait_for_page(url, tmp_path / "chromium", shot, enough)
+    assert enough(seen), f"the page shows no live robot (wood, blue pixels: {seen}); see {shot}"
     assert robot.stop(60) == 0
     assert (tmp_path / "session.rrd").stat().st_size > 10_000  # the recording goes on beside the page
 
@@ -96,15 +112,7 @@ def test_the_operator_page_shows_the_camera_and_the_tracked_skeleton(launcher, t
         green = (g > 180) & (r < 120) & (b < 120)  # the left arm's bones drawn over it
         return int(maroon.sum()), int(green.sum())
 
-    with browser(tmp_path / "chromium") as page:
-        page.call("Page.enable")
-        page.call("Page.navigate", url=url)
-        deadline = time.monotonic() + 120
-        found = (0, 0)
-        while time.monotonic() < deadline:
-            time.sleep(5)
-            found = seen(page.screenshot(shot))
-            if found[0] > 3000 and found[1] > 30:
-                break
-    assert found[0] > 3000 and found[1] > 30, f"no camera image with a skeleton on the page {found}; see {shot}"
+    enough = Enough(seen, (3000, 30))
+    found = _wait_for_page(url, tmp_path / "chromium", shot, enough)
+    assert enough(found), f"no camera image with a skeleton on the page {found}; see {shot}"
     assert op.stop() == 0
