@@ -22,6 +22,7 @@ class OperatorViewConfig:
     view_host: str = "127.0.0.1"  # where its data is served (loopback by default)
     view_port: int = 9092  # the page's port (the robot's default is 9090); its data stream takes the next one
     view_image_hz: float = 5.0  # camera images sent to the page per second (the skeleton goes with every frame)
+    view_image_width: int = 320  # their width [pixels]: sent raw (a browser's software decoder falls behind JPEGs)
 
 
 def blueprint() -> Any:
@@ -52,15 +53,20 @@ class OperatorView:
     def frame(self, index: int, image: np.ndarray, landmarks: Landmarks, tracked: Tracked | None,
               track_ms: float) -> None:
         """One tracked image (BGR, as tracked) and what was found in it."""
+        import cv2
+
         from operator_client.camera import BONES
 
         rr, rec = self.rr, self.rec
         rec.set_time("frame", sequence=index)
         now = time.monotonic()
+        h, w = image.shape[:2]
+        scale = self.cfg.view_image_width / w
         if now - self._last_image_s >= 1.0 / self.cfg.view_image_hz:
             self._last_image_s = now
-            rec.log("camera/image", rr.Image(np.ascontiguousarray(image[:, :, ::-1])).compress(jpeg_quality=70))
-        h, w = image.shape[:2]
+            small = cv2.resize(image, (self.cfg.view_image_width, round(h * scale)), interpolation=cv2.INTER_AREA)
+            rec.log("camera/image", rr.Image(np.ascontiguousarray(small[:, :, ::-1])))
+        w, h = w * scale, h * scale  # the drawings on the image's scale
         if landmarks.pose_image is not None:
             px = {name: landmarks.pose_image[i, :2] * (w, h) for name, i in POSE_JOINTS.items()}
             rec.log("camera/skeleton", rr.LineStrips2D([[px[a], px[b]] for a, b in BONES], radii=2.0,
@@ -69,7 +75,7 @@ class OperatorView:
         else:
             rec.log("camera/skeleton", rr.Clear(recursive=False))
         if tracked is not None and tracked.face is not None:
-            rec.log("camera/face", rr.Points2D(tracked.face, radii=1.0, colors=(255, 255, 0)))
+            rec.log("camera/face", rr.Points2D(tracked.face * scale, radii=0.7, colors=(255, 255, 0)))
         if tracked is not None and tracked.head is not None:
             rec.log("head/yaw", rr.Scalars([tracked.head[0]]))
             rec.log("head/pitch", rr.Scalars([tracked.head[1]]))
