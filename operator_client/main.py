@@ -34,10 +34,8 @@ class OperatorConfig:
     """The operator client."""
 
     session: str = "default"  # Zenoh session name in the key expressions
-    skeleton: str = "synthetic"  # camera[:INDEX] | video:PATH (MediaPipe, offline) | synthetic | file:PATH (BVH,
-    # MSRC-12 CSV, npz) | zenoh[:KEY] (an external tracker)
-    face: str = "auto"  # auto (the skeleton's camera or video, else synthetic) | camera[:INDEX] | video:PATH |
-    # synthetic | file:PATH (OpenFace CSV) | none
+    skeleton: str = "synthetic"  # camera[:INDEX] | video:PATH | synthetic | file:PATH (BVH, CSV, npz) | zenoh[:KEY]
+    face: str = "auto"  # auto (as a camera/video skeleton) | camera[:INDEX] | video:PATH | synthetic | file:PATH | none
     loop: bool = False  # a video source starts again at its end (otherwise the client exits when it ends)
     preview: Path | None = None  # write the tracked images, with the skeleton and face drawn over them, to this .mp4
     tracker: TrackerConfig = field(default_factory=TrackerConfig)

@@ -32,16 +32,14 @@ class TrackingConfig:
     """How landmarks become frames: visibility, holding, keeping one person, the head."""
 
     min_visibility: float = 0.5  # a pose landmark less visible than this is not seen
-    hold_s: float = 0.3  # an unseen joint keeps its last seen place (relative to the shoulders) this long, then the
-    # frame is untracked if the features need it
+    hold_s: float = 0.3  # an unseen joint keeps its last place (relative to the shoulders) this long, then is untracked
     switch_m: float = 0.25  # a person whose hips appear this far (in image widths) from the tracked one's...
     switch_after_s: float = 1.0  # ...is taken only after the tracked one has been gone this long
-    face_match: float = 0.6  # a face counts as the tracked person's when its centre lies within this many face widths
-    # of the pose's nose
+    face_match: float = 0.6  # a face is the tracked person's within this many face widths of the pose's nose
     head_min_cutoff_hz: float = 1.0  # the One Euro filter on yaw and pitch (Casiez et al. 2012): the cutoff at rest...
     head_beta: float = 0.3  # ...and how fast it opens with speed [1/rad]
-    head_neutral_s: float = 1.0  # the pitch the head has over the first seconds is its rest (the camera's height);
-    head_neutral_max_rad: float = 0.35  # a bigger offset is not believed (the operator was looking away)
+    head_neutral_s: float = 1.0  # the head's median pitch over this first time is its rest (the camera's height)
+    head_neutral_max_rad: float = 0.35  # a bigger rest pitch is not believed (the operator was looking away)
 
 
 class OneEuro:
