@@ -45,7 +45,6 @@ class Frames(ABC):
         self._cond = threading.Condition()
         self._frame: np.ndarray | None = None
         self._capture_ns = 0
-        self._count = 0
         self.ended = ""  # why no more images come ("" while they do)
         self.captured = 0
         self.dropped = 0  # images replaced before the tracker took them
@@ -64,7 +63,6 @@ class Frames(ABC):
         with self._cond:
             self.dropped += int(self._frame is not None)
             self._frame, self._capture_ns = frame, capture_ns
-            self._count += 1
             self.captured += 1
             self._cond.notify_all()
 
@@ -140,10 +138,8 @@ class VideoFrames(Frames):
                               "decodes?)")
         self.cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
         self.fps = float(self.cap.get(cv2.CAP_PROP_FPS) or 30.0)
-        self.frames = int(self.cap.get(cv2.CAP_PROP_FRAME_COUNT))
         self.name = f"video {Path(path).name}"
         self.loop = loop
-        self.plays = 0
 
     def _run(self) -> None:
         cv2 = _cv2()
@@ -153,7 +149,6 @@ class VideoFrames(Frames):
         while not self._stop.is_set():
             ok, frame = self.cap.read()
             if not ok or frame is None:
-                self.plays += 1
                 if not self.loop:
                     self._end(f"{self.name} ended after {self.captured} frames")
                     break

@@ -174,8 +174,8 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
                 f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs")
         if skeleton.ended:
             stats.ended = skeleton.ended
-            log(f"operator: {skeleton.ended}; exiting" + (" (--loop plays a video again)" if "ended" in
-                                                          skeleton.ended else ""))
+            log(f"operator: {skeleton.ended}; exiting" + (" (--loop plays a video again)"
+                                                          if cfg.skeleton.startswith("video:") else ""))
             break
         if skeleton.paced:  # a camera's frames set the pace: publish each as soon as it is tracked
             skeleton.wait(2 * timer.period_s)
