@@ -12,7 +12,7 @@ import numpy as np
 
 from robot_server.brain import StyleInput
 from robot_server.pipeline import Pipeline
-from robot_server.receiver import Receiver, frame_stages_ms
+from robot_server.receiver import Receiver
 from robot_server.retarget import forward
 from robot_server.sim import SimRobot
 from shared.metrics import RunningJerk, Window, collision_points
@@ -159,7 +159,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
             out.search_ms.add(result.search.elapsed_ms)
         recorder.tick(tick, pose=result.pose, operator_pose=None if frame is None else frame.pose,
                       operator_head=None if frame is None else frame.head, neck=q[:2],
-                      stages_ms=None if got is None else frame_stages_ms(got.frame, got.recv_ns),
+                      stages_ms=None if got is None else got.stages_ms,
                       source=result.source, style=result.style, tick_ms=compute_ms,
                       search_ms=None if result.search is None else result.search.elapsed_ms,
                       search_fitness=None if result.search is None else result.search.fitness, qpos=qpos,

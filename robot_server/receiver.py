@@ -34,6 +34,7 @@ class Received:
 
     frame: StyleFrame
     recv_ns: int
+    stages_ms: dict[str, float]  # its stages so far (`frame_stages_ms`)
 
 
 class Receiver:
@@ -95,12 +96,13 @@ class Receiver:
             if self.log_seqs:
                 self.accepted_ids.append((frame.run, frame.seq))
             self.latency_ms.add((recv_ns - frame.t_ns) / 1e6)
-            for stage, ms in frame_stages_ms(frame, recv_ns).items():
+            stages = frame_stages_ms(frame, recv_ns)
+            for stage, ms in stages.items():
                 self.stage_ms[stage].add(ms)
             self.stage_ms["decode"].add(decode_ms)
             if self._slot is not None:
                 self.overwritten += 1
-            self._slot = Received(frame, recv_ns)
+            self._slot = Received(frame, recv_ns, stages)
 
     def take(self) -> Received | None:
         """The newest accepted frame since the last take, or None."""
