@@ -223,7 +223,8 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
         playback = None
         if "synthetic" in (cfg.skeleton.split(":")[0], face_spec(cfg).split(":")[0]):
             playback = Playback.build(cfg.scenario, cfg.seed, cfg.scenario_sequences, cfg.fps)
-        view = OperatorView(cfg.view) if cfg.view.view == "web" else None
+        view = (OperatorView(cfg.view, cfg.summary.parent if cfg.summary else Path("runs"))
+                if cfg.view.view == "web" else None)
         if view is not None:
             log(f"operator: live view at {view.url}" + ("" if cfg.skeleton.partition(":")[0] in ("camera", "video")
                                                         else " (it shows a camera or video source; this is none)"))

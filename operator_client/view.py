@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
-from urllib.parse import quote
 
 import numpy as np
 
+from shared.process import RerunWebServer
 from shared.tracking.landmarks import POSE_JOINTS, Landmarks
 from shared.tracking.stream import Tracked
 
@@ -19,7 +20,7 @@ class OperatorViewConfig:
     """The operator's live page."""
 
     view: Literal["off", "web"] = "off"  # web: serve the page and print its URL (a camera or video source)
-    view_host: str = "127.0.0.1"  # where its data is served (loopback by default)
+    view_host: str = "127.0.0.1"  # where the page and its data are served (loopback by default)
     view_port: int = 9092  # the page's port (the robot's default is 9090); its data stream takes the next one
     view_image_hz: float = 5.0  # camera images sent to the page per second (the skeleton goes with every frame)
     view_image_width: int = 320  # their width [pixels]: sent raw (a browser's software decoder falls behind JPEGs)
@@ -39,15 +40,14 @@ def blueprint() -> Any:
 class OperatorView:
     """Serves the page and logs each tracked image's results (called on the tracker's thread)."""
 
-    def __init__(self, cfg: OperatorViewConfig) -> None:
+    def __init__(self, cfg: OperatorViewConfig, log_dir: Path) -> None:
         import rerun as rr
 
         self.rr, self.cfg = rr, cfg
         self.rec = rr.RecordingStream("plbm-operator")
-        server = rr.GrpcServerSink(cfg.view_host, cfg.view_port + 1, server_memory_limit="128MiB", newest_first=True)
-        self.rec.set_sinks(server, default_blueprint=blueprint())
-        rr.serve_web_viewer(web_port=cfg.view_port, open_browser=False, connect_to=server.uri)
-        self.url = f"http://{cfg.view_host}:{cfg.view_port}/?url={quote(server.uri, safe='')}"
+        self.server = RerunWebServer(cfg.view_host, cfg.view_port, log_dir / "operator-viewer.log", memory="128MiB")
+        self.rec.set_sinks(rr.GrpcSink(self.server.grpc_uri), default_blueprint=blueprint())
+        self.url = self.server.url
         self._last_image_s = -np.inf
 
     def frame(self, index: int, image: np.ndarray, landmarks: Landmarks, tracked: Tracked | None,
@@ -85,3 +85,4 @@ class OperatorView:
         """Stop serving."""
         self.rec.flush()
         self.rec.disconnect()
+        self.server.close()

@@ -7,7 +7,6 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
-from urllib.parse import quote
 
 import numpy as np
 
@@ -15,6 +14,7 @@ from robot_server.retarget import TORSO_TO_WORLD
 from robot_server.sim import SimRobot
 from shared.boundary import Box
 from shared.features import DEFAULT_GEOMETRY, arm_points
+from shared.process import RerunWebServer
 
 SOURCE_IDS = {"fresh": 0, "last": 1, "recalled": 2, "rest": 3}
 SHOULDER_CENTRE_M = (0.0, 0.0, 1.25)  # where plbm_bot.xml puts the shoulder centre (the torso frame's origin)
@@ -25,7 +25,7 @@ class ViewConfig:
     """The live view: rerun's web viewer, served by this process, connected to its own live stream."""
 
     view: Literal["off", "web"] = "off"  # web: serve the viewer and print its URL (the .rrd is written beside it)
-    view_host: str = "127.0.0.1"  # where the live data is served (loopback by default; 0.0.0.0 for other machines)
+    view_host: str = "127.0.0.1"  # where the page and its data are served (loopback; 0.0.0.0 for other machines)
     view_port: int = 9090  # the page's port; the data stream takes the next one
     view_camera_every_s: float = 2.0  # the robot's own camera image, this often (rendered on a thread of its own)
 
@@ -178,15 +178,14 @@ class RerunRecorder(Recorder):
             self.rec.spawn(default_blueprint=blueprint())
         elif kind == "connect":
             sinks.append(rr.GrpcSink(arg or "rerun+http://127.0.0.1:9876/proxy"))
-        if view.view == "web":
-            server = rr.GrpcServerSink(view.view_host, view.view_port + 1, server_memory_limit="256MiB",
-                                      newest_first=True)  # a page opened late starts at the present
-            sinks.append(server)
+        self.server: RerunWebServer | None = None
+        if view.view == "web":  # the page and its data, served by a rerun child bound to view_host
+            log_dir = path.parent if path is not None else Path("runs")
+            self.server = RerunWebServer(view.view_host, view.view_port, log_dir / "viewer.log")
+            sinks.append(rr.GrpcSink(self.server.grpc_uri))
+            self.url = self.server.url
         if sinks:
             self.rec.set_sinks(*sinks, default_blueprint=blueprint())
-        if view.view == "web":
-            rr.serve_web_viewer(web_port=view.view_port, open_browser=False, connect_to=server.uri)
-            self.url = f"http://{view.view_host}:{view.view_port}/?url={quote(server.uri, safe='')}"
         self.links = RobotLinks(robot) if robot is not None else None
         self.camera = (CameraThread(rr, self.rec, "plbm_bot", view.view_camera_every_s)
                        if robot is not None and view.view == "web" else None)
@@ -241,6 +240,8 @@ class RerunRecorder(Recorder):
             self.camera.close()
         self.rec.flush()
         self.rec.disconnect()
+        if self.server is not None:
+            self.server.close()
 
 
 def make_recorder(mode: str, path: Path | None, boundary: Box, view: ViewConfig = ViewConfig(),

@@ -137,3 +137,71 @@ def write_json(path: Path | None, data: object) -> None:
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(data, indent=2))
+
+
+class RerunWebServer:
+    """rerun's web viewer and its data server as a child process bound to one address (`rerun --serve-web --bind`):
+    rerun 0.41's SDK serves the viewer's files on every interface, its CLI takes an address (rerun-io/rerun#5882).
+
+    The child runs with a rerun configuration of its own in which usage analytics are off, writes its output to
+    `log_path`, dies with this process (PR_SET_PDEATHSIG), and is stopped by PID in `close`.
+    """
+
+    def __init__(self, host: str, port: int, log_path: Path, memory: str = "256MiB", timeout_s: float = 60.0) -> None:
+        import os
+        import socket
+        import subprocess
+        import sys
+
+        from shared.errors import ConfigError
+
+        self.host, self.port = host, port
+        self.grpc_uri = f"rerun+http://{host}:{port + 1}/proxy"
+        from urllib.parse import quote
+
+        self.url = f"http://{host}:{port}/?url={quote(self.grpc_uri, safe='')}"
+        config = log_path.parent / "rerun-config"
+        config.mkdir(parents=True, exist_ok=True)
+        env = {**os.environ, "XDG_CONFIG_HOME": str(config)}
+        cli = [sys.executable, "-m", "rerun_cli"]
+        subprocess.run([*cli, "analytics", "disable"], env=env, capture_output=True, timeout=timeout_s, check=False)
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        with log_path.open("wb") as log:
+            self.proc = subprocess.Popen(
+                [*cli, "--serve-web", "--bind", host, "--port", str(port + 1), "--web-viewer-port", str(port),
+                 "--newest-first", "--server-memory-limit", memory], env=env, stdout=log, stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise ConfigError(f"the live view could not start on {host}:{port} (exit {self.proc.returncode}; "
+                                  f"is the port free? its log: {log_path})")
+            try:
+                with socket.create_connection((host, port + 1), timeout=0.5):
+                    return
+            except OSError:
+                time.sleep(0.1)
+        self.close()
+        raise ConfigError(f"the live view did not listen on {host}:{port + 1} within {timeout_s:g} s (log: {log_path})")
+
+    def close(self) -> None:
+        """Stop the child (SIGTERM, then SIGKILL by PID)."""
+        import subprocess
+
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the parent dies (Linux prctl PR_SET_PDEATHSIG)."""
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)
+    except OSError:  # not Linux: the child is still stopped by close()
+        pass

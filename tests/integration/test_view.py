@@ -30,6 +30,17 @@ def _port_pair() -> int:
     raise RuntimeError("no two free ports in a row")
 
 
+def _listen_addresses(port: int) -> set[str]:
+    """The local addresses that listen on a TCP port (Linux /proc/net/tcp: hex address, state 0A)."""
+    out = set()
+    for line in open("/proc/net/tcp").read().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        address, hex_port = local.split(":")
+        if state == "0A" and int(hex_port, 16) == port:
+            out.add(".".join(str(int(address[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+    return out
+
+
 def _live_pixels(png: bytes) -> tuple[int, int]:
     """Pixels of the table's wood and of the robot's blue shell: neither is on a blank or loading page."""
     import cv2
@@ -79,6 +90,7 @@ def test_the_live_page_shows_the_running_session(launcher, tmp_path):
     robot.wait_for("live view at", 60)
     url = re.search(r"live view at (\S+)", robot.text()).group(1)
     assert url.startswith(f"http://127.0.0.1:{port}/?url=")
+    assert _listen_addresses(port) == _listen_addresses(port + 1) == {"127.0.0.1"}  # the page and its data: loopback
     launcher.start("operator", "operator_client.main", "--zenoh.connect", endpoint, "--no-keyboard",
                    "--duration-s", "140")
     shot = tmp_path / "view.png"
