@@ -49,11 +49,17 @@ class Frames(ABC):
         self.captured = 0
         self.dropped = 0  # images replaced before the tracker took them
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="capture", daemon=True)
+        self._thread = threading.Thread(target=self._guarded, name="capture", daemon=True)
 
     def start(self) -> None:
         """Begin capturing."""
         self._thread.start()
+
+    def _guarded(self) -> None:
+        try:
+            self._run()
+        except Exception as exc:  # the capture thread's edge: the images end with a reason the client reports
+            self._end(f"{self.name} failed: {type(exc).__name__}: {exc}")
 
     def _put(self, frame: np.ndarray, capture_ns: int) -> None:
         h, w = frame.shape[:2]
@@ -164,6 +170,9 @@ class VideoFrames(Frames):
 
 def open_frames(spec: str, cfg: TrackerConfig, loop: bool) -> Frames:
     """`camera[:INDEX]` or `video:PATH` as started frames."""
+    if not 64 <= cfg.width <= 4096:
+        raise ConfigError(f"--tracker.width {cfg.width}: the tracked image's width must be 64-4096 pixels (640 is "
+                          "what the models were measured at)")
     kind, _, arg = spec.partition(":")
     if kind == "camera":
         try:

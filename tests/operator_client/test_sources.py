@@ -91,3 +91,35 @@ def test_the_face_follows_a_camera_or_video_skeleton():
     assert face_spec(OperatorConfig(skeleton="video:a.mp4")) == "video:a.mp4"
     assert face_spec(OperatorConfig(skeleton="file:a.bvh")) == "synthetic"
     assert face_spec(OperatorConfig(skeleton="camera", face="none")) == "none"
+
+
+class BrokenCapture(FakeCapture):
+    """A camera whose driver raises on the third read."""
+
+    def read(self) -> tuple[bool, np.ndarray | None]:
+        if self.left <= 37:
+            raise OSError("device disappeared")
+        return super().read()
+
+
+def test_a_camera_driver_that_raises_ends_the_images_with_its_reason(monkeypatch):
+    import cv2
+
+    fake_cv2 = types.SimpleNamespace(VideoCapture=BrokenCapture, CAP_PROP_FPS=cv2.CAP_PROP_FPS, resize=cv2.resize,
+                                     INTER_AREA=cv2.INTER_AREA)
+    monkeypatch.setattr(camera, "_cv2", lambda: fake_cv2)
+    frames = camera.CameraFrames(0, 1.0, 640)
+    frames.start()
+    while frames.take(1.0) is not None:
+        pass
+    frames.close()
+    assert frames.ended == "camera 0 failed: OSError: device disappeared"
+
+
+def test_a_bad_tracker_width_is_refused():
+    import pytest
+
+    from shared.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="must be 64-4096 pixels"):
+        camera.open_frames("camera:0", TrackerConfig(width=0), loop=False)
