@@ -15,6 +15,7 @@ import numpy as np
 from shared.errors import ConfigError
 from shared.metrics import Window
 from shared.tracking.holistic import Backend, TrackerModel, open_backend
+from shared.tracking.landmarks import POSE_JOINTS
 from shared.tracking.stream import SkeletonTracker, Tracked, TrackingConfig
 
 
@@ -309,8 +310,6 @@ class Preview:
         h, w = canvas.shape[:2]
         pose = landmarks.pose_image
         if pose is not None:
-            from shared.tracking.landmarks import POSE_JOINTS
-
             pts = {name: (int(pose[i, 0] * w), int(pose[i, 1] * h)) for name, i in POSE_JOINTS.items()}
             for a, b in BONES:
                 color = (80, 220, 80) if "Left" in a or "Left" in b else (60, 140, 255)

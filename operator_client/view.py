@@ -1,5 +1,6 @@
-"""The operator's live page: rerun's web viewer, served by the client, showing the camera with the tracked skeleton and
-face over it, the head's angles and the tracking time (the one module of the client that touches rerun)."""
+"""The operator's live page: rerun's web viewer (a `rerun --serve-web` child of the client), showing the camera with
+the tracked skeleton and face over it, the head's angles and the tracking time (the one module of the client that
+touches rerun)."""
 
 from __future__ import annotations
 

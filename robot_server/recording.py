@@ -18,11 +18,13 @@ from shared.process import RerunWebServer
 
 SOURCE_IDS = {"fresh": 0, "last": 1, "recalled": 2, "rest": 3}
 SHOULDER_CENTRE_M = (0.0, 0.0, 1.25)  # where plbm_bot.xml puts the shoulder centre (the torso frame's origin)
+OPERATOR_BESIDE_M = 0.9  # the received skeleton stands this far to the robot's right in the 3D view
 
 
 @dataclass(frozen=True)
 class ViewConfig:
-    """The live view: rerun's web viewer, served by this process, connected to its own live stream."""
+    """The live view: rerun's web viewer and its data, served by a `rerun --serve-web` child bound to `view_host`,
+    fed with this process's live stream."""
 
     view: Literal["off", "web"] = "off"  # web: serve the viewer and print its URL (the .rrd is written beside it)
     view_host: str = "127.0.0.1"  # where the page and its data are served (loopback; 0.0.0.0 for other machines)
@@ -118,8 +120,6 @@ class CameraThread:
             self._qpos, self._tick = qpos.copy(), tick
 
     def _run(self) -> None:
-        import mujoco
-
         sim = SimRobot(self.robot_name)
         try:
             while not self._stop.wait(self.every_s):
@@ -127,8 +127,7 @@ class CameraThread:
                     qpos, tick = self._qpos, self._tick
                 if qpos is None:
                     continue
-                sim.data.qpos[sim.qpos_adr] = qpos
-                mujoco.mj_forward(sim.model, sim.data)
+                sim.place(qpos)
                 image = sim.render("front")
                 self.rec.set_time("tick", sequence=tick)
                 self.rec.log("camera", self.rr.Image(image).compress(jpeg_quality=70))
@@ -187,7 +186,7 @@ class RerunRecorder(Recorder):
         if sinks:
             self.rec.set_sinks(*sinks, default_blueprint=blueprint())
         self.links = RobotLinks(robot) if robot is not None else None
-        self.camera = (CameraThread(rr, self.rec, "plbm_bot", view.view_camera_every_s)
+        self.camera = (CameraThread(rr, self.rec, robot.name, view.view_camera_every_s)
                        if robot is not None and view.view == "web" else None)
         lo, hi = np.asarray(boundary.lower_m), np.asarray(boundary.upper_m)
         # the poses and the boundary live in the torso frame; placed on the robot's shoulders in the robot's world
@@ -195,8 +194,8 @@ class RerunRecorder(Recorder):
         self.rec.log("world/torso/boundary", rr.Boxes3D(centers=[(lo + hi) / 2], half_sizes=[(hi - lo) / 2],
                                                         colors=[(255, 160, 0)]), static=True)
         # the operator's received skeleton stands beside the robot, where it is easy to compare
-        self.rec.log("world/operator", rr.Transform3D(translation=(0.0, -0.9, 1.25), mat3x3=TORSO_TO_WORLD),
-                     static=True)
+        beside = np.add(SHOULDER_CENTRE_M, (0.0, -OPERATOR_BESIDE_M, 0.0))
+        self.rec.log("world/operator", rr.Transform3D(translation=beside, mat3x3=TORSO_TO_WORLD), static=True)
 
     def _arms(self, entity: str, pose: np.ndarray, color: tuple[int, int, int]) -> None:
         pts = arm_points(pose, DEFAULT_GEOMETRY)  # (arm, 4, 3)
@@ -260,7 +259,6 @@ def render_video(qpos: list[np.ndarray], path: Path, tick_hz: float, every: int 
     loop.
     """
     import cv2
-    import mujoco
 
     sim = SimRobot(robot_name, tick_hz)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -272,8 +270,7 @@ def render_video(qpos: list[np.ndarray], path: Path, tick_hz: float, every: int 
         for k, q in enumerate(frames):
             if progress is not None and k in marks:
                 progress(k / len(frames))
-            sim.data.qpos[sim.qpos_adr] = q
-            mujoco.mj_forward(sim.model, sim.data)
+            sim.place(q)
             frame = np.concatenate([sim.render("front"), sim.render("side")], axis=1)
             writer.write(np.ascontiguousarray(frame[:, :, ::-1]))
     finally:

@@ -44,6 +44,7 @@ class SimRobot:
     """The MuJoCo model and data of a scene; `step_tick` advances the physics by one control period."""
 
     def __init__(self, robot: str = ROBOT, tick_hz: float = 30.0, keyframe: str = "home") -> None:
+        self.name = robot
         self.model = mujoco.MjModel.from_xml_path(str(scene_path(robot)))
         self.data = mujoco.MjData(self.model)
         key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, keyframe)
@@ -109,6 +110,11 @@ class SimRobot:
             if other != "world":
                 out.add((arm, other))
         return out
+
+    def place(self, q: np.ndarray) -> None:
+        """Put the joints at `q` (12,) [rad] without simulating (a recorded pose, to render it)."""
+        self.data.qpos[self.qpos_adr] = q
+        mujoco.mj_forward(self.model, self.data)
 
     def render(self, camera: str = "front", width: int = 320, height: int = 240) -> np.ndarray:
         """An RGB frame (H, W, 3) rendered offscreen (MUJOCO_GL=egl)."""

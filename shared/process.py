@@ -1,14 +1,20 @@
-"""What every long-running process needs: a stop flag for SIGINT/SIGTERM and a fixed-rate timer."""
+"""What every long-running process needs: a stop flag for SIGINT/SIGTERM, a fixed-rate timer, the entry point, and
+the rerun web server child of the live pages."""
 
 from __future__ import annotations
 
+import os
 import signal
+import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 from typing import Any, TypeVar
+from urllib.parse import quote
 
 T = TypeVar("T")
 
@@ -93,7 +99,6 @@ def cli_main(prog: str, body: Callable[[], object], blas_threads: int | None = B
     A project error or a failure of the environment (a port in use, a missing file) is one line on stderr and exit
     code 2 or 1, never a traceback; bad flags are reported by the flag parser itself.
     """
-    import sys
 
     from shared.errors import PlbmError
 
@@ -148,17 +153,10 @@ class RerunWebServer:
     """
 
     def __init__(self, host: str, port: int, log_path: Path, memory: str = "256MiB", timeout_s: float = 60.0) -> None:
-        import os
-        import socket
-        import subprocess
-        import sys
-
         from shared.errors import ConfigError
 
         self.host, self.port = host, port
         self.grpc_uri = f"rerun+http://{host}:{port + 1}/proxy"
-        from urllib.parse import quote
-
         self.url = f"http://{host}:{port}/?url={quote(self.grpc_uri, safe='')}"
         config = log_path.parent / "rerun-config"
         config.mkdir(parents=True, exist_ok=True)
@@ -186,8 +184,6 @@ class RerunWebServer:
 
     def close(self) -> None:
         """Stop the child (SIGTERM, then SIGKILL by PID)."""
-        import subprocess
-
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
