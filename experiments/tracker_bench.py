@@ -7,6 +7,7 @@ import json
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,30 +56,40 @@ def bench_tracker(seconds: float = 30.0, clip: Path = CLIP) -> dict[str, float]:
     """`tracker_ms_p99` (target <= 40) and `capture_to_command_ms_p99` (target <= 80), with their stages."""
     from shared.tracking.video import read_video
 
-    images, _ = read_video(clip, width=640)
+    images, fps = read_video(clip, width=640)
     figures: dict[str, float] = {}
     for model, key in (("pose_face", "tracker"), ("holistic", "tracker_holistic"), ("pose_only", "tracker_pose_only")):
         ms = tracker_ms(model, images)
         figures[f"{key}_ms_p50"], figures[f"{key}_ms_p99"] = _pct(ms, 50), _pct(ms, 99)
+    # capture -> command live: the robot ticking at the camera's rate (its tick then locks its phase to the frames),
+    # and at its default 30 Hz, which a 25 fps clip cannot lock to (a frame waits up to a whole period for its tick)
+    for tick_hz, suffix in ((fps, ""), (30.0, "_tick30")):
+        s, o = _live(clip, seconds, tick_hz)
+        stages = s["stages_ms"]
+        for name in ("queue", "tracking", "encoding", "transport", "handover", "capture_to_command"):
+            for q in ("p50", "p99"):
+                figures[f"{name}_ms_{q}_live{suffix}"] = stages[name][q]
+        figures[f"capture_to_command_ms_p50{suffix}"] = stages["capture_to_command"]["p50"]
+        figures[f"capture_to_command_ms_p99{suffix}"] = stages["capture_to_command"]["p99"]
+        figures[f"robot_tick_hz{suffix}"] = tick_hz
+        figures[f"phase_locked_frac{suffix}"] = s["phase_locked_frac"]
+        if not suffix:
+            figures["tracker_images_dropped_frac_live"] = round(
+                o["tracker"]["images_dropped"] / max(o["tracker"]["images"], 1), 4)
+            figures["tracker_tracked_frac_live"] = o["tracker"]["tracked_frac"]
+    return figures
+
+
+def _live(clip: Path, seconds: float, tick_hz: float) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The robot's and the operator's summaries of `seconds` of `clip` in a loop through the two real processes."""
     out = Path(tempfile.mkdtemp(prefix="plbm-tracker-"))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with launched(out) as launcher:
-        robot = launcher.start_robot(endpoint)
+        robot = launcher.start_robot(endpoint, "--tick-hz", str(tick_hz))
         time.sleep(0.5)
         op = launcher.start("operator", "operator_client.main", "--zenoh.connect", endpoint, "--no-keyboard",
                             "--skeleton", f"video:{clip}", "--loop", "--duration-s", str(seconds),
                             "--summary", str(out / "operator.json"))
         op.popen.wait(seconds + 120)
         robot.stop(60)
-    s = json.loads((out / "summary.json").read_text())
-    o = json.loads((out / "operator.json").read_text())
-    stages = s["stages_ms"]
-    for name in ("queue", "tracking", "encoding", "transport", "handover", "capture_to_command"):
-        for q in ("p50", "p99"):
-            figures[f"{name}_ms_{q}_live"] = stages[name][q]
-    figures["capture_to_command_ms_p50"] = stages["capture_to_command"]["p50"]
-    figures["capture_to_command_ms_p99"] = stages["capture_to_command"]["p99"]
-    figures["tracker_images_dropped_frac_live"] = round(o["tracker"]["images_dropped"] / max(o["tracker"]["images"], 1),
-                                                        4)
-    figures["tracker_tracked_frac_live"] = o["tracker"]["tracked_frac"]
-    return figures
+    return json.loads((out / "summary.json").read_text()), json.loads((out / "operator.json").read_text())

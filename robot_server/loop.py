@@ -34,6 +34,7 @@ class TickLog:
     handover_ms: Window = field(default_factory=Window)  # arrived in the callback -> taken by a tick
     capture_to_command_ms: Window = field(default_factory=Window)  # capture -> joint targets sent to the robot
     search_ms: Window = field(default_factory=Window)
+    phase_locked_ticks: int = 0  # ticks whose phase followed the frames' arrivals (`PhaseLock`)
     segments: list[list[Any]] = field(default_factory=list)  # the last MAX_SEGMENTS runs of one source
     jerk: RunningJerk = field(default_factory=RunningJerk)  # of the commanded, standardized poses
     shadow_jerk: RunningJerk = field(default_factory=RunningJerk)  # imitation + reactive clamp on the same frames
@@ -73,17 +74,50 @@ class LoopTiming:
     state_hz: float = 5.0  # robot/state publish rate
     status_every_s: float = 5.0  # one status line this often
     save_every_s: float = 10.0  # save the associator this often
-    phase_lock: bool = True  # shift the tick phase so a tick comes just after each frame arrives: the rate stays
-    # fixed, but a frame no longer waits up to a whole period for the next tick (age at use)
-    phase_target_ms: float = 2.0  # how long after a frame's arrival its tick should come
-    phase_gain: float = 0.1  # the fraction of the phase error corrected per fresh frame
+    phase_lock: bool = True  # place the ticks just after the frames arrive (`PhaseLock`): the rate stays fixed
 
 
-def phase_error_s(handover_s: float, target_s: float, period_s: float) -> float:
-    """How much later than wanted this tick came after its frame [s], wrapped to half a period either way (a tick
-    that came very late is as well moved later, to just after the next frame)."""
-    e = handover_s - target_s
-    return (e + period_s / 2) % period_s - period_s / 2
+class PhaseLock:
+    """Shift a fixed-rate tick's phase so each tick comes just after the operator's frame arrives.
+
+    Without it a frame waits for the next tick a uniform 0 to 1 period (33 ms at 30 Hz), the largest share of capture
+    to command. The arrivals of the last `window` frames are taken as phases of the tick grid; the tick goes to their
+    `quantile` (so nearly every frame is in before its tick: one that misses waits a whole period) plus `margin_s`.
+    Arrivals that do not keep the tick's rate (a 25 fps camera against a 30 Hz tick) spread over every phase; with
+    their concentration (the circular mean's length) below `min_concentration` there is nothing to lock to, and the
+    phase stays. Each tick moves at most `max_step_s`, so the tick intervals stay within the period +- that.
+    """
+
+    def __init__(self, period_s: float, window: int = 150, quantile: float = 0.995, margin_s: float = 1e-3,
+                 min_concentration: float = 0.35, max_step_s: float = 1e-3) -> None:
+        self.period_s = period_s
+        self.window = window
+        self.quantile = quantile
+        self.margin_s = margin_s
+        self.min_concentration = min_concentration
+        self.max_step_s = max_step_s
+        self.locked = False
+        self.concentration = 0.0
+
+    def _wrap(self, x: np.ndarray | float) -> Any:
+        return (x + self.period_s / 2) % self.period_s - self.period_s / 2
+
+    def correction_s(self, arrivals_s: np.ndarray, tick_s: float) -> float:
+        """How much later the ticks after `tick_s` (a deadline, same clock as the arrivals) should come [s]."""
+        a = np.asarray(arrivals_s, dtype=float)[-self.window:]
+        if len(a) < max(10, self.window // 3):
+            self.locked = False
+            return 0.0
+        phase = (a - tick_s) % self.period_s
+        mean = np.exp(2j * np.pi * phase / self.period_s).mean()
+        self.concentration = float(abs(mean))
+        self.locked = self.concentration >= self.min_concentration
+        if not self.locked:
+            return 0.0
+        centre = float(np.angle(mean)) / (2 * np.pi) * self.period_s
+        spread = self._wrap(phase - centre)
+        want = float(self._wrap(centre + np.quantile(spread, self.quantile) + self.margin_s))
+        return float(np.clip(want, -self.max_step_s, self.max_step_s))
 
 
 def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience: Any, face_stream: Any,
@@ -100,6 +134,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     out = TickLog(keep_qpos=keep_qpos)
     std = brain.dec.pose_std
     timer = RateTimer(tick_hz)
+    lock = PhaseLock(timer.period_s) if timing.phase_lock else None
     t0 = time.monotonic()
     last_status = last_state = last_save = t0
     operator_frame = 0  # the scenario frame the operator is at (its seq), advanced by ticks between frames
@@ -122,9 +157,6 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
             taken_ns = time.time_ns()
             out.age_ms.add((taken_ns - f.t_ns) / 1e6)
             out.handover_ms.add((taken_ns - got.recv_ns) / 1e6)
-            if timing.phase_lock:
-                timer.shift(-timing.phase_gain * phase_error_s((taken_ns - got.recv_ns) / 1e9,
-                                                               timing.phase_target_ms / 1e3, timer.period_s))
         else:
             operator_frame += 1
         landmarks = audience.read(operator_frame)
@@ -188,6 +220,9 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
             log(f"robot: tick {tick}, source {result.source}; fresh {t['fresh']} last {t['last']} recalled "
                 f"{t['recalled']} rest {t['rest']}; rejected {sum(receiver.rejected.values())}; replans "
                 f"{brain.counters.replans}; nodes {brain.associator.n}")
+        if lock is not None:
+            timer.shift(lock.correction_s(receiver.arrivals(), timer.deadline))
+            out.phase_locked_ticks += int(lock.locked)
         out.late_ms.add(timer.wait(stop) * 1e3)
         tick += 1
     return out
@@ -233,6 +268,7 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "age_at_use_ms": percentiles(ticks.age_ms),
         "tick_ms": percentiles(ticks.tick_ms),
         "timer_late_ms": percentiles(ticks.late_ms),
+        "phase_locked_frac": round(ticks.phase_locked_ticks / max(1, sum(brain.counters.ticks.values())), 3),
         "search_ms": percentiles(ticks.search_ms),
         "associator": brain.associator.stats(),
         "source_segments": ticks.segments,

@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from shared.loss import LossModel
 from shared.metrics import Window
@@ -26,6 +29,8 @@ def frame_stages_ms(frame: StyleFrame, recv_ns: int) -> dict[str, float]:
     if "tracked" not in times and "encoded" in times:
         times["tracked"] = frame.t_ns  # no tracker: encoding starts at the capture
     return {name: (times[b] - times[a]) / 1e6 for name, a, b in STAGES if a in times and b in times}
+
+ARRIVALS = 150  # arrival times kept for the tick's phase lock (5 s at 30 Hz)
 
 
 @dataclass
@@ -61,15 +66,17 @@ class Receiver:
         self.stage_ms: dict[str, Window] = {k: Window() for k in (*(s[0] for s in STAGES), "decode")}
         self.events: list[str] = []
         self.accepted_ids: list[tuple[int, int]] = []
+        self._arrivals: deque[float] = deque(maxlen=ARRIVALS)  # monotonic arrival times of the accepted frames
 
     def on_sample(self, sample: Any) -> None:
         """The Zenoh callback: the arrival time first, then the payload."""
         recv_ns = time.time_ns()
-        self.on_bytes(sample.payload.to_bytes(), recv_ns)
+        self.on_bytes(sample.payload.to_bytes(), recv_ns, time.monotonic())
 
-    def on_bytes(self, data: bytes, recv_ns: int | None = None) -> None:
-        """Handle one payload."""
+    def on_bytes(self, data: bytes, recv_ns: int | None = None, recv_s: float | None = None) -> None:
+        """Handle one payload that arrived at `recv_ns` (wall clock) and `recv_s` (monotonic); now when not given."""
         recv_ns = time.time_ns() if recv_ns is None else recv_ns
+        recv_s = time.monotonic() if recv_s is None else recv_s
         t0 = time.perf_counter_ns()
         frame: StyleFrame | None = None
         try:  # outside the lock: the tick's `take` never waits for a decode
@@ -93,6 +100,7 @@ class Receiver:
             if previous_run is not None and frame.run != previous_run:
                 self.events.append(f"run {frame.run:016x} took over from {previous_run:016x}")
             self.accepted += 1
+            self._arrivals.append(recv_s)
             if self.log_seqs:
                 self.accepted_ids.append((frame.run, frame.seq))
             self.latency_ms.add((recv_ns - frame.t_ns) / 1e6)
@@ -103,6 +111,11 @@ class Receiver:
             if self._slot is not None:
                 self.overwritten += 1
             self._slot = Received(frame, recv_ns, stages)
+
+    def arrivals(self) -> np.ndarray:
+        """The monotonic arrival times of the last `ARRIVALS` accepted frames [s], oldest first."""
+        with self._lock:
+            return np.fromiter(self._arrivals, dtype=float, count=len(self._arrivals))
 
     def take(self) -> Received | None:
         """The newest accepted frame since the last take, or None."""

@@ -56,6 +56,11 @@ class RateTimer:
         self.start = clock()
         self.ticks = 0
 
+    @property
+    def deadline(self) -> float:
+        """The last deadline `wait` slept to (the start before the first) [clock s]."""
+        return self.start + self.ticks * self.period_s
+
     def shift(self, delta_s: float) -> None:
         """Move every later deadline by `delta_s` (negative: earlier); the rate stays the same."""
         self.start += delta_s

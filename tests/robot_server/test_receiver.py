@@ -49,10 +49,46 @@ def test_source_segments_are_run_length_and_bounded():
     assert len(log.segments) == MAX_SEGMENTS
 
 
-def test_phase_error_wraps_to_the_nearer_tick():
-    from robot_server.loop import phase_error_s
+def _locked_grid(arrival_hz: float, offset_s: float, jitter_s: float, tick_hz: float = 30.0, ticks: int = 300
+                 ) -> tuple[object, list[float]]:
+    """Simulate a loop ticking at `tick_hz` whose phase lock sees frames arrive at `arrival_hz`; returns the lock and
+    each frame's wait from arrival to the next tick [s] over the last third."""
+    from robot_server.loop import PhaseLock
+    from shared.process import RateTimer
 
-    period = 1 / 30
-    assert abs(phase_error_s(0.010, 0.002, period) - 0.008) < 1e-12  # tick 8 ms too late: move earlier
-    assert abs(phase_error_s(0.030, 0.002, period) - (0.028 - period)) < 1e-12  # nearly a period: move later
-    assert abs(phase_error_s(0.002, 0.002, period)) < 1e-12
+    clock = [0.0]
+    timer = RateTimer(tick_hz, clock=lambda: clock[0])
+    lock = PhaseLock(timer.period_s)
+    rng = np.random.default_rng(3)
+    arrivals = offset_s + np.arange(int(ticks / tick_hz * arrival_hz) + 5) / arrival_hz
+    arrivals = arrivals + rng.normal(0, jitter_s, len(arrivals))
+    waits: list[float] = []
+    for k in range(ticks):
+        deadline = timer.deadline
+        seen = arrivals[arrivals <= deadline]
+        if k > 2 * ticks // 3:
+            waits += [deadline - a for a in seen if deadline - timer.period_s < a <= deadline]
+        timer.shift(lock.correction_s(seen, deadline))
+        clock[0] = timer.start + (timer.ticks + 1) * timer.period_s  # sleep exactly to the next deadline
+        timer.wait()
+    return lock, waits
+
+
+def test_phase_lock_puts_the_tick_just_after_the_frames():
+    # frames at the tick's rate, arriving 12 ms into the period with 2 ms of jitter: the tick moves to just after
+    # nearly all of them
+    lock, waits = _locked_grid(30.0, 0.012, 0.002)
+    assert lock.locked
+    w = np.array(waits)
+    assert len(w) > 80
+    assert np.percentile(w, 50) < 0.008  # from up to a whole period (33 ms) to a few milliseconds
+    assert np.mean(w > 0.020) < 0.02  # and almost no frame misses its tick
+
+
+def test_phase_lock_leaves_a_mismatched_rate_alone():
+    # a 25 fps camera against a 30 Hz tick: its frames land on every phase, there is nothing to lock to
+    from robot_server.loop import PhaseLock
+
+    lock, _ = _locked_grid(25.0, 0.0, 0.001)
+    assert not lock.locked
+    assert PhaseLock(1 / 30).correction_s(np.arange(5) / 30, 0.0) == 0.0  # too few frames to say
