@@ -92,7 +92,7 @@ def bench_search() -> dict[str, float]:
                         PipelineConfig.offline(search=True, safety=safety))
         pipe.start(feats[:p], z[p - 1])
         for t in range(p, len(z)):
-            pipe.tick(StyleInput(z[t], None, pose=feats[t]))
+            pipe.step(StyleInput(z[t], None, pose=feats[t]))
         return np.asarray(pipe.brain.search_ms)
 
     t_arr = replans(SafetyConfig())
@@ -108,7 +108,7 @@ def bench_search() -> dict[str, float]:
         out = pipe.brain.tick(StyleInput(zc[t], None))
         t1 = time.perf_counter_ns()
         pipe.joints(out.pose)
-        if not out.replanned:
+        if pipe.plan() is None:
             ticks.append((t1 - t0) / 1e6)
             joints.append((time.perf_counter_ns() - t0) / 1e6)
     k_arr, j_arr = np.asarray(ticks[30:]), np.asarray(joints[30:])

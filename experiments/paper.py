@@ -141,7 +141,7 @@ def run_pipeline(models: Models, seq: Sequence, received: np.ndarray, cfg: Pipel
     for t in range(p, len(seq.features)):
         frame = (StyleInput(seq.z_g[t], None if seq.z_f is None else seq.z_f[t], pose=seq.features[t])
                  if received[t] else None)
-        out = pipe.tick(frame, None if seq.z_a is None else seq.z_a[t])
+        out = pipe.step(frame, None if seq.z_a is None else seq.z_a[t])
         poses.append(out.brain.pose)
         pre.append(out.brain.pre_clamp if out.brain.pre_clamp is not None else out.brain.pose)
         clamped.append(out.brain.clamped)

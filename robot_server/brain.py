@@ -125,6 +125,7 @@ class Brain:
         self.rest_weight = 1.0  # start at rest
         self.winners: list[np.ndarray] = []
         self._committed: tuple[np.ndarray, int] | None = None  # (style, ticks left)
+        self._pending: tuple[np.ndarray, float] | None = None  # a search for `plan`: (style, its low-pass time)
         self.search_ms: deque[float] = deque(maxlen=100_000)  # wall time of the recent replans
         self._smoothed: np.ndarray | None = None
 
@@ -178,8 +179,19 @@ class Brain:
             return (recalled, "recalled") if recalled is not None else (self.last_style, "last")
         return self.rest_z, "rest"
 
+    def step(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> TickOutput:
+        """`tick`, then `plan`: one whole tick, for callers with no command to send in between."""
+        out = self.tick(frame, audience_z)
+        out.search = self.plan()
+        out.replanned = out.search is not None
+        return out
+
     def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> TickOutput:
-        """One tick: the newest fresh frame (or None) and the audience's face style -> the command."""
+        """The newest fresh frame (or None) and the audience's face style -> this tick's command.
+
+        When the projection of the style leaves the boundary, the search waits for `plan`, which the live loop
+        calls once the command is out: the command never waits for a replan (15-25 ms), whose winner drives the
+        ticks after this one (the projection looks 20 frames ahead)."""
         style, source = self.choose(frame, audience_z)
         out = TickOutput(pose=self.rest, style=style, source=source)
         # the style fed to the decoder glides towards the chosen one: a fresh style after a hold, a recalled node
@@ -188,7 +200,7 @@ class Brain:
         if source == "rest" and self._smoothed is not None:
             style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
         elif self.cfg.search:
-            style = self._avoid(style, out, tau)
+            style = self._avoid(style, tau)
         if tau > 0 and self._smoothed is not None:
             style = self._smoothed + (1.0 - np.exp(-1.0 / (self.tick_hz * tau))) * (style - self._smoothed)
         self._smoothed = style
@@ -223,22 +235,34 @@ class Brain:
         self._offset *= np.exp(-1.0 / (self.tick_hz * self.cfg.reanchor_s))
         return command
 
-    def _avoid(self, style: np.ndarray, out: TickOutput, tau_s: float) -> np.ndarray:
-        """Keep a committed winner for a few ticks; otherwise check the projection and search when it collides.
-        Both project the style as the decoder will receive it: approached from the current one by the low-pass."""
+    def _glide(self, tau_s: float) -> tuple[np.ndarray, float] | None:
+        """The low-pass the decoder's style goes through, for projecting it as the decoder will receive it."""
+        if tau_s > 0 and self._smoothed is not None:
+            return self._smoothed, 1.0 - float(np.exp(-1.0 / (self.tick_hz * tau_s)))
+        return None
+
+    def _avoid(self, style: np.ndarray, tau_s: float) -> np.ndarray:
+        """Keep a committed winner for a few ticks; otherwise check the projection, and leave a search to `plan`
+        when it collides."""
+        self._pending = None
         if self._committed is not None:
             z, left = self._committed
             self._committed = (z, left - 1) if left > 1 else None
             return z
-        glide = None
-        if tau_s > 0 and self._smoothed is not None:
-            glide = (self._smoothed, 1.0 - float(np.exp(-1.0 / (self.tick_hz * tau_s))))
-        if self.searcher.collisions(self.state, style, glide) == 0:
-            return style
-        result = self.searcher.search(self.state, style, self.winners, self.rng, glide)
+        if self.searcher.collisions(self.state, style, self._glide(tau_s)) > 0:
+            self._pending = (style, tau_s)
+        return style
+
+    def plan(self) -> SearchResult | None:
+        """The search `tick` left (None when it left none): from the decoder's state after the tick, for the ticks
+        that follow; its winner is kept `commit_ticks` ticks."""
+        if self._pending is None:
+            return None
+        style, tau_s = self._pending
+        self._pending = None
+        result = self.searcher.search(self.state, style, self.winners, self.rng, self._glide(tau_s))
         self.search_ms.append(result.elapsed_ms)
         self.winners = [*self.winners[-(self.searcher.cfg.previous_winners - 1) :], result.style]
         self._committed = (result.style, self.cfg.commit_ticks)
         self.counters.replans += 1
-        out.replanned, out.search = True, result
-        return result.style
+        return result

@@ -19,7 +19,7 @@ from shared.associator import Associator
 from shared.boundary import DEFAULT_BOUNDARY, Box
 from shared.errors import ConfigError
 from shared.models.bundle import Models
-from shared.search import SearchConfig
+from shared.search import SearchConfig, SearchResult
 
 FOREVER_S = 1e9  # a watchdog time that never fires (offline experiments decide every frame's fate themselves)
 
@@ -124,11 +124,27 @@ class Pipeline:
         self.joints = JointCommand(self.limits, self.cfg.tick_hz, self.cfg.max_joint_speed_rad_s,
                                    initial_pose=self.brain.clamp.last_inside, guard=self.guard)
 
-    def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> PipelineOutput:
-        """One tick: the newest fresh frame (or None) and the audience's face style -> the command."""
+    def step(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> PipelineOutput:
+        """`tick`, then `plan`: one whole tick, for callers with no command to send in between (the experiments)."""
+        out = self.tick(frame, audience_z)
+        out.brain.search = self.plan()
+        out.brain.replanned = out.brain.search is not None
+        return out
+
+    def plan(self) -> SearchResult | None:
+        """The collision search the last tick left, once its command is out (`Brain.plan`), or None."""
+        self._project_from_here()
+        return self.brain.plan()
+
+    def _project_from_here(self) -> None:
         if self.constraint is not None:  # the search projects from the joint state the robot is in
             self.constraint.q_now = self.joints.safety.last
             self.constraint.yaw = self.joints.retarget.yaw
+
+    def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> PipelineOutput:
+        """The newest fresh frame (or None) and the audience's face style -> this tick's command; a collision search
+        it needs waits for `plan`."""
+        self._project_from_here()
         out = self.brain.tick(frame, audience_z)
         if out.source in ("rest", "recalled") or (frame is not None and frame.decoupled):
             self.head = (0.0, 0.0)  # the link is gone or the operator decoupled: the head faces ahead

@@ -29,15 +29,15 @@ def test_sources_follow_the_watchdog(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m, hold_s=1.0, rest_s=3.0)
     sources = []
-    assert brain.tick(None, z_a[0]).source == "rest"  # nothing received yet
+    assert brain.step(None, z_a[0]).source == "rest"  # nothing received yet
     for t in range(90):
-        sources.append(brain.tick(StyleInput(z_g[t], z_f[t]), z_a[t]).source)
+        sources.append(brain.step(StyleInput(z_g[t], z_f[t]), z_a[t]).source)
     assert set(sources) == {"fresh"} and brain.counters.learned == 90
-    gap = [brain.tick(None, z_a[90 + k]).source for k in range(150)]
+    gap = [brain.step(None, z_a[90 + k]).source for k in range(150)]
     assert gap[:30] == ["last"] * 30  # up to hold_s
     assert set(gap[30:90]) == {"recalled"}  # up to rest_s
     assert set(gap[90:]) == {"rest"}
-    out = brain.tick(StyleInput(z_g[240], z_f[240]), z_a[240])
+    out = brain.step(StyleInput(z_g[240], z_f[240]), z_a[240])
     assert out.source == "fresh" and out.rest_weight < 1.0  # resumes at once, leaves the rest pose smoothly
     assert sum(brain.counters.ticks.values()) == 1 + 90 + 150 + 1
 
@@ -46,8 +46,8 @@ def test_decoupled_frames_recall_from_the_faces(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m)
     for t in range(150):
-        brain.tick(StyleInput(z_g[t], z_f[t]), z_a[t])
-    out = brain.tick(StyleInput(None, z_f[150], decoupled=True), z_a[150])
+        brain.step(StyleInput(z_g[t], z_f[t]), z_a[t])
+    out = brain.step(StyleInput(None, z_f[150], decoupled=True), z_a[150])
     assert out.source == "recalled"
 
 
@@ -55,8 +55,8 @@ def test_rest_is_reached_smoothly(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m, hold_s=0.1, rest_s=0.2, rest_blend_s=1.0)
     for t in range(60):
-        brain.tick(StyleInput(z_g[t], z_f[t]), z_a[t])
-    poses = np.array([brain.tick(None, None).pose for _ in range(90)])
+        brain.step(StyleInput(z_g[t], z_f[t]), z_a[t])
+    poses = np.array([brain.step(None, None).pose for _ in range(90)])
     assert np.abs(np.diff(poses, axis=0)).max() < 0.15
     np.testing.assert_allclose(poses[-1], rest_pose(), atol=1e-6)
 
@@ -68,14 +68,14 @@ def test_every_command_is_inside_the_boundary(setup):
     total = 0
     for t in range(len(z_g)):
         frame = StyleInput(z_g[t], z_f[t]) if rng.random() < 0.6 else None
-        total += collision_points(brain.tick(frame, z_a[t]).pose[None], DEFAULT_BOUNDARY)
+        total += collision_points(brain.step(frame, z_a[t]).pose[None], DEFAULT_BOUNDARY)
     assert total == 0
 
 
 def test_hostile_style_values_do_not_break_the_brain(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m)
-    out = brain.tick(StyleInput(np.full(z_g.shape[1], 1e3), z_f[0]), z_a[0])
+    out = brain.step(StyleInput(np.full(z_g.shape[1], 1e3), z_f[0]), z_a[0])
     assert np.isfinite(out.pose).all()
 
 
@@ -87,8 +87,8 @@ def test_the_pipeline_owns_rate_and_seed(setup):
     for hz in (30.0, 60.0):
         pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))),
                         PipelineConfig(tick_hz=hz, brain=BrainConfig(hold_s=0.5, rest_s=1.0, learn=False)))
-        pipe.tick(StyleInput(z_g[0], z_f[0]), z_a[0])
-        sources = [pipe.tick(None).brain.source for _ in range(int(2 * hz))]
+        pipe.step(StyleInput(z_g[0], z_f[0]), z_a[0])
+        sources = [pipe.step(None).brain.source for _ in range(int(2 * hz))]
         assert sources.index("rest") == int(1.0 * hz)  # nothing to recall from: the last style until rest_s
     draws = [Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))),
                       PipelineConfig(seed=s)).brain.rng.random() for s in (1, 1, 2)]
@@ -111,7 +111,7 @@ def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup):
     pipe = Pipeline(m, assoc, PipelineConfig.offline(mode="anchored"), boundary=UNBOUNDED)
     pipe.start(feats[:5], z[4])
     gap = range(90, 110)
-    out = np.array([pipe.tick(None if t in gap else StyleInput(z[t], None, pose=feats[t])).brain.pose
+    out = np.array([pipe.step(None if t in gap else StyleInput(z[t], None, pose=feats[t])).brain.pose
                     for t in range(5, 150)])
     truth = feats[5:150]
     np.testing.assert_allclose(out[:80], truth[:80], atol=1e-6)  # fresh ticks follow the received pose
@@ -130,16 +130,16 @@ def test_the_neck_follows_the_operators_head_within_its_limits_and_rests(setup):
     cfg = PipelineConfig(brain=BrainConfig(hold_s=0.5, rest_s=1.0, learn=False))
     pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))), cfg)
     step = cfg.max_joint_speed_rad_s / cfg.tick_hz
-    neck = [pipe.tick(StyleInput(z_g[t], z_f[t], head=(2.0, 0.3)), z_a[t]).q[:2] for t in range(30)]
+    neck = [pipe.step(StyleInput(z_g[t], z_f[t], head=(2.0, 0.3)), z_a[t]).q[:2] for t in range(30)]
     neck_a = np.array(neck)
     assert np.abs(np.diff(neck_a, axis=0)).max() <= step + 1e-9  # the velocity limit
     np.testing.assert_allclose(neck_a[-1], [1.2, 0.3])  # yaw at its limit (2.0 asked), pitch where asked
-    held = [pipe.tick(None).q[:2] for _ in range(10)]  # a loss shorter than hold_s: the head stays
+    held = [pipe.step(None).q[:2] for _ in range(10)]  # a loss shorter than hold_s: the head stays
     np.testing.assert_allclose(held[-1], [1.2, 0.3])
     for _ in range(60):  # past rest_s
-        rested = pipe.tick(None).q[:2]
+        rested = pipe.step(None).q[:2]
     np.testing.assert_allclose(rested, [0.0, 0.0], atol=1e-9)
-    pipe.tick(StyleInput(z_g[40], z_f[40], head=(-0.4, 0.0)), z_a[40])
+    pipe.step(StyleInput(z_g[40], z_f[40], head=(-0.4, 0.0)), z_a[40])
     for t in range(41, 60):
-        q = pipe.tick(StyleInput(None, z_f[t], decoupled=True, head=(-0.4, 0.0)), z_a[t]).q
+        q = pipe.step(StyleInput(None, z_f[t], decoupled=True, head=(-0.4, 0.0)), z_a[t]).q
     np.testing.assert_allclose(q[:2], [0.0, 0.0], atol=1e-9)
