@@ -35,6 +35,8 @@ class BrainConfig:
     learn: bool = True  # the associator learns online from fresh, coupled frames
     search: bool = True  # run the collision search when the projection leaves the boundary
     commit_ticks: int = 4  # a found style is kept this many ticks before the projection is checked again
+    search_after_command: bool = True  # a replan runs once the tick's command is out (`plan`), its winner driving
+    # the ticks after; False: inside the tick, before its command (the paper), which delays that command 15-25 ms
     style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a held style replaced by a
     # fresh one glides instead of jumping; 0 turns it off
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
@@ -182,8 +184,9 @@ class Brain:
     def step(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> TickOutput:
         """`tick`, then `plan`: one whole tick, for callers with no command to send in between."""
         out = self.tick(frame, audience_z)
-        out.search = self.plan()
-        out.replanned = out.search is not None
+        searched = self.plan()
+        if searched is not None:
+            out.search, out.replanned = searched, True
         return out
 
     def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> TickOutput:
@@ -200,7 +203,7 @@ class Brain:
         if source == "rest" and self._smoothed is not None:
             style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
         elif self.cfg.search:
-            style = self._avoid(style, tau)
+            style = self._avoid(style, tau, out)
         if tau > 0 and self._smoothed is not None:
             style = self._smoothed + (1.0 - np.exp(-1.0 / (self.tick_hz * tau))) * (style - self._smoothed)
         self._smoothed = style
@@ -241,21 +244,35 @@ class Brain:
             return self._smoothed, 1.0 - float(np.exp(-1.0 / (self.tick_hz * tau_s)))
         return None
 
-    def _avoid(self, style: np.ndarray, tau_s: float) -> np.ndarray:
-        """Keep a committed winner for a few ticks; otherwise check the projection, and leave a search to `plan`
-        when it collides."""
+    def _avoid(self, style: np.ndarray, tau_s: float, out: TickOutput) -> np.ndarray:
+        """Keep a committed winner for a few ticks; otherwise check the projection and, when it collides, leave a
+        search to `plan` (or run it now, `search_after_command` off)."""
         self._pending = None
         if self._committed is not None:
             z, left = self._committed
             self._committed = (z, left - 1) if left > 1 else None
+            if left == 1 and self.cfg.search_after_command:
+                # the winner's last tick: it drives this one and the next is decided now, so a new winner follows
+                # the old one directly (a tick of the original style between the two would be a jolt)
+                self._check(style, tau_s)
             return z
+        self._check(style, tau_s)
+        if self._pending is not None and not self.cfg.search_after_command:
+            result = self.plan()
+            assert result is not None and self._committed is not None
+            self._committed = (result.style, self.cfg.commit_ticks)  # this tick takes the winner at once
+            out.replanned, out.search = True, result
+            return result.style
+        return style
+
+    def _check(self, style: np.ndarray, tau_s: float) -> None:
+        """Leave a search for `plan` when the style's projection collides."""
         if self.searcher.collisions(self.state, style, self._glide(tau_s)) > 0:
             self._pending = (style, tau_s)
-        return style
 
     def plan(self) -> SearchResult | None:
         """The search `tick` left (None when it left none): from the decoder's state after the tick, for the ticks
-        that follow; its winner is kept `commit_ticks` ticks."""
+        that follow; its winner drives the next `commit_ticks` ticks before the projection is checked again."""
         if self._pending is None:
             return None
         style, tau_s = self._pending
@@ -263,6 +280,6 @@ class Brain:
         result = self.searcher.search(self.state, style, self.winners, self.rng, self._glide(tau_s))
         self.search_ms.append(result.elapsed_ms)
         self.winners = [*self.winners[-(self.searcher.cfg.previous_winners - 1) :], result.style]
-        self._committed = (result.style, self.cfg.commit_ticks)
+        self._committed = (result.style, self.cfg.commit_ticks + 1)  # checked again on its last tick
         self.counters.replans += 1
         return result

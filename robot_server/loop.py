@@ -167,8 +167,9 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         if got is not None:  # the command is out when the joint targets go to the robot (then simulated here)
             out.capture_to_command_ms.add((time.time_ns() - got.frame.t_ns) / 1e6)
         robot.step_tick(q)
-        result.search = pipeline.plan()  # the command is out: a replan takes the rest of the period
-        result.replanned = result.search is not None
+        searched = pipeline.plan()  # the command is out: a replan takes the rest of the period
+        if searched is not None:
+            result.search, result.replanned = searched, True
         out.head_frames += int(frame is not None and frame.head is not None)
         out.neck_lo, out.neck_hi = np.minimum(out.neck_lo, q[:2]), np.maximum(out.neck_hi, q[:2])
         out.max_joint_speed_rad_s = max(out.max_joint_speed_rad_s, float(np.abs(q - previous_q).max()) * tick_hz)

@@ -48,11 +48,13 @@ class PipelineConfig:
     @classmethod
     def offline(cls, *, search: bool = False, learn: bool = False, hold_s: float = FOREVER_S,
                 rest_s: float = FOREVER_S, seed: int = 0, search_cfg: SearchConfig | None = None,
-                mode: Literal["style", "anchored"] = "style", safety: SafetyConfig | None = None) -> PipelineConfig:
+                mode: Literal["style", "anchored"] = "style", safety: SafetyConfig | None = None,
+                search_after_command: bool = True) -> PipelineConfig:
         """The experiments' settings: by default no watchdog, no learning, no search, the paper's decoding, and no
         last line on the joints (an experiment that counts contacts asks for the live robot's `SafetyConfig()`)."""
         return cls(seed=seed, decoder=DecodingConfig(mode),
-                   brain=replace(BrainConfig(), learn=learn, search=search, hold_s=hold_s, rest_s=rest_s),
+                   brain=replace(BrainConfig(), learn=learn, search=search, hold_s=hold_s, rest_s=rest_s,
+                                 search_after_command=search_after_command),
                    search=search_cfg or SearchConfig(), safety=safety or SafetyConfig(guard=False))
 
 
@@ -127,8 +129,9 @@ class Pipeline:
     def step(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> PipelineOutput:
         """`tick`, then `plan`: one whole tick, for callers with no command to send in between (the experiments)."""
         out = self.tick(frame, audience_z)
-        out.brain.search = self.plan()
-        out.brain.replanned = out.brain.search is not None
+        searched = self.plan()
+        if searched is not None:
+            out.brain.search, out.brain.replanned = searched, True
         return out
 
     def plan(self) -> SearchResult | None:

@@ -72,6 +72,36 @@ def test_every_command_is_inside_the_boundary(setup):
     assert total == 0
 
 
+def test_the_command_never_waits_for_a_replan(setup):
+    # a tick whose projection collides leaves the search to `plan`, called once its command is out; the winner
+    # drives the following ticks, the next search is decided on the winner's last tick (no tick of the original
+    # style in between); the paper's order (search_after_command off) searches inside the tick
+    m, _, z_g, z_f, z_a = setup
+    deferred, in_tick = _brain(m, search=True), _brain(m, search=True, search_after_command=False)
+    outs = []
+    for t in range(len(z_g)):
+        out = deferred.tick(StyleInput(z_g[t], z_f[t]), z_a[t])
+        assert not out.replanned and out.search is None  # never inside the tick
+        searched = deferred.plan()
+        outs.append((out, searched))
+        if searched is not None:
+            break
+    else:
+        pytest.fail("the clip's projection never left the boundary: no replan to test")
+    assert deferred.counters.replans == 1
+    winner = searched.style
+    gaps = []  # the decoder's style glides towards the winner from the tick after the search on, for 5 ticks
+    for t in range(len(outs), len(outs) + 5):
+        gaps.append(float(np.linalg.norm(deferred.tick(StyleInput(z_g[t], z_f[t]), z_a[t]).style - winner)))
+        deferred.plan()
+    assert all(b <= a + 1e-9 for a, b in zip(gaps, gaps[1:], strict=False))
+    total = 0
+    for t in range(len(z_g)):
+        out = in_tick.step(StyleInput(z_g[t], z_f[t]), z_a[t])
+        total += int(out.replanned)
+    assert total > 0 and in_tick.counters.replans == total
+
+
 def test_hostile_style_values_do_not_break_the_brain(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m)
