@@ -94,7 +94,7 @@ def test_the_command_never_waits_for_a_replan(setup):
     for t in range(len(outs), len(outs) + 5):
         gaps.append(float(np.linalg.norm(deferred.tick(StyleInput(z_g[t], z_f[t]), z_a[t]).style - winner)))
         deferred.plan()
-    assert all(b <= a + 1e-9 for a, b in zip(gaps, gaps[1:], strict=False))
+    assert (np.diff(gaps) <= 1e-9).all()
     total = 0
     for t in range(len(z_g)):
         out = in_tick.step(StyleInput(z_g[t], z_f[t]), z_a[t])
