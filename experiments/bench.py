@@ -79,8 +79,10 @@ def bench_search() -> dict[str, float]:
     from shared.associator import Associator, AssociatorConfig
     from shared.data.synth_gestures import GestureSynth, Segment, Subject
     from shared.models.bundle import Models
+    from shared.process import freeze_heap
 
     m = Models.load()
+    freeze_heap()  # as the live robot's loop does
     rng = np.random.default_rng(0)
     feats = GestureSynth().clip([Segment("wave_both", 6.0), Segment("reach", 8.0)], Subject(), rng,
                                 noisy=False).features()

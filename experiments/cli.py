@@ -161,9 +161,12 @@ def _sequences(data: tuple[Path, ...], max_sequences: int | None, seconds: float
                ) -> Any:
     from experiments.paper import paper_sequences
     from shared.models.bundle import Models
+    from shared.process import freeze_heap
 
     m = Models.load(models)
-    return m, paper_sequences(m, list(data) or None, max_sequences=max_sequences, seconds=seconds, seed=seed)
+    seqs = paper_sequences(m, list(data) or None, max_sequences=max_sequences, seconds=seconds, seed=seed)
+    freeze_heap()  # the models and sequences stay: the replans the experiments time are not paused by collections
+    return m, seqs
 
 
 def dropout(data: tuple[Path, ...] = (), validation: tuple[Path, ...] = (),

@@ -61,9 +61,9 @@ def bench_tracker(seconds: float = 30.0, clip: Path = CLIP) -> dict[str, float]:
     for model, key in (("pose_face", "tracker"), ("holistic", "tracker_holistic"), ("pose_only", "tracker_pose_only")):
         ms = tracker_ms(model, images)
         figures[f"{key}_ms_p50"], figures[f"{key}_ms_p99"] = _pct(ms, 50), _pct(ms, 99)
-    # capture -> command live: the robot ticking at the camera's rate (its tick then locks its phase to the frames),
-    # and at its default 30 Hz, which a 25 fps clip cannot lock to (a frame waits up to a whole period for its tick)
-    for tick_hz, suffix in ((fps, ""), (30.0, "_tick30")):
+    # capture -> command live: the robot at its default 30 Hz, which a 25 fps clip cannot phase-lock to (a frame
+    # waits up to a whole period for its tick), and at the camera's rate, where its tick locks to the frames
+    for tick_hz, suffix in ((30.0, ""), (fps, "_matched")):
         s, o = _live(clip, seconds, tick_hz)
         stages = s["stages_ms"]
         for name in ("queue", "tracking", "encoding", "transport", "handover", "capture_to_command"):

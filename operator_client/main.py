@@ -22,7 +22,7 @@ from shared.errors import ConfigError
 from shared.face_features import face_features
 from shared.metrics import Window
 from shared.models.bundle import Models
-from shared.process import RateTimer, StopFlag, entry_point, write_json
+from shared.process import RateTimer, StopFlag, entry_point, freeze_heap, write_json
 from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
 from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config
 
@@ -130,6 +130,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
     gesture_stream = models.gesture_encoder.stream()
     face_stream = models.face_encoder.stream()
     stats = OperatorStats()
+    freeze_heap()  # everything is loaded: no full collection walks it while a frame is encoded
     timer = RateTimer(cfg.fps)
     t0 = time.monotonic()
     last_status = t0

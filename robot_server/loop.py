@@ -17,7 +17,7 @@ from robot_server.retarget import forward
 from robot_server.sim import SimRobot
 from shared.metrics import RunningJerk, Window, collision_points
 from shared.policies import HoldLastPose, ReactiveClamp
-from shared.process import RateTimer, StopFlag
+from shared.process import RateTimer, StopFlag, freeze_heap
 
 MAX_SEGMENTS = 20_000
 
@@ -133,6 +133,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     shadow_clamp = ReactiveClamp(brain.boundary, brain.rest, brain.geometry)
     out = TickLog(keep_qpos=keep_qpos)
     std = brain.dec.pose_std
+    freeze_heap()  # everything is loaded: no full collection walks it during a tick
     timer = RateTimer(tick_hz)
     lock = PhaseLock(timer.period_s) if timing.phase_lock else None
     t0 = time.monotonic()

@@ -98,6 +98,17 @@ SWITCH_INTERVAL_S = 2e-4  # how long a thread may hold the GIL while another wai
 # Zenoh callback that arrives while the 30 Hz loop computes waits at most this long
 
 
+def freeze_heap() -> None:
+    """Move every object alive now (the libraries, the models) out of the garbage collector's reach, once a process is
+    set up and before its timed work. A full collection walks every tracked object: with torch and the models loaded
+    that took 17-24 ms here, a pause that lands in a tick or a replan (the collision experiment's slowest replans);
+    afterwards it walks only what the work itself keeps."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def cli_main(prog: str, body: Callable[[], object], blas_threads: int | None = BLAS_THREADS) -> int:
     """Run a command's body (parse flags, do the work) with the one error policy of every entry point.
 
