@@ -85,17 +85,19 @@ class PhaseLock:
     `quantile` (so nearly every frame is in before its tick: one that misses waits a whole period) plus `margin_s`.
     Arrivals that do not keep the tick's rate (a 25 fps camera against a 30 Hz tick) spread over every phase; with
     their concentration (the circular mean's length) below `min_concentration` there is nothing to lock to, and the
-    phase stays. Each tick moves at most `max_step_s`, so the tick intervals stay within the period +- that.
+    phase stays. Each tick moves at most `max_step_s`, so the tick intervals stay within the period +- that (a
+    lock is found within a few ticks, then the phase follows the arrivals' slow drift).
     """
 
     def __init__(self, period_s: float, window: int = 150, quantile: float = 0.995, margin_s: float = 1e-3,
-                 min_concentration: float = 0.35, max_step_s: float = 1e-3) -> None:
+                 min_concentration: float = 0.35, max_step_s: float = 3e-3, min_frames: int = 15) -> None:
         self.period_s = period_s
         self.window = window
         self.quantile = quantile
         self.margin_s = margin_s
         self.min_concentration = min_concentration
         self.max_step_s = max_step_s
+        self.min_frames = min_frames  # arrivals needed before the phase moves (half a second at 30 Hz)
         self.locked = False
         self.concentration = 0.0
 
@@ -105,7 +107,7 @@ class PhaseLock:
     def correction_s(self, arrivals_s: np.ndarray, tick_s: float) -> float:
         """How much later the ticks after `tick_s` (a deadline, same clock as the arrivals) should come [s]."""
         a = np.asarray(arrivals_s, dtype=float)[-self.window:]
-        if len(a) < max(10, self.window // 3):
+        if len(a) < self.min_frames:
             self.locked = False
             return 0.0
         phase = (a - tick_s) % self.period_s
