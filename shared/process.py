@@ -177,7 +177,7 @@ class RerunWebServer:
         config = log_path.parent / "rerun-config"
         config.mkdir(parents=True, exist_ok=True)
         env = {**os.environ, "XDG_CONFIG_HOME": str(config)}
-        cli = [sys.executable, "-m", "rerun_cli"]
+        cli = rerun_cli()
         subprocess.run([*cli, "analytics", "disable"], env=env, capture_output=True, timeout=timeout_s, check=False)
         log_path.parent.mkdir(parents=True, exist_ok=True)
         with log_path.open("wb") as log:
@@ -207,6 +207,18 @@ class RerunWebServer:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5)
+
+
+def rerun_cli() -> list[str]:
+    """The command of rerun's CLI: its binary itself where the wheel has one (as `python -m rerun_cli` finds it, with
+    its RERUN_CLI_PATH override), so the child we stop by PID, and that dies with us, is the server; `python -m
+    rerun_cli` runs the binary as a grandchild, which outlived a killed parent."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("rerun_cli")
+    binary = os.environ.get("RERUN_CLI_PATH") or (
+        str(Path(spec.origin).parent / "rerun") if spec is not None and spec.origin else "")
+    return [binary] if binary and os.access(binary, os.X_OK) else [sys.executable, "-m", "rerun_cli"]
 
 
 def _die_with_parent() -> None:

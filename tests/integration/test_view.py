@@ -30,6 +30,21 @@ def _port_pair() -> int:
     raise RuntimeError("no two free ports in a row")
 
 
+def _servers_on(port: int) -> list[int]:
+    """PIDs of live view servers of this port still running (their command line names it)."""
+    from pathlib import Path
+
+    pids = []
+    for proc in Path("/proc").iterdir():
+        try:
+            cmd = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"--serve-web" in cmd and str(port).encode() in cmd:
+            pids.append(int(proc.name))
+    return pids
+
+
 def _listen_addresses(port: int) -> set[str]:
     """The local addresses that listen on a TCP port (Linux /proc/net/tcp: hex address, state 0A)."""
     out = set()
@@ -98,6 +113,7 @@ def test_the_live_page_shows_the_running_session(launcher, tmp_path):
     seen = _wait_for_page(url, tmp_path / "chromium", shot, enough)
     assert enough(seen), f"the page shows no live robot (wood, blue pixels: {seen}); see {shot}"
     assert robot.stop(60) == 0
+    assert _servers_on(port) == []  # the page's server went with the robot
     assert (tmp_path / "session.rrd").stat().st_size > 10_000  # the recording goes on beside the page
 
 
@@ -128,3 +144,4 @@ def test_the_operator_page_shows_the_camera_and_the_tracked_skeleton(launcher, t
     found = _wait_for_page(url, tmp_path / "chromium", shot, enough)
     assert enough(found), f"no camera image with a skeleton on the page {found}; see {shot}"
     assert op.stop() == 0
+    assert _servers_on(port) == []
