@@ -258,9 +258,8 @@ class Brain:
             return z
         self._check(style, tau_s)
         if self._pending is not None and not self.cfg.search_after_command:
-            result = self.plan()
-            assert result is not None and self._committed is not None
-            self._committed = (result.style, self.cfg.commit_ticks)  # this tick takes the winner at once
+            self._pending = None
+            result = self._search(style, tau_s, self.cfg.commit_ticks)  # this tick takes the winner at once
             out.replanned, out.search = True, result
             return result.style
         return style
@@ -277,9 +276,13 @@ class Brain:
             return None
         style, tau_s = self._pending
         self._pending = None
+        return self._search(style, tau_s, self.cfg.commit_ticks + 1)  # checked again on its last tick
+
+    def _search(self, style: np.ndarray, tau_s: float, commit: int) -> SearchResult:
+        """One replan from the decoder's state now; its winner is kept for the next `commit` ticks."""
         result = self.searcher.search(self.state, style, self.winners, self.rng, self._glide(tau_s))
         self.search_ms.append(result.elapsed_ms)
         self.winners = [*self.winners[-(self.searcher.cfg.previous_winners - 1) :], result.style]
-        self._committed = (result.style, self.cfg.commit_ticks + 1)  # checked again on its last tick
+        self._committed = (result.style, commit)
         self.counters.replans += 1
         return result

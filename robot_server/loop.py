@@ -81,18 +81,18 @@ class PhaseLock:
     """Shift a fixed-rate tick's phase so each tick comes just after the operator's frame arrives.
 
     Without it a frame waits for the next tick a uniform 0 to 1 period (33 ms at 30 Hz), the largest share of capture
-    to command. The arrivals of the last `window` frames are taken as phases of the tick grid; the tick goes to their
-    `quantile` (so nearly every frame is in before its tick: one that misses waits a whole period) plus `margin_s`.
+    to command. The recent arrivals it is given (the receiver keeps them) are taken as phases of the tick grid; the
+    tick goes to their `quantile` (so nearly every frame is in before its tick: one that misses waits a whole period)
+    plus `margin_s`.
     Arrivals that do not keep the tick's rate (a 25 fps camera against a 30 Hz tick) spread over every phase; with
     their concentration (the circular mean's length) below `min_concentration` there is nothing to lock to, and the
     phase stays. Each tick moves at most `max_step_s`, so the tick intervals stay within the period +- that (a
     lock is found within a few ticks, then the phase follows the arrivals' slow drift).
     """
 
-    def __init__(self, period_s: float, window: int = 150, quantile: float = 0.995, margin_s: float = 1e-3,
+    def __init__(self, period_s: float, quantile: float = 0.995, margin_s: float = 1e-3,
                  min_concentration: float = 0.35, max_step_s: float = 3e-3, min_frames: int = 15) -> None:
         self.period_s = period_s
-        self.window = window
         self.quantile = quantile
         self.margin_s = margin_s
         self.min_concentration = min_concentration
@@ -106,7 +106,7 @@ class PhaseLock:
 
     def correction_s(self, arrivals_s: np.ndarray, tick_s: float) -> float:
         """How much later the ticks after `tick_s` (a deadline, same clock as the arrivals) should come [s]."""
-        a = np.asarray(arrivals_s, dtype=float)[-self.window:]
+        a = np.asarray(arrivals_s, dtype=float)
         if len(a) < self.min_frames:
             self.locked = False
             return 0.0

@@ -54,6 +54,7 @@ def _locked_grid(arrival_hz: float, offset_s: float, jitter_s: float, tick_hz: f
     """Simulate a loop ticking at `tick_hz` whose phase lock sees frames arrive at `arrival_hz`; returns the lock and
     each frame's wait from arrival to the next tick [s] over the last third."""
     from robot_server.loop import PhaseLock
+    from robot_server.receiver import ARRIVALS
     from shared.process import RateTimer
 
     clock = [0.0]
@@ -68,7 +69,7 @@ def _locked_grid(arrival_hz: float, offset_s: float, jitter_s: float, tick_hz: f
         seen = arrivals[arrivals <= deadline]
         if k > 2 * ticks // 3:
             waits += [deadline - a for a in seen if deadline - timer.period_s < a <= deadline]
-        timer.shift(lock.correction_s(seen, deadline))
+        timer.shift(lock.correction_s(seen[-ARRIVALS:], deadline))  # what the receiver keeps
         clock[0] = timer.start + (timer.ticks + 1) * timer.period_s  # sleep exactly to the next deadline
         timer.wait()
     return lock, waits
