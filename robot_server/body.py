@@ -123,6 +123,43 @@ class BodyModel:
         self._qpos_adr = model.jnt_qposadr[model.actuator_trnid[:, 0]].copy()
         gid = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g): g for g in range(model.ngeom)}
         self._pair_geoms = [(gid[a], gid[b]) for a, b in self.pair_names]
+        self.levers = self._levers()
+
+    def sweep_m(self, dq: np.ndarray) -> float:
+        """An upper bound [m] on how far any point of the arms' capsules, their checked points and the moving
+        obstacles (the head) can move when the joints turn by `dq` (12,), and so on how much any pair's clearance
+        can change: a point at most r from a hinge's axis moves at most r |dq| (arc over chord), and the turns add."""
+        return float(self.levers @ np.abs(np.asarray(dq, dtype=np.float64)))
+
+    def _levers(self) -> np.ndarray:
+        """Per joint, the largest distance from its hinge's anchor to any point it moves, over every configuration:
+        the anchor-to-anchor distances along the chain to the point's body are rigid (each hinge turns about its own
+        anchor), so their sum plus the last anchor's distance to the point bounds it (at q = 0, all rigid)."""
+        pos, rot = self.fk(np.zeros((1, len(JOINT_NAMES))))
+        pos, rot = pos[0], rot[0]
+        anchors: dict[int, np.ndarray] = {}  # joint -> anchor in the world at q = 0
+        chain: list[list[int]] = [[] for _ in range(len(self.parent))]  # the hinges moving each body, root first
+        for b in range(1, len(self.parent)):
+            chain[b] = [*chain[self.parent[b]], *(k for k, _, _ in self.hinges[b])]
+            for k, _, anchor in self.hinges[b]:
+                anchors[k] = pos[b] + rot[b] @ anchor
+        points: list[tuple[int, np.ndarray, float]] = []  # (body, world point at q = 0, radius around it)
+        for cap in self.capsules:
+            points += [(cap.body, pos[cap.body] + rot[cap.body] @ e, cap.radius) for e in (cap.a, cap.b)]
+            points.append((cap.body, pos[cap.body], 0.0))  # the elbow and wrist points of eq. (32)
+        for _, body, site in self.tips:
+            points.append((body, pos[body] + rot[body] @ site, 0.0))
+        for obs in self.obstacles:
+            if obs.body in self._moving_bodies:
+                extent = float(np.linalg.norm(obs.size)) if obs.kind == "box" else float(np.sum(obs.size))
+                points.append((obs.body, pos[obs.body] + rot[obs.body] @ obs.pos, extent))
+        levers = np.zeros(len(JOINT_NAMES))
+        for body, x, radius in points:
+            ks = chain[body]
+            for i, k in enumerate(ks):
+                path = sum(float(np.linalg.norm(anchors[ks[j + 1]] - anchors[ks[j]])) for j in range(i, len(ks) - 1))
+                levers[k] = max(levers[k], path + float(np.linalg.norm(x - anchors[ks[-1]])) + radius)
+        return levers
 
     # -- construction ------------------------------------------------------------------------------------------------
     def _geom_frame(self, g: int) -> tuple[np.ndarray, np.ndarray]:

@@ -127,7 +127,7 @@ class Brain:
         self.rest_weight = 1.0  # start at rest
         self.winners: list[np.ndarray] = []
         self._committed: tuple[np.ndarray, int] | None = None  # (style, ticks left)
-        self._pending: tuple[np.ndarray, float] | None = None  # a search for `plan`: (style, its low-pass time)
+        self._pending: tuple[np.ndarray, float] | None = None  # a check for `plan`: (style, its low-pass time)
         self.search_ms: deque[float] = deque(maxlen=100_000)  # wall time of the recent replans
         self._smoothed: np.ndarray | None = None
 
@@ -245,8 +245,8 @@ class Brain:
         return None
 
     def _avoid(self, style: np.ndarray, tau_s: float, out: TickOutput) -> np.ndarray:
-        """Keep a committed winner for a few ticks; otherwise check the projection and, when it collides, leave a
-        search to `plan` (or run it now, `search_after_command` off)."""
+        """Keep a committed winner for a few ticks; otherwise the projection is checked and, when it collides,
+        searched: both in `plan`, once the command is out (or now, `search_after_command` off)."""
         self._pending = None
         if self._committed is not None:
             z, left = self._committed
@@ -254,28 +254,31 @@ class Brain:
             if left == 1 and self.cfg.search_after_command:
                 # the winner's last tick: it drives this one and the next is decided now, so a new winner follows
                 # the old one directly (a tick of the original style between the two would be a jolt)
-                self._check(style, tau_s)
+                self._pending = (style, tau_s)
             return z
-        self._check(style, tau_s)
-        if self._pending is not None and not self.cfg.search_after_command:
-            self._pending = None
+        if self.cfg.search_after_command:
+            self._pending = (style, tau_s)
+            return style
+        if self._collides(style, tau_s):
             result = self._search(style, tau_s, self.cfg.commit_ticks)  # this tick takes the winner at once
             out.replanned, out.search = True, result
             return result.style
         return style
 
-    def _check(self, style: np.ndarray, tau_s: float) -> None:
-        """Leave a search for `plan` when the style's projection collides."""
-        if self.searcher.collisions(self.state, style, self._glide(tau_s)) > 0:
-            self._pending = (style, tau_s)
+    def _collides(self, style: np.ndarray, tau_s: float) -> bool:
+        """Whether the style's projection from the decoder's state now collides."""
+        return self.searcher.collisions(self.state, style, self._glide(tau_s)) > 0
 
     def plan(self) -> SearchResult | None:
-        """The search `tick` left (None when it left none): from the decoder's state after the tick, for the ticks
-        that follow; its winner drives the next `commit_ticks` ticks before the projection is checked again."""
+        """The check `tick` left, from the decoder's state after the tick: when the style's projection collides, a
+        search for the ticks that follow (None when none ran); its winner drives the next `commit_ticks` ticks
+        before the projection is checked again."""
         if self._pending is None:
             return None
         style, tau_s = self._pending
         self._pending = None
+        if not self._collides(style, tau_s):
+            return None
         return self._search(style, tau_s, self.cfg.commit_ticks + 1)  # checked again on its last tick
 
     def _search(self, style: np.ndarray, tau_s: float, commit: int) -> SearchResult:

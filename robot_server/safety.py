@@ -143,12 +143,22 @@ class JointGuard:
         self.min_clearance_m = np.inf
 
     def __call__(self, last: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, bool]:
-        """The guarded target and whether it was changed."""
+        """The guarded target and whether it was changed.
+
+        From a configuration clear of everything by more than the step can sweep (`BodyModel.sweep_m`), the whole
+        step is clear without checking it: one query instead of one per checked point."""
+        margin = self.cfg.guard_margin_m
+        d0, p0 = self.body.evaluate(last[None])
+        worst0 = float(d0.min())
+        sweep = self.body.sweep_m(target - last)
+        if worst0 - sweep >= margin and self._depth(p0[0]) > sweep:
+            self.min_clearance_m = min(self.min_clearance_m, worst0)
+            return target, False
         qs = last + self.fractions[:, None] * (target - last)
-        d, pts = self.body.evaluate(qs)
+        d, pts = self.body.evaluate(qs[1:])
+        d, pts = np.concatenate([d0, d]), np.concatenate([p0, pts])
         worst = d.min(axis=1)
         out = outside_box(pts, self.boundary)
-        margin = self.cfg.guard_margin_m
         if worst[0] < margin:  # already too near: only a step that gains clearance, else back out
             if worst[-1] > worst[0] + 1e-4 and out[-1] <= out[0]:
                 self.min_clearance_m = min(self.min_clearance_m, float(worst[-1]))
@@ -163,6 +173,11 @@ class JointGuard:
             return target, False
         self.cut += 1
         return qs[k].copy(), True
+
+    def _depth(self, points: np.ndarray) -> float:
+        """How far the nearest of the points (..., 3) is inside the guard's box [m] (negative: outside)."""
+        p = points.reshape(-1, 3)
+        return float(min((p - np.asarray(self.boundary.lower_m)).min(), (np.asarray(self.boundary.upper_m) - p).min()))
 
     def clear_start(self, q: np.ndarray, max_steps: int = 60) -> np.ndarray:
         """A starting configuration clear of the body: q itself, or q backed out step by step (an offline run that

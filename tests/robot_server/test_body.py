@@ -132,3 +132,44 @@ def test_the_body_constraint_sees_what_the_points_do_not(body):
     cons.q_now = Retargeter(lim)(rest_pose())
     cost_free, count_free = cons.scores(free)
     assert count_free[0] == 0 and cost_free[0] < cost[0]
+
+
+def test_a_steps_sweep_bounds_every_points_motion_and_every_clearance_change(robot, body):
+    """`sweep_m` may never understate how far a point moves or a clearance changes: random configurations, random
+    steps up to a tick's velocity limit and beyond, MuJoCo's distances on both ends."""
+    rng = np.random.default_rng(3)
+    lim = robot.limits()
+    q0 = rng.uniform(lim.lower, lim.upper, (200, 12))
+    dq = rng.uniform(-1.0, 1.0, (200, 12)) * rng.choice([0.02, 0.13, 0.5], (200, 1))
+    q1 = q0 + dq
+    d0, p0 = body.evaluate(q0, exact=True)
+    d1, p1 = body.evaluate(q1, exact=True)
+    sweep = np.array([body.sweep_m(v) for v in dq])
+    moved = np.linalg.norm(p1 - p0, axis=-1).reshape(len(q0), -1).max(axis=1)
+    assert np.all(moved <= sweep + 1e-9)
+    near = (d0 < body.reach_m) & (d1 < body.reach_m)  # both ends within the reported range
+    assert np.all(np.abs(d1 - d0)[near] <= np.repeat(sweep[:, None], d0.shape[1], axis=1)[near] + 1e-9)
+    assert np.median(moved / sweep) > 0.05  # and it is no vacuous bound
+
+
+def test_the_last_lines_shortcut_decides_as_the_full_check(body):
+    """The guard's shortcut (no step check from far enough away) gives the same targets as checking every step."""
+    lim = JointLimits.default()
+    full = JointGuard(body, DEFAULT_BOUNDARY, SafetyConfig())
+    full.body = type("NoShortcut", (), {"evaluate": body.evaluate, "sweep_m": lambda self, dq: np.inf})()
+    fast = JointGuard(body, DEFAULT_BOUNDARY, SafetyConfig())
+    rng = np.random.default_rng(4)
+    q_full = q_fast = Retargeter(lim)(rest_pose())
+    shortcuts = 0
+    for _ in range(400):  # a random walk, slow and up to the velocity limit, into the body and the table and back
+        step = rng.choice([0.003, 0.03, 4.0 / 30.0])
+        target = np.clip(q_fast + rng.uniform(-step, step, 12), lim.lower, lim.upper)
+        a, cut_a = full(q_full, target)
+        calls = fast.cut
+        b, cut_b = fast(q_fast, target)
+        np.testing.assert_allclose(a, b, atol=1e-12)
+        assert cut_a == cut_b and fast.cut == calls + int(cut_b)
+        d0 = float(body.evaluate(q_fast[None])[0].min())
+        shortcuts += int(d0 - body.sweep_m(target - q_fast) >= fast.cfg.guard_margin_m and not cut_b)
+        q_full = q_fast = b
+    assert full.cut > 0 and 0 < shortcuts < 400

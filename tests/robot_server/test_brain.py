@@ -73,16 +73,21 @@ def test_every_command_is_inside_the_boundary(setup):
 
 
 def test_the_command_never_waits_for_a_replan(setup):
-    # a tick whose projection collides leaves the search to `plan`, called once its command is out; the winner
+    # a tick leaves the projection's check and the search to `plan`, called once its command is out; the winner
     # drives the following ticks, the next search is decided on the winner's last tick (no tick of the original
-    # style in between); the paper's order (search_after_command off) searches inside the tick
+    # style in between); the paper's order (search_after_command off) checks and searches inside the tick
     m, _, z_g, z_f, z_a = setup
     deferred, in_tick = _brain(m, search=True), _brain(m, search=True, search_after_command=False)
+    checks = []
+    collisions = deferred.searcher.collisions
+    deferred.searcher.collisions = lambda *a, **k: checks.append(1) or collisions(*a, **k)  # type: ignore[method-assign]
     outs = []
     for t in range(len(z_g)):
         out = deferred.tick(StyleInput(z_g[t], z_f[t]), z_a[t])
-        assert not out.replanned and out.search is None  # never inside the tick
+        assert not out.replanned and out.search is None and not checks  # neither checked nor searched in the tick
         searched = deferred.plan()
+        assert len(checks) == 1
+        checks.clear()
         outs.append((out, searched))
         if searched is not None:
             break
