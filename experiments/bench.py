@@ -104,21 +104,24 @@ def bench_search() -> dict[str, float]:
     zc = m.gesture_encoder.encode_sequence(calm)
     pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, zc.shape[1]))),
                     PipelineConfig.offline(search=True, safety=SafetyConfig()))
-    ticks, joints = [], []
+    ticks, joints, checks = [], [], []
     for t in range(len(zc)):
         t0 = time.perf_counter_ns()
         out = pipe.brain.tick(StyleInput(zc[t], None))
         t1 = time.perf_counter_ns()
         pipe.joints(out.pose)
-        if pipe.plan() is None:
+        t2 = time.perf_counter_ns()
+        if pipe.plan() is None:  # the projection's check after the command, no replan
             ticks.append((t1 - t0) / 1e6)
-            joints.append((time.perf_counter_ns() - t0) / 1e6)
-    k_arr, j_arr = np.asarray(ticks[30:]), np.asarray(joints[30:])
+            joints.append((t2 - t0) / 1e6)
+            checks.append((time.perf_counter_ns() - t2) / 1e6)
+    k_arr, j_arr, c_arr = np.asarray(ticks[30:]), np.asarray(joints[30:]), np.asarray(checks[30:])
     return {"search_ms_p50": pct(t_arr, 50), "search_ms_p99": pct(t_arr, 99),
             "search_ms_max": round(float(t_arr.max()), 3), "search_replans": float(len(t_arr)),
             "search_points_ms_p50": pct(t_points, 50), "search_points_ms_p99": pct(t_points, 99),
             "tick_ms_p50": pct(k_arr, 50), "tick_ms_p99": pct(k_arr, 99),
-            "pipeline_tick_ms_p50": pct(j_arr, 50), "pipeline_tick_ms_p99": pct(j_arr, 99)}
+            "pipeline_tick_ms_p50": pct(j_arr, 50), "pipeline_tick_ms_p99": pct(j_arr, 99),
+            "plan_check_ms_p50": pct(c_arr, 50), "plan_check_ms_p99": pct(c_arr, 99)}
 
 
 def bench_assoc() -> dict[str, float]:

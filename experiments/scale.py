@@ -23,6 +23,17 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+def run_queue_wait_s(pid: int) -> float:
+    """Time the process's threads have spent runnable but waiting for a core so far [s] (Linux schedstat)."""
+    total = 0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            total += int((task / "schedstat").read_text().split()[1])
+        except (OSError, IndexError, ValueError):
+            continue  # a thread that ended in between
+    return total / 1e9
+
+
 def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: float = 0.3) -> dict[str, Any]:
     """One condition: a router and n sessions for `seconds` of operator frames."""
     router_ep = f"tcp/127.0.0.1:{free_port()}"
@@ -52,9 +63,11 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
         everyone = [router, *robots, *operators, *relays]
         time.sleep(1.0)  # past the operators' start-up (model loading)
         cpu0 = {p.name: cpu_seconds(p.popen.pid) for p in everyone}
+        wait0 = {p.name: run_queue_wait_s(p.popen.pid) for p in everyone}
         t0 = time.monotonic()
         time.sleep(max(seconds - 3.0, 1.0))  # steady state, before the operators exit
         cpu = {p.name: cpu_seconds(p.popen.pid) - cpu0[p.name] for p in everyone}
+        waited = {p.name: run_queue_wait_s(p.popen.pid) - wait0[p.name] for p in everyone}
         wall = time.monotonic() - t0
         for op in operators:
             op.popen.wait(seconds + 120)
@@ -84,6 +97,9 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
         "operator_cpu_pct_per_session": round(100 * float(np.mean([cpu[f"operator{k}"] for k in range(n)])) / wall,
                                               1),
         "router_cpu_pct": round(100 * cpu["router"] / wall, 1),
+        "machine_cpu_pct": round(100 * sum(cpu.values()) / wall / (os.cpu_count() or 1), 1),  # of all its cores
+        # how long a process's threads waited, runnable, for a core (per second): the queueing behind the p99
+        "run_queue_wait_ms_per_s": round(1000 * float(np.mean(list(waited.values()))) / wall, 2),
     }
 
 

@@ -15,5 +15,6 @@ def test_two_sessions_through_one_router_stay_apart(tmp_path):
         assert row["frames_wrong_session"] == 0
         assert row["frames_accepted"] >= 0.8 * row["frames_sent"] > 0  # the router delivered nearly every frame
         assert row["transport_ms_p50"] < 5.0
-        assert row["robot_cpu_pct_per_session"] > 0
+        assert row["robot_cpu_pct_per_session"] > 0 and 0 < row["machine_cpu_pct"] <= 100
+        assert row["run_queue_wait_ms_per_s"] >= 0
     assert r["checks"]["no_frame_crossed_sessions"]
