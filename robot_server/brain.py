@@ -192,9 +192,9 @@ class Brain:
     def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> TickOutput:
         """The newest fresh frame (or None) and the audience's face style -> this tick's command.
 
-        When the projection of the style leaves the boundary, the search waits for `plan`, which the live loop
-        calls once the command is out: the command never waits for a replan (15-25 ms), whose winner drives the
-        ticks after this one (the projection looks 20 frames ahead)."""
+        The projection's check (2-3 ms) and, when the projection leaves the boundary, the search wait for `plan`,
+        which the live loop calls once the command is out: the command never waits for either (a replan takes
+        15-25 ms), and a winner drives the ticks after this one (the projection looks 20 frames ahead)."""
         style, source = self.choose(frame, audience_z)
         out = TickOutput(pose=self.rest, style=style, source=source)
         # the style fed to the decoder glides towards the chosen one: a fresh style after a hold, a recalled node
