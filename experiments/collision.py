@@ -96,9 +96,9 @@ def collision_signals(models: Models, seq: Sequence, boundary: Box, search: Sear
     p = models.decoder.config.context_frames
     live = SafetyConfig()  # the live robot's: the body-aware search and the last line
 
-    def searched(mode: str, safety: SafetyConfig, after_command: bool = True) -> tuple[Commanded, list[float]]:
+    def searched(mode: str, safety: SafetyConfig, paper: bool = False) -> tuple[Commanded, list[float]]:
         cfg = PipelineConfig.offline(search=True, seed=seed, search_cfg=search, mode=mode, safety=safety,  # type: ignore[arg-type]
-                                     search_after_command=after_command)
+                                     search_after_command=not paper, follow_correction=not paper)
         run = run_pipeline(models, seq, every, cfg, boundary=boundary)
         guard = run.pipeline.guard
         return (Commanded(run.poses, run.pre_clamp, run.clamped, run.q, p, 0 if guard is None else guard.cut),
@@ -106,7 +106,7 @@ def collision_signals(models: Models, seq: Sequence, boundary: Box, search: Sear
 
     plbm = run_pipeline(models, seq, every, PipelineConfig.offline(seed=seed), boundary=UNBOUNDED)  # no search/clamp
     ea, times = searched("style", live)
-    points, _ = searched("style", SafetyConfig(model="box", guard=False), after_command=False)  # the paper's search
+    points, _ = searched("style", SafetyConfig(model="box", guard=False), paper=True)  # the paper's search
     clamp = ReactiveClamp(boundary, rest_pose())
     clamp.last_inside = clamp.clamp_start(seq.features[0])
     reactive = [clamp(f) for f in seq.features]

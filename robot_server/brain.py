@@ -34,9 +34,14 @@ class BrainConfig:
     resume_blend_s: float = 0.3  # how long leaving the rest pose takes
     learn: bool = True  # the associator learns online from fresh, coupled frames
     search: bool = True  # run the collision search when the projection leaves the boundary
-    commit_ticks: int = 4  # a found style is kept this many ticks before the projection is checked again
-    search_after_command: bool = True  # a replan runs once the tick's command is out (`plan`), its winner driving
-    # the ticks after; False: inside the tick, before its command (the paper), which delays that command 15-25 ms
+    commit_ticks: int = 4  # a winner (or its correction) is kept this many ticks before it may be replaced
+    follow_correction: bool = True  # keep a winner as a correction on the operator's styles, checked every tick
+    # (winner minus the style it replaced, added to each fresh style, so the robot goes on following the operator);
+    # False: the winner itself is held for the committed ticks, unchecked (the paper)
+    correction_decay_s: float = 0.3  # fade time of a correction no longer needed (follow_correction); 0: dropped
+    # at once. A correction is kept past its committed ticks while the operator's own style would still collide
+    search_after_command: bool = True  # check and replan once the tick's command is out; False: the paper's order
+    # (`plan`; a winner drives the ticks after; inside the tick, a replan delays that tick's command 15-25 ms)
     style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a held style replaced by a
     # fresh one glides instead of jumping; 0 turns it off
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
@@ -125,9 +130,11 @@ class Brain:
         self.last_face: np.ndarray | None = None
         self.ticks_since_frame: int | None = None  # None: nothing received yet
         self.rest_weight = 1.0  # start at rest
-        self.winners: list[np.ndarray] = []
-        self._committed: tuple[np.ndarray, int] | None = None  # (style, ticks left)
+        self.winners: list[np.ndarray] = []  # the last winners (follow_correction: their corrections)
+        self._committed: tuple[np.ndarray, int] | None = None  # the held winner and its ticks left
         self._pending: tuple[np.ndarray, float] | None = None  # a check for `plan`: (style, its low-pass time)
+        self._correction = np.zeros_like(self.rest_z)  # follow_correction: added to the style, fading
+        self._commit_left = 0  # follow_correction: ticks the correction is kept unchecked
         self.search_ms: deque[float] = deque(maxlen=100_000)  # wall time of the recent replans
         self._smoothed: np.ndarray | None = None
 
@@ -248,6 +255,8 @@ class Brain:
         """Keep a committed winner for a few ticks; otherwise the projection is checked and, when it collides,
         searched: both in `plan`, once the command is out (or now, `search_after_command` off)."""
         self._pending = None
+        if self.cfg.follow_correction:
+            return self._follow(style, tau_s, out)
         if self._committed is not None:
             z, left = self._committed
             self._committed = (z, left - 1) if left > 1 else None
@@ -265,6 +274,39 @@ class Brain:
             return result.style
         return style
 
+    def _fade(self) -> float:
+        d = self.cfg.correction_decay_s
+        return float(np.exp(-1.0 / (self.tick_hz * d))) if d > 0 else 0.0
+
+    def _follow(self, style: np.ndarray, tau_s: float, out: TickOutput) -> np.ndarray:
+        """`_avoid` with the winner kept as a correction on each tick's style: the corrected style is checked every
+        tick (the operator's motion goes on under it), and searched again only when it collides."""
+        if self._commit_left > 0:
+            self._commit_left -= 1
+        else:
+            self._correction = self._correction * self._fade()
+        if self.cfg.search_after_command:
+            self._pending = (style, tau_s)
+        else:
+            result = self._follow_check(style, tau_s, ahead=0)
+            if result is not None:
+                out.replanned, out.search = True, result
+                return result.style
+        return style + self._correction
+
+    def _follow_check(self, style: np.ndarray, tau_s: float, ahead: int) -> SearchResult | None:
+        """The check of the style the next tick (`ahead` 1) or this one (0) decodes, and a search when it collides.
+        A correction whose committed ticks are over is kept for another round when the operator's style alone would
+        collide and the corrected one would not."""
+        kept = self._correction if self._commit_left > 0 or not ahead else self._fade() * self._correction
+        if not self._collides(style + kept, tau_s):
+            return None
+        if ahead and self._commit_left == 0 and np.any(self._correction) and not self._collides(
+                style + self._correction, tau_s):
+            self._commit_left = self.cfg.commit_ticks + ahead
+            return None
+        return self._search(style, tau_s, self.cfg.commit_ticks + ahead)
+
     def _collides(self, style: np.ndarray, tau_s: float) -> bool:
         """Whether the style's projection from the decoder's state now collides."""
         return self.searcher.collisions(self.state, style, self._glide(tau_s)) > 0
@@ -272,20 +314,28 @@ class Brain:
     def plan(self) -> SearchResult | None:
         """The check `tick` left, from the decoder's state after the tick: when the style's projection collides, a
         search for the ticks that follow (None when none ran); its winner drives the next `commit_ticks` ticks
-        before the projection is checked again."""
+        (held, or as a correction on their styles, which is checked every tick: `follow_correction`)."""
         if self._pending is None:
             return None
         style, tau_s = self._pending
         self._pending = None
+        if self.cfg.follow_correction:
+            return self._follow_check(style, tau_s, ahead=1)
         if not self._collides(style, tau_s):
             return None
         return self._search(style, tau_s, self.cfg.commit_ticks + 1)  # checked again on its last tick
 
     def _search(self, style: np.ndarray, tau_s: float, commit: int) -> SearchResult:
         """One replan from the decoder's state now; its winner is kept for the next `commit` ticks."""
-        result = self.searcher.search(self.state, style, self.winners, self.rng, self._glide(tau_s))
+        follow = self.cfg.follow_correction
+        seeds = [style + d for d in self.winners] if follow else self.winners  # a correction follows the operator
+        result = self.searcher.search(self.state, style, seeds, self.rng, self._glide(tau_s))
         self.search_ms.append(result.elapsed_ms)
-        self.winners = [*self.winners[-(self.searcher.cfg.previous_winners - 1) :], result.style]
-        self._committed = (result.style, commit)
+        kept = result.style - style if follow else result.style
+        self.winners = [*self.winners[-(self.searcher.cfg.previous_winners - 1) :], kept]
+        if follow:
+            self._correction, self._commit_left = kept, commit
+        else:
+            self._committed = (kept, commit)
         self.counters.replans += 1
         return result

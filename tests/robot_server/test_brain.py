@@ -74,10 +74,12 @@ def test_every_command_is_inside_the_boundary(setup):
 
 def test_the_command_never_waits_for_a_replan(setup):
     # a tick leaves the projection's check and the search to `plan`, called once its command is out; the winner
-    # drives the following ticks, the next search is decided on the winner's last tick (no tick of the original
-    # style in between); the paper's order (search_after_command off) checks and searches inside the tick
+    # (held, as the paper does) drives the following ticks, the next search is decided on the winner's last tick (no
+    # tick of the original style in between); the paper's order (search_after_command off) checks and searches
+    # inside the tick
     m, _, z_g, z_f, z_a = setup
-    deferred, in_tick = _brain(m, search=True), _brain(m, search=True, search_after_command=False)
+    deferred = _brain(m, search=True, follow_correction=False)
+    in_tick = _brain(m, search=True, search_after_command=False, follow_correction=False)
     checks = []
     collisions = deferred.searcher.collisions
     deferred.searcher.collisions = lambda *a, **k: checks.append(1) or collisions(*a, **k)  # type: ignore[method-assign]
@@ -105,6 +107,37 @@ def test_the_command_never_waits_for_a_replan(setup):
         out = in_tick.step(StyleInput(z_g[t], z_f[t]), z_a[t])
         total += int(out.replanned)
     assert total > 0 and in_tick.counters.replans == total
+
+
+def test_a_winner_is_kept_as_a_correction_the_operator_moves_under(setup):
+    # by default the winner's correction (winner minus the style it replaced) rides on each fresh style, and what
+    # the next tick decodes is checked after every command
+    m, _, z_g, z_f, z_a = setup
+    brain = _brain(m, search=True)
+    checked = []
+    collisions = brain.searcher.collisions
+    brain.searcher.collisions = lambda state, style, glide=None: checked.append(style) or collisions(state, style, glide)  # type: ignore[method-assign]
+    for t in range(len(z_g)):
+        brain.tick(StyleInput(z_g[t], z_f[t]), z_a[t])
+        assert not checked  # nothing is checked inside the tick
+        searched = brain.plan()
+        assert len(checked) == 1
+        np.testing.assert_allclose(checked.pop(), z_g[t])  # no correction before the first winner
+        if searched is not None:
+            break
+    else:
+        pytest.fail("the clip's projection never left the boundary: no replan to test")
+    correction = searched.style - z_g[t]
+    alpha = 1.0 - np.exp(-1.0 / (brain.tick_hz * brain.cfg.style_smoothing_s))
+    for k in range(t + 1, t + 1 + brain.cfg.commit_ticks):  # the committed ticks: fresh style + the same correction
+        before = brain._smoothed.copy()
+        out = brain.tick(StyleInput(z_g[k], z_f[k]), z_a[k])
+        np.testing.assert_allclose(out.style, before + alpha * (z_g[k] + correction - before))
+        replanned = brain.plan() is not None
+        assert len(checked) == 1  # what the next tick decodes is checked after every command
+        np.testing.assert_allclose(checked.pop(), z_g[k] + correction)
+        if replanned:
+            break  # a new winner, with its own correction from here
 
 
 def test_hostile_style_values_do_not_break_the_brain(setup):
