@@ -116,7 +116,11 @@ def test_a_winner_is_kept_as_a_correction_the_operator_moves_under(setup):
     brain = _brain(m, search=True)
     checked = []
     collisions = brain.searcher.collisions
-    brain.searcher.collisions = lambda state, style, glide=None: checked.append(style) or collisions(state, style, glide)  # type: ignore[method-assign]
+    def counted(state, style, glide=None):
+        checked.append(style)
+        return collisions(state, style, glide)
+
+    brain.searcher.collisions = counted  # type: ignore[method-assign]
     for t in range(len(z_g)):
         brain.tick(StyleInput(z_g[t], z_f[t]), z_a[t])
         assert not checked  # nothing is checked inside the tick
