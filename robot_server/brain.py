@@ -134,7 +134,7 @@ class Brain:
         self._committed: tuple[np.ndarray, int] | None = None  # the held winner and its ticks left
         self._pending: tuple[np.ndarray, float] | None = None  # a check for `plan`: (style, its low-pass time)
         self._correction = np.zeros_like(self.rest_z)  # follow_correction: added to the style, fading
-        self._commit_left = 0  # follow_correction: ticks the correction is kept unchecked
+        self._commit_left = 0  # follow_correction: ticks the correction is kept whole before it may fade
         self.search_ms: deque[float] = deque(maxlen=100_000)  # wall time of the recent replans
         self._smoothed: np.ndarray | None = None
 
