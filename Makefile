@@ -15,6 +15,8 @@ $(STAMP): pyproject.toml Makefile
 	# the camera tracker: MediaPipe 0.10.21 built for numpy 2, with its models inside the wheel (later releases download
 	# them). Without its dependency list, which would add jax and opencv-contrib-python; what it needs is in pyproject.
 	$(PY) -m pip install -q --no-deps $(MEDIAPIPE)
+	# the robot's compiled kernels (Numba), once per machine: 20-30 s here rather than at the first robot's start
+	$(PY) -c "from robot_server.safety import compile_kernels; compile_kernels()"
 	touch $(STAMP)
 
 venv: $(STAMP)

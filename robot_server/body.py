@@ -4,9 +4,10 @@ the other arm and the table, read from the robot's own MuJoCo model.
 Two ways to the same figures, the signed distance of every arm capsule to every geom it may touch (negative is
 penetration), and the arm points of eq. (32):
 - a few configurations (the live checks, the last line): MuJoCo's own distance query, `mj_geomDistance`, per pair;
-- many (the search's candidates, 100+ at once): batched in numpy, forward kinematics of every body and a lower bound on
-  each distance. The bound samples each arm capsule's axis every `spacing_m` and subtracts half a spacing, so it never
-  overstates a clearance (the distance to a convex geom is 1-Lipschitz along the axis). Tests hold it to MuJoCo's.
+- many (the search's candidates, 100+ at once): compiled loops (`body_kernels`), forward kinematics of every body and a
+  lower bound on each distance. The bound samples each arm capsule's axis every `spacing_m` and subtracts half a
+  spacing, so it never overstates a clearance (the distance to a convex geom is 1-Lipschitz along the axis). Tests
+  hold it to MuJoCo's.
 (MuJoCo's collision margins are no distance query: `mj_collision` misses a capsule near a box's edge within the margin.)
 """
 
@@ -14,10 +15,12 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
 
+from robot_server import body_kernels as kernels
 from robot_server.retarget import JOINT_NAMES
 from robot_server.sim import scene_path
 from shared.errors import ConfigError
@@ -38,13 +41,6 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
-def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) about a unit axis by angles (N,) (Rodrigues)."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
 
 
 @dataclass(frozen=True)
@@ -79,7 +75,7 @@ _KINDS = {int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_CAPSU
 class BodyModel:
     """Forward kinematics and arm clearances of one MuJoCo robot, for batches of joint configurations."""
 
-    exact_max = 12  # batches up to this size take MuJoCo's distance query; larger ones the numpy bound
+    exact_max = 12  # batches up to this size take MuJoCo's distance query; larger ones the compiled bound
     reach_m = 0.1  # distances are reported up to this; farther pairs as this
 
     @classmethod
@@ -113,9 +109,7 @@ class BodyModel:
         self.pairs = self._reachable(self.pairs)
         self.pair_names = [(self.capsules[c].name, self.obstacles[o].name if o >= 0 else self.capsules[-1 - o].name)
                            for c, o in self.pairs]
-        self._sample_t = [np.linspace(0.0, 1.0, c.samples) for c in self.capsules]
-        self._starts = np.cumsum([0] + [c.samples for c in self.capsules])[:-1]
-        self._group()
+        self._geometry = self._geometry_table()
         self.tips = [self._site(f"hand_tip_{s}") for s in "lr"]
         self._elbow_wrist = [[self.body_names.index(f"{part}_{s}") for part in ("forearm", "hand")] for s in "lr"]
         # MuJoCo's side: its data, the geoms of every pair, the tip sites
@@ -224,7 +218,7 @@ class BodyModel:
                 shoulder = pos[:, self.shoulders[cap.arm]]
                 ends = [pos[0, cap.body] + rot[0, cap.body] @ e for e in (cap.a, cap.b)]
                 reach = max(float(np.linalg.norm(e - shoulder[0])) for e in ends) + cap.radius + 0.05
-                if float(self._sdf(o, [shoulder[:, i : i + 1] for i in range(3)], pos, rot, [])[0, 0]) > reach:
+                if self._point_sdf(o, shoulder[0], pos[0], rot[0]) > reach:
                     continue
             keep.append((c, o))
         return keep
@@ -239,18 +233,8 @@ class BodyModel:
     # -- kinematics --------------------------------------------------------------------------------------------------
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World positions (N, nbody, 3) and rotations (N, nbody, 3, 3) of every body for joint angles (N, 12)."""
-        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
-        n = len(q)
-        pos = np.broadcast_to(self._static_pos, (n, *self._static_pos.shape)).copy()
-        rot = np.broadcast_to(self._static_rot, (n, *self._static_rot.shape)).copy()
-        for b in self._moving_bodies:  # MuJoCo orders parents before children
-            p = self.parent[b]
-            r = rot[:, p] @ self.body_rot[b]
-            x = pos[:, p] + rot[:, p] @ self.body_pos[b]
-            for k, axis, anchor in self.hinges[b]:
-                x, r = _turn(x, r, axis, anchor, q[:, k])
-            pos[:, b], rot[:, b] = x, r
-        return pos, rot
+        q = np.ascontiguousarray(np.atleast_2d(np.asarray(q, dtype=np.float64)))
+        return kernels.fk(q, *self._kinematics)
 
     def _statics(self) -> None:
         """World poses of the bodies no joint moves, once; the bodies FK has to visit."""
@@ -264,10 +248,15 @@ class BodyModel:
             pos[b] = pos[p] + rot[p] @ self.body_pos[b]
         self._static_pos, self._static_rot = pos, rot
         self._moving_bodies = [b for b in range(1, n) if moved[b]]
+        joint, axis, anchor = zip(*(h for b in range(n) for h in self.hinges[b]), strict=True)
+        self._kinematics = (np.array(self._moving_bodies, dtype=np.int64), self.parent.astype(np.int64),
+                            self.body_pos, self.body_rot, pos, rot,
+                            np.cumsum([0] + [len(h) for h in self.hinges], dtype=np.int64),
+                            np.array(joint, dtype=np.int64), np.array(axis), np.array(anchor))
 
     def evaluate(self, q: np.ndarray, exact: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The clearance of every pair (N, n_pairs), at most `reach_m`, and the arm points (N, 2, 3, 3) of joint
-        angles (N, 12): MuJoCo's distance query for a few configurations (or `exact`), the numpy bound for many."""
+        angles (N, 12): MuJoCo's distance query for a few configurations (or `exact`), the compiled bound for many."""
         q = np.atleast_2d(np.asarray(q, dtype=np.float64))
         if exact if exact is not None else len(q) <= self.exact_max:
             return self._exact(q)
@@ -303,106 +292,31 @@ class BodyModel:
         return (out - centre[:, None, None]) @ WORLD_TO_TORSO.T
 
     def clearance(self, q: np.ndarray, frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-        """The numpy bound: lower bounds on the signed distance [m] of every pair in `pairs` (N, n_pairs) for joint
-        angles (N, 12). `frames` passes the `fk` of q when the caller has it."""
+        """The bound: lower bounds on the signed distance [m] of every pair in `pairs` (N, n_pairs) for joint
+        angles (N, 12), at most `reach_m`. `frames` passes the `fk` of q when the caller has it."""
         pos, rot = frames if frames is not None else self.fk(q)
-        n = len(pos)
-        ends = []
-        comps: list[list[np.ndarray]] = [[], [], []]
-        for cap, t in zip(self.capsules, self._sample_t, strict=True):
-            a = pos[:, cap.body] + rot[:, cap.body] @ cap.a
-            b = pos[:, cap.body] + rot[:, cap.body] @ cap.b
-            ends.append((a, b))
-            for i in range(3):
-                comps[i].append(a[:, i : i + 1] + (b[:, i] - a[:, i])[:, None] * t)
-        xyz = [np.concatenate(c, axis=1) for c in comps]  # component arrays (N, P): faster elementwise
-        out = np.empty((n, len(self.pairs)))
-        for o, (cols, caps, sel) in self._by_obstacle.items():
-            sdf = self._sdf(o, [c[:, sel] for c in xyz], pos, rot, ends)  # (N, P') for the capsules it pairs with
-            out[:, cols] = np.minimum.reduceat(sdf, self._sub_starts[o], axis=1) - self._slack[caps]
-        return out
+        return kernels.clearance(pos, rot, *self._geometry)
 
-    def _group(self) -> None:
-        """Per obstacle: the pair columns, their capsules and the sample indices to evaluate."""
-        self._slack = np.array([c.radius + 0.5 * float(np.linalg.norm(c.b - c.a)) / max(c.samples - 1, 1)
-                                for c in self.capsules])
-        self._by_obstacle: dict[int, tuple[list[int], np.ndarray, slice | np.ndarray]] = {}
-        self._sub_starts: dict[int, np.ndarray] = {}
-        for o in dict.fromkeys(o for _, o in self.pairs):
-            cols = [i for i, (_, oo) in enumerate(self.pairs) if oo == o]
-            caps = np.array([self.pairs[i][0] for i in cols])
-            idx = np.concatenate([np.arange(self._starts[c], self._starts[c] + self.capsules[c].samples) for c in caps])
-            contiguous = bool(np.all(np.diff(idx) == 1))
-            sel: slice | np.ndarray = slice(int(idx[0]), int(idx[-1]) + 1) if contiguous else idx  # a view if it can
-            self._by_obstacle[o] = (cols, caps, sel)
-            self._sub_starts[o] = np.cumsum([0] + [self.capsules[c].samples for c in caps])[:-1]
+    def _geometry_table(self) -> tuple[Any, ...]:
+        """The capsules, obstacles, pairs and reach as `kernels.clearance` takes them. A capsule's slack is its radius
+        and half its sample spacing (a point between two samples is at most that much nearer)."""
+        caps, obs = self.capsules, self.obstacles
+        slack = [c.radius + 0.5 * float(np.linalg.norm(c.b - c.a)) / max(c.samples - 1, 1) for c in caps]
+        size = np.zeros((max(len(obs), 1), 3))
+        for i, o in enumerate(obs):
+            size[i, : len(o.size)] = o.size
+        ints = functools.partial(np.array, dtype=np.int64)
+        return (ints([c.body for c in caps]), np.array([c.a for c in caps]), np.array([c.b for c in caps]),
+                np.array([c.radius for c in caps]), ints([c.samples for c in caps]), np.array(slack),
+                ints([o.body for o in obs] or [0]), ints([kernels.KIND_CODES[o.kind] for o in obs] or [0]),
+                np.array([o.pos for o in obs] or [np.zeros(3)]), np.array([o.rot for o in obs] or [np.eye(3)]), size,
+                ints([c for c, _ in self.pairs]), ints([o for _, o in self.pairs]), self.reach_m)
 
-    def _sdf(self, o: int, p: list[np.ndarray], pos: np.ndarray, rot: np.ndarray,
-             ends: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-        """Signed distance of points (x, y, z arrays (N, P)) to obstacle o (o < 0: another arm capsule's surface)."""
-        if o < 0:
-            cap = self.capsules[-1 - o]
-            a, b = ends[-1 - o]
-            return _segment_distance(p, a, b) - cap.radius
+    def _point_sdf(self, o: int, point: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> float:
+        """Signed distance of a world point (3,) to obstacle o, its body at (pos, rot) (one configuration's fk)."""
         obs = self.obstacles[o]
-        if obs.body in self._moving_bodies:
-            centre = pos[:, obs.body] + rot[:, obs.body] @ obs.pos  # (N, 3)
-            axes = rot[:, obs.body] @ obs.rot  # (N, 3, 3), columns: the geom's axes
-            rel = [p[i] - centre[:, i : i + 1] for i in range(3)]
-            local = [rel[0] * axes[:, 0, j : j + 1] + rel[1] * axes[:, 1, j : j + 1] + rel[2] * axes[:, 2, j : j + 1]
-                     for j in range(3)]
-        else:  # a static geom: its frame is a constant (and most are axis-aligned)
-            centre0 = self._static_pos[obs.body] + self._static_rot[obs.body] @ obs.pos
-            axes0 = self._static_rot[obs.body] @ obs.rot
-            rel = [p[i] - centre0[i] for i in range(3)]
-            if np.allclose(axes0, np.eye(3)):
-                local = rel
-            else:
-                local = [rel[0] * axes0[0, j] + rel[1] * axes0[1, j] + rel[2] * axes0[2, j] for j in range(3)]
-        if obs.kind == "box":
-            return _box_sdf([np.abs(local[i]) - obs.size[i] for i in range(3)])
-        if obs.kind == "sphere":
-            return np.sqrt(local[0] ** 2 + local[1] ** 2 + local[2] ** 2) - obs.size[0]
-        if obs.kind == "capsule":
-            dz = local[2] - np.clip(local[2], -obs.size[1], obs.size[1])
-            return np.sqrt(local[0] ** 2 + local[1] ** 2 + dz**2) - obs.size[0]
-        return _box_sdf([np.sqrt(local[0] ** 2 + local[1] ** 2) - obs.size[0], np.abs(local[2]) - obs.size[1]])
-
-
-def _turn(x: np.ndarray, r: np.ndarray, axis: np.ndarray, anchor: np.ndarray, angle: np.ndarray
-          ) -> tuple[np.ndarray, np.ndarray]:
-    """A body frame (origin x (N, 3), axes r (N, 3, 3)) turned by a hinge about its own axis through `anchor`.
-    A hinge about a coordinate axis mixes two columns of r (fast); any other axis takes Rodrigues' formula."""
-    turn = None
-    k = int(np.argmax(np.abs(axis)))
-    if abs(axis[k]) > 1.0 - 1e-9:
-        a = angle * np.sign(axis[k])
-        c, s = np.cos(a)[:, None], np.sin(a)[:, None]
-        i, j = (k + 1) % 3, (k + 2) % 3  # right-handed: a turn about e_k takes e_i towards e_j
-        out = r.copy()
-        out[:, :, i] = c * r[:, :, i] + s * r[:, :, j]
-        out[:, :, j] = -s * r[:, :, i] + c * r[:, :, j]
-    else:
-        turn = _axis_angle(axis, angle)
-        out = r @ turn
-    if np.any(anchor):  # the origin moves only when the hinge's anchor is off the body origin
-        turn = _axis_angle(axis, angle) if turn is None else turn
-        x = x + np.einsum("nij,nj->ni", r, anchor - turn @ anchor)
-    return x, out
-
-
-def _box_sdf(d: list[np.ndarray]) -> np.ndarray:
-    """Signed distance from the per-axis excess |x| - half size (a box; two axes: a cylinder)."""
-    outside = np.sqrt(sum(np.maximum(di, 0.0) ** 2 for di in d))
-    inside = np.minimum(np.maximum.reduce(d), 0.0)
-    return outside + inside
-
-
-def _segment_distance(p: list[np.ndarray], a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance of points (x, y, z arrays (N, P)) to segments a-b (N, 3)."""
-    ab = b - a
-    rel = [p[i] - a[:, i : i + 1] for i in range(3)]
-    t = (rel[0] * ab[:, 0:1] + rel[1] * ab[:, 1:2] + rel[2] * ab[:, 2:3]) / np.maximum(
-        np.sum(ab * ab, axis=-1), 1e-12)[:, None]
-    t = np.clip(t, 0.0, 1.0)
-    return np.sqrt(sum((rel[i] - t * ab[:, i : i + 1]) ** 2 for i in range(3)))
+        centre = pos[obs.body] + rot[obs.body] @ obs.pos
+        local = (point - centre) @ (rot[obs.body] @ obs.rot)
+        size = np.zeros(3)
+        size[: len(obs.size)] = obs.size
+        return float(kernels.primitive_sdf(kernels.KIND_CODES[obs.kind], size, *local))

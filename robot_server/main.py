@@ -89,6 +89,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
     associator = load_associator(cfg.associator, sizes, log)
     tick_hz = cfg.pipeline.tick_hz
     robot = SimRobot(tick_hz=tick_hz)
+    log("robot: building the pipeline (the first run on a machine also compiles its numeric kernels, 20-30 s)")
     pipeline = Pipeline(models, associator, cfg.pipeline, DEFAULT_BOUNDARY, robot.limits(), robot.qpos)
     audience = make_audience(cfg.audience, AUDIENCE_SOURCES, {"scenario": cfg.scenario, "seed": cfg.pipeline.seed,
                                                                "sequences": cfg.scenario_sequences, "fps": tick_hz})

@@ -14,7 +14,14 @@ import numpy as np
 from robot_server.body import BodyModel
 from robot_server.brain import Brain, BrainConfig, StyleInput, TickOutput, rest_style
 from robot_server.retarget import JointLimits, Retargeter
-from robot_server.safety import BodyConstraint, JointGuard, JointSafety, JointSafetyConfig, SafetyConfig
+from robot_server.safety import (
+    BodyConstraint,
+    JointGuard,
+    JointSafety,
+    JointSafetyConfig,
+    SafetyConfig,
+    compile_kernels,
+)
 from shared.associator import Associator
 from shared.boundary import DEFAULT_BOUNDARY, Box
 from shared.errors import ConfigError
@@ -109,6 +116,7 @@ class Pipeline:
         self.boundary = boundary
         safety = cfg.safety
         body = BodyModel.of_robot(cfg.robot) if safety.model == "body" or safety.guard else None
+        compile_kernels(body)  # the first run on a machine compiles them (20-30 s): here, not in a tick
         self.constraint = (BodyConstraint(body, boundary, self.limits, cfg.max_joint_speed_rad_s / cfg.tick_hz, safety)
                            if body is not None and safety.model == "body" else None)
         self.guard = (JointGuard(body, boundary, safety, self.limits, cfg.max_joint_speed_rad_s / cfg.tick_hz)

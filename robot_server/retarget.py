@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.compiled import compiled
+
 TORSO_TO_WORLD = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # world = M @ torso
 ARM_JOINTS: tuple[str, ...] = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist")
 JOINT_NAMES: tuple[str, ...] = ("neck_yaw", "neck_pitch", *(f"{j}_l" for j in ARM_JOINTS),
@@ -41,6 +43,11 @@ class JointLimits:
     lower: np.ndarray
     upper: np.ndarray
 
+    def __post_init__(self) -> None:
+        # contiguous float64, whatever they were read from: the compiled retargeting takes one array type
+        object.__setattr__(self, "lower", np.ascontiguousarray(self.lower, dtype=np.float64))
+        object.__setattr__(self, "upper", np.ascontiguousarray(self.upper, dtype=np.float64))
+
     @classmethod
     def default(cls) -> JointLimits:
         """The limits written in plbm_bot.xml."""
@@ -50,40 +57,56 @@ class JointLimits:
         return cls(lim[:, 0], lim[:, 1])
 
 
-def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
+@compiled
+def _arm_from_shoulder(pitch: float, roll: float, f: np.ndarray, h: np.ndarray, prev_yaw: float, out: np.ndarray
+                       ) -> None:
+    """One shoulder solution's arm, into out (5,): the forearm direction in the shoulder frame gives the elbow and
+    the yaw (kept from before where the arm is straight), the hand's in the forearm frame the wrist."""
+    cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    # (Ry(p) Rx(r))^T f
+    g0, g2 = cp * f[0] - sp * f[2], sp * f[0] + cp * f[2]
+    f0, f1, f2 = g0, cr * f[1] + sr * g2, -sr * f[1] + cr * g2
+    elbow = np.arccos(min(max(-f2, -1.0), 1.0))
+    yaw = np.arctan2(f1, f0) if np.sin(elbow) > 0.05 else prev_yaw
+    k0, k2 = cp * h[0] - sp * h[2], sp * h[0] + cp * h[2]
+    k0, k1, k2 = k0, cr * h[1] + sr * k2, -sr * h[1] + cr * k2
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    m0, m2 = cy * k0 + sy * k1, k2  # Rz(yaw)^T k (its y part does not reach the wrist angle)
+    ce, se = np.cos(elbow), np.sin(elbow)
+    out[0], out[1], out[2], out[3] = pitch, roll, yaw, elbow
+    out[4] = np.arctan2(ce * m0 + se * m2, -(-se * m0 + ce * m2))  # Ry(-elbow)^T m
 
 
-def shoulder_solutions(u: np.ndarray) -> list[tuple[float, float]]:
-    """The (pitch, roll) pairs that point the upper arm along u: (p, r) and (p + pi, +-pi - r)."""
-    roll = float(np.arcsin(np.clip(u[1], -1.0, 1.0)))
-    pitch = float(np.arctan2(-u[0], -u[2])) if np.hypot(u[0], u[2]) > 1e-6 else 0.0
-    flipped = _wrap(pitch + np.pi)
-    return [(pitch, roll), (flipped, np.pi - roll), (flipped, -np.pi - roll)]
-
-
-def _arm_from_shoulder(pitch: float, roll: float, f: np.ndarray, h: np.ndarray, prev_yaw: float) -> np.ndarray:
-    r_sr = _ry(pitch) @ _rx(roll)
-    f_loc = r_sr.T @ f
-    elbow = float(np.arccos(np.clip(-f_loc[2], -1.0, 1.0)))
-    yaw = float(np.arctan2(f_loc[1], f_loc[0])) if np.sin(elbow) > 0.05 else prev_yaw
-    r_f = r_sr @ _rz(yaw) @ _ry(-elbow)
-    h_loc = r_f.T @ h
-    wrist = float(np.arctan2(h_loc[0], -h_loc[2]))
-    return np.array([pitch, roll, yaw, elbow, wrist])
-
-
-def arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev_yaw: float = 0.0,
-               lower: np.ndarray | None = None, upper: np.ndarray | None = None) -> np.ndarray:
+@compiled
+def arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev_yaw: float, lower: np.ndarray, upper: np.ndarray
+               ) -> np.ndarray:
     """Joint angles (5,) of one arm from unit upper-arm, forearm and hand directions in the world frame.
 
-    Of the shoulder's solutions, the one whose whole arm breaks the joint limits least is taken.
-    """
-    candidates = [_arm_from_shoulder(p, r, f, h, prev_yaw) for p, r in shoulder_solutions(u)]
-    if lower is None or upper is None:
-        return candidates[0]
-    excess = [float(np.sum(np.maximum(lower - q, 0) + np.maximum(q - upper, 0))) for q in candidates]
-    return candidates[next(i for i, e in enumerate(excess) if e <= min(excess) + TIE_RAD)]
+    The shoulder's (pitch, roll) that point the upper arm along u are (p, r) and (p + pi, +-pi - r); of the three,
+    the one whose whole arm breaks the joint limits (lower, upper (5,)) least is taken, the first of equals."""
+    out = np.empty(5)
+    _arm_angles(u, f, h, prev_yaw, lower, upper, np.empty((3, 5)), out)
+    return out
+
+
+@compiled
+def _arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev_yaw: float, lower: np.ndarray, upper: np.ndarray,
+                cands: np.ndarray, out: np.ndarray) -> None:
+    """`arm_angles` into out (5,), with scratch space for the three solutions (3, 5)."""
+    roll = np.arcsin(min(max(u[1], -1.0), 1.0))
+    pitch = np.arctan2(-u[0], -u[2]) if np.hypot(u[0], u[2]) > 1e-6 else 0.0
+    flipped = (pitch + 2.0 * np.pi) % (2.0 * np.pi) - np.pi
+    _arm_from_shoulder(pitch, roll, f, h, prev_yaw, cands[0])
+    _arm_from_shoulder(flipped, np.pi - roll, f, h, prev_yaw, cands[1])
+    _arm_from_shoulder(flipped, -np.pi - roll, f, h, prev_yaw, cands[2])
+    e0, e1, e2 = 0.0, 0.0, 0.0
+    for j in range(5):
+        e0 += max(lower[j] - cands[0, j], 0.0) + max(cands[0, j] - upper[j], 0.0)
+        e1 += max(lower[j] - cands[1, j], 0.0) + max(cands[1, j] - upper[j], 0.0)
+        e2 += max(lower[j] - cands[2, j], 0.0) + max(cands[2, j] - upper[j], 0.0)
+    least = min(e0, e1, e2)
+    best = 0 if e0 <= least + TIE_RAD else (1 if e1 <= least + TIE_RAD else 2)
+    out[:] = cands[best]
 
 
 def arm_directions(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -134,49 +157,33 @@ def forward(q: np.ndarray) -> np.ndarray:
 
 
 
-def _local_angles(cp: np.ndarray, sp: np.ndarray, cr: np.ndarray, sr: np.ndarray, f: np.ndarray, h: np.ndarray,
-                  prev_yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Yaw, elbow and wrist (N,) of `_arm_from_shoulder`, written out for arrays: the shoulder rotation Ry(p) Rx(r)
-    given by cosines and sines (N,), forearm and hand directions (N, 3)."""
-
-    def to_shoulder(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # (Ry(p) Rx(r))^T v
-        g0, g1, g2 = cp * v[:, 0] - sp * v[:, 2], v[:, 1], sp * v[:, 0] + cp * v[:, 2]
-        return g0, cr * g1 + sr * g2, -sr * g1 + cr * g2
-
-    f0, f1, f2 = to_shoulder(f)
-    elbow = np.arccos(np.clip(-f2, -1.0, 1.0))
-    yaw = np.where(np.sin(elbow) > 0.05, np.arctan2(f1, f0), prev_yaw)
-    k0, k1, k2 = to_shoulder(h)
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    m0, m2 = cy * k0 + sy * k1, k2  # Rz(yaw)^T k (its y part does not reach the wrist angle)
-    ce, se = np.cos(elbow), np.sin(elbow)
-    wrist = np.arctan2(ce * m0 + se * m2, -(-se * m0 + ce * m2))  # Ry(-elbow)^T m
-    return yaw, elbow, wrist
-
-
 def retarget_batch(features: np.ndarray, limits: JointLimits, prev_yaw: tuple[float, float] = (0.0, 0.0),
                    head: np.ndarray | None = None) -> np.ndarray:
     """`Retargeter` for many poses at once: limb vectors (N, 18) -> joint targets (N, 12) within limits, every pose
     from the same previous yaw (the search's candidates; a live stream keeps its yaw with `Retargeter`)."""
-    v = np.asarray(features, dtype=np.float64).reshape(-1, 2, 3, 3) @ TORSO_TO_WORLD.T
-    n = len(v)
-    q = np.zeros((n, len(JOINT_NAMES)))
-    if head is not None:
-        q[:, :2] = head
-    for arm in range(2):
-        sl = slice(2 + 5 * arm, 7 + 5 * arm)
-        u, f, h = v[:, arm, 0], v[:, arm, 1], v[:, arm, 2]
-        roll = np.arcsin(np.clip(u[:, 1], -1.0, 1.0))
-        pitch = np.where(np.hypot(u[:, 0], u[:, 2]) > 1e-6, np.arctan2(-u[:, 0], -u[:, 2]), 0.0)
-        flipped = (pitch + 2 * np.pi) % (2 * np.pi) - np.pi
-        cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-        direct = _local_angles(cp, sp, cr, sr, f, h, prev_yaw[arm])
-        # (p + pi, pi - r) and (p + pi, -pi - r) are one rotation: cos and sin of both flip but sin(roll)
-        turned = _local_angles(-cp, -sp, -cr, sr, f, h, prev_yaw[arm])
-        cands = np.stack([np.stack([pitch, roll, *direct], -1), np.stack([flipped, np.pi - roll, *turned], -1),
-                          np.stack([flipped, -np.pi - roll, *turned], -1)])  # (3, N, 5)
-        lo, hi = limits.lower[sl], limits.upper[sl]
-        excess = np.sum(np.maximum(lo - cands, 0) + np.maximum(cands - hi, 0), axis=-1)  # (3, N)
-        first = np.argmax(excess <= excess.min(axis=0) + TIE_RAD, axis=0)  # the first of equals, as `arm_angles`
-        q[:, sl] = cands[first, np.arange(n)]
-    return np.clip(q, limits.lower, limits.upper)
+    return _retarget_all(np.ascontiguousarray(features, dtype=np.float64).reshape(-1, 18), limits.lower,
+                         limits.upper, np.asarray(prev_yaw, dtype=np.float64),
+                         np.zeros(2) if head is None else np.asarray(head, dtype=np.float64), TORSO_TO_WORLD)
+
+
+@compiled
+def _retarget_all(features: np.ndarray, lower: np.ndarray, upper: np.ndarray, prev_yaw: np.ndarray,
+                  head: np.ndarray, to_world: np.ndarray) -> np.ndarray:
+    n = features.shape[0]
+    q = np.empty((n, lower.shape[0]))
+    v = np.empty((3, 3))  # one arm's upper arm, forearm and hand in the world
+    cands = np.empty((3, 5))
+    for i in range(n):
+        q[i, 0], q[i, 1] = head[0], head[1]
+        for arm in range(2):
+            for limb in range(3):
+                for r in range(3):
+                    acc = 0.0
+                    for c in range(3):
+                        acc += to_world[r, c] * features[i, 9 * arm + 3 * limb + c]
+                    v[limb, r] = acc
+            j = 2 + 5 * arm
+            _arm_angles(v[0], v[1], v[2], prev_yaw[arm], lower[j : j + 5], upper[j : j + 5], cands, q[i, j : j + 5])
+        for j in range(lower.shape[0]):
+            q[i, j] = min(max(q[i, j], lower[j]), upper[j])
+    return q

@@ -12,6 +12,7 @@ import numpy as np
 from robot_server.body import BodyModel
 from robot_server.retarget import JointLimits, retarget_batch
 from shared.boundary import Box
+from shared.compiled import compiled
 from shared.search import Constraint, PointBox
 
 
@@ -60,14 +61,32 @@ class JointSafety:
         return cut.copy()
 
 
+@compiled
 def velocity_limited(q: np.ndarray, start: np.ndarray, step: float) -> np.ndarray:
     """Joint trajectories (M, H, 12) as the velocity limit lets them run from `start` (12,)."""
     out = np.empty_like(q)
-    prev = np.broadcast_to(start, q[:, 0].shape)
-    for h in range(q.shape[1]):
-        prev = np.clip(q[:, h], prev - step, prev + step)
-        out[:, h] = prev
+    for i in range(q.shape[0]):
+        for j in range(q.shape[2]):
+            prev = start[j]
+            for h in range(q.shape[1]):
+                prev = min(max(q[i, h, j], prev - step), prev + step)
+                out[i, h, j] = prev
     return out
+
+
+def compile_kernels(body: BodyModel | None = None) -> None:
+    """Run each compiled kernel of the safety path once on a small input: the first run on a machine compiles them
+    (20-30 s, cached beside the source), later runs load them (about 1 s). `make` does it at install, and the
+    pipeline at its construction, so no tick ever waits for a compiler."""
+    from robot_server.retarget import Retargeter
+
+    body = body or BodyModel.of_robot()
+    limits = JointLimits.default()
+    body.evaluate(np.zeros((2, len(limits.lower))), exact=False)
+    hanging = np.tile([0.0, -1.0, 0.0], 6)
+    retarget_batch(np.stack([hanging, hanging]), limits)
+    Retargeter(limits)(hanging)
+    velocity_limited(np.zeros((1, 2, len(limits.lower))), np.zeros(len(limits.lower)), 0.1)
 
 
 def outside_box(points: np.ndarray, box: Box) -> np.ndarray:

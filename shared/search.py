@@ -23,6 +23,8 @@ class SearchConfig:
     population: int = 32  # M: candidates per generation (one batched rollout)
     elite: int = 6  # winners kept as the next generation's sample
     mutation_sigma: float = 0.6  # sigma of eq. (14), in standardized style units
+    mutation_scales: tuple[float, ...] = (1.0,)  # the mutated candidates take sigma times each of these in turn
+    # (several scales: small corrections are tried beside large ones in every generation); (1.0,): the paper's
     crossover_frac: float = 0.35  # share of a generation made by mask crossover, eq. (15)
     gamma: float = 0.5  # stop once some F_i < gamma (one collision point costs 1, so F < 0.5 means none)
     max_iterations: int = 12
@@ -117,21 +119,22 @@ class CollisionSearch:
         """Find a style whose projection stays inside, close to the original's (eq. 16)."""
         cfg = self.cfg
         t0 = self.clock()
-        original = self.project(state, style[None], glide)  # (1, H, 18)
-        orig_std = self.dec.pose_std.apply(original)
-        original_collisions = int(self.constraint.count(original)[0])
         sample = np.stack([style, *winners[-cfg.previous_winners :]])  # Z^(x)_1
-        best_z, best_f, best_s, best_c = style, np.inf, 0.0, original_collisions
+        best_z, best_f, best_s, best_c = style, np.inf, 0.0, 0
         evaluations, iterations, converged = 0, 0, False
         longest_ms = 0.0  # the longest generation so far
+        orig_std, original_collisions = None, 0
         while iterations < cfg.max_iterations:
             gen_start = self.clock()
             cands = self._offspring(sample, rng)
             if iterations == 0:
-                cands[: len(sample)] = sample  # the originals compete as they are
+                cands[: len(sample)] = sample  # the originals compete as they are: the first is the style itself
             poses = self.project(state, cands, glide)
-            sim = np.mean((self.dec.pose_std.apply(poses) - orig_std) ** 2, axis=(1, 2))  # S of eq. (16)
+            poses_std = self.dec.pose_std.apply(poses)
             cost, count = self.constraint.scores(poses)
+            if orig_std is None:  # the original's projection is the first generation's first candidate
+                orig_std, original_collisions = poses_std[:1], int(count[0])
+            sim = np.mean((poses_std - orig_std) ** 2, axis=(1, 2))  # S of eq. (16)
             fit = sim + cost  # S + C of eq. (16), C with the margin
             evaluations += len(cands)
             iterations += 1
@@ -159,7 +162,8 @@ class CollisionSearch:
         m = cfg.population
         n_cross = round(cfg.crossover_frac * m) if len(sample) > 1 else 0
         parents = sample[rng.integers(0, len(sample), m - n_cross)]
-        mutated = parents + rng.normal(0.0, cfg.mutation_sigma, parents.shape)
+        scales = np.resize(np.asarray(cfg.mutation_scales, dtype=np.float64), len(parents))[:, None]
+        mutated = parents + cfg.mutation_sigma * scales * rng.normal(0.0, 1.0, parents.shape)
         a = sample[rng.integers(0, len(sample), n_cross)]
         b = sample[rng.integers(0, len(sample), n_cross)]
         mask = rng.random(a.shape) < 0.5

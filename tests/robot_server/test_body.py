@@ -35,9 +35,12 @@ def test_the_batched_bound_never_overstates_mujocos_distance(robot, body):
     lim = robot.limits()
     q = rng.uniform(lim.lower, lim.upper, (300, 12))
     exact, points_exact = body.evaluate(q, exact=True)  # MuJoCo's mj_geomDistance per pair
-    bound, points = body.evaluate(q, exact=False)  # the numpy bound the search uses
+    bound, points = body.evaluate(q, exact=False)  # the compiled bound the search uses
     np.testing.assert_allclose(points, points_exact, atol=1e-9)  # the same kinematics
-    assert np.all(bound <= exact + 1e-9)  # a lower bound
+    # a lower bound on every clearance, and no contact missed. How deep a contact goes is not compared: from MuJoCo
+    # 4.1 on, a deep interpenetration's depth is the translation that separates the pair, which no point bounds
+    assert np.all(bound[exact >= 0] <= exact[exact >= 0] + 1e-9)
+    assert np.all(bound[exact < 0] < 0) and (exact < 0).sum() > 30
     separated = (exact > 0) & (exact < body.reach_m)
     assert separated.sum() > 300
     assert np.all(bound[separated] >= exact[separated] - 0.5 * body.spacing_m - 1e-6)  # at most half a spacing
@@ -173,3 +176,31 @@ def test_the_last_lines_shortcut_decides_as_the_full_check(body):
         shortcuts += int(d0 - body.sweep_m(target - q_fast) >= fast.cfg.guard_margin_m and not cut_b)
         q_full = q_fast = b
     assert full.cut > 0 and 0 < shortcuts < 400
+
+
+def test_each_compiled_kernel_is_compiled_once_before_any_tick(robot, body):
+    """What the robot's ticks pass the compiled kernels has the types the start-up compiles for: a new type would be
+    compiled inside a tick (seconds, the robot stalls). After `compile_kernels`, the live robot's calls (its model's
+    limits, a pipeline's ticks) add no signature."""
+    from robot_server import body_kernels, retarget, safety
+    from robot_server.brain import StyleInput
+    from robot_server.pipeline import Pipeline, PipelineConfig
+    from shared.associator import Associator, AssociatorConfig
+    from shared.data.synth_gestures import GestureSynth, Segment, Subject
+    from shared.models.bundle import Models
+
+    safety.compile_kernels(body)
+    kernels = [f for mod in (body_kernels, retarget, safety) for f in vars(mod).values() if hasattr(f, "signatures")]
+    assert len(kernels) >= 8
+    before = {f: len(f.signatures) for f in kernels}
+    assert all(n <= 1 for n in before.values()), before  # 0: called only from compiled code
+    m = Models.load()
+    feats = GestureSynth().clip([Segment("reach", 3.0)], Subject(), np.random.default_rng(0), noisy=False).features()
+    z = m.gesture_encoder.encode_sequence(feats)
+    pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z.shape[1]))),
+                    PipelineConfig.offline(search=True, safety=SafetyConfig()), DEFAULT_BOUNDARY, robot.limits(),
+                    robot.qpos)
+    for t in range(len(z)):
+        pipe.step(StyleInput(z[t], None))
+    assert pipe.brain.counters.replans > 0
+    assert {f: len(f.signatures) for f in kernels} == before
