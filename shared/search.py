@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -23,8 +24,6 @@ class SearchConfig:
     population: int = 32  # M: candidates per generation (one batched rollout)
     elite: int = 6  # winners kept as the next generation's sample
     mutation_sigma: float = 0.6  # sigma of eq. (14), in standardized style units
-    mutation_scales: tuple[float, ...] = (1.0,)  # the mutated candidates take sigma times each of these in turn
-    # (several scales: small corrections are tried beside large ones in every generation); (1.0,): the paper's
     crossover_frac: float = 0.35  # share of a generation made by mask crossover, eq. (15)
     gamma: float = 0.5  # stop once some F_i < gamma (one collision point costs 1, so F < 0.5 means none)
     max_iterations: int = 12
@@ -101,6 +100,7 @@ class CollisionSearch:
         self.geometry = geometry
         self.cfg = cfg
         self.clock = clock
+        self.generation_ms: deque[float] = deque(maxlen=200)  # the recent generations' wall times, across replans
         self.constraint = constraint or PointBox(boundary, geometry, cfg.margin_m, cfg.collision_weight)
 
     def project(self, state: DecoderState, styles: np.ndarray, glide: tuple[np.ndarray, float] | None = None
@@ -149,12 +149,18 @@ class CollisionSearch:
                 break
             if cfg.budget_ms is not None:
                 now = self.clock()
-                longest_ms = max(longest_ms, (now - gen_start) * 1e3)
-                # stop when another generation a quarter longer than the longest so far would overrun the budget
-                if (now - t0) * 1e3 + 1.25 * longest_ms >= cfg.budget_ms:
+                self.generation_ms.append((now - gen_start) * 1e3)
+                longest_ms = max(longest_ms, self.generation_ms[-1])
+                # stop when another generation a quarter longer than the longest of this replan, or than the 90th
+                # percentile of the recent ones (the machine's speed drifts), would overrun the budget
+                if (now - t0) * 1e3 + 1.25 * max(longest_ms, self._slow_generation_ms()) >= cfg.budget_ms:
                     break
         return SearchResult(best_z.copy(), best_f, best_s, best_c, original_collisions, iterations, evaluations,
                             (self.clock() - t0) * 1e3, converged)
+
+    def _slow_generation_ms(self) -> float:
+        """The 90th percentile of the recent generations' times (0 until there are ten)."""
+        return float(np.percentile(self.generation_ms, 90)) if len(self.generation_ms) >= 10 else 0.0
 
     def _offspring(self, sample: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """A generation from the sample: Gaussian mutation (eq. 14) and mask crossover (eq. 15)."""
@@ -162,8 +168,7 @@ class CollisionSearch:
         m = cfg.population
         n_cross = round(cfg.crossover_frac * m) if len(sample) > 1 else 0
         parents = sample[rng.integers(0, len(sample), m - n_cross)]
-        scales = np.resize(np.asarray(cfg.mutation_scales, dtype=np.float64), len(parents))[:, None]
-        mutated = parents + cfg.mutation_sigma * scales * rng.normal(0.0, 1.0, parents.shape)
+        mutated = parents + rng.normal(0.0, cfg.mutation_sigma, parents.shape)
         a = sample[rng.integers(0, len(sample), n_cross)]
         b = sample[rng.integers(0, len(sample), n_cross)]
         mask = rng.random(a.shape) < 0.5

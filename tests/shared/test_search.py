@@ -41,6 +41,23 @@ def test_budget_stops_the_search(models):
     assert r.iterations <= 3 and not r.converged
 
 
+def test_the_budget_counts_with_the_recent_generations(models):
+    """After slow generations (the machine in a slow spell), a replan whose first generation was quick does not
+    start a second that the recent ones say would overrun."""
+    state, z = _waving_state(models)
+    now = [0.0]
+    s = CollisionSearch(models.decoder, DEFAULT_BOUNDARY, cfg=SearchConfig(budget_ms=25.0, gamma=-1.0),
+                        clock=lambda: now[0])
+    s.project = lambda *a, **k: (now.__setitem__(0, now[0] + step_s), CollisionSearch.project(s, *a, **k))[1]
+    step_s = 0.004  # a generation of 4 ms: several fit in the budget
+    assert s.search(state, z, [], np.random.default_rng(0)).iterations >= 4
+    step_s = 0.018  # a slow spell: one generation a replan
+    for _ in range(10):
+        assert s.search(state, z, [], np.random.default_rng(0)).iterations == 1
+    step_s = 0.006  # one quick generation: 6 ms + 1.25 x 18 ms (the recent 90th percentile) would overrun
+    assert s.search(state, z, [], np.random.default_rng(0)).iterations == 1
+
+
 def test_a_gliding_rollout_is_the_rollout_of_the_glided_styles(models):
     """The search projects a style as the robot's low-pass feeds it: from the current style, a fraction a a frame."""
     dec = models.decoder
