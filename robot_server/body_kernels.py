@@ -35,15 +35,7 @@ def fk(q: np.ndarray, order: np.ndarray, parent: np.ndarray, body_pos: np.ndarra
         rot[i] = static_rot
         for b in order:
             p = parent[b]
-            for u in range(3):
-                x = pos[i, p, u]
-                for v in range(3):
-                    x += rot[i, p, u, v] * body_pos[b, v]
-                    acc = 0.0
-                    for w in range(3):
-                        acc += rot[i, p, u, w] * body_rot[b, w, v]
-                    r[u, v] = acc
-                pos[i, b, u] = x
+            _compose(pos[i, p], rot[i, p], body_pos[b], body_rot[b], pos[i, b], r)
             for h in range(hinge_start[b], hinge_start[b + 1]):
                 angle = q[i, hinge_joint[h]]
                 _rodrigues(hinge_axis[h], angle, turn)
@@ -62,6 +54,21 @@ def fk(q: np.ndarray, order: np.ndarray, parent: np.ndarray, body_pos: np.ndarra
                         r[u, v] = row0 * turn[0, v] + row1 * turn[1, v] + row2 * turn[2, v]
             rot[i, b] = r
     return pos, rot
+
+
+@compiled
+def _compose(pos: np.ndarray, rot: np.ndarray, local_pos: np.ndarray, local_rot: np.ndarray, out_pos: np.ndarray,
+             out_rot: np.ndarray) -> None:
+    """A frame given in another's (pos (3,), rot (3, 3)) in the world: pos + rot local_pos, rot local_rot."""
+    for u in range(3):
+        x = pos[u]
+        for v in range(3):
+            x += rot[u, v] * local_pos[v]
+            acc = 0.0
+            for w in range(3):
+                acc += rot[u, w] * local_rot[w, v]
+            out_rot[u, v] = acc
+        out_pos[u] = x
 
 
 @compiled
@@ -137,15 +144,7 @@ def clearance(pos: np.ndarray, rot: np.ndarray, cap_body: np.ndarray, cap_a: np.
                     out[i, k] = reach
                 continue
             b = obs_body[o]
-            for u in range(3):
-                x = pos[i, b, u]
-                for v in range(3):
-                    x += rot[i, b, u, v] * obs_pos[o, v]
-                    acc = 0.0
-                    for w in range(3):
-                        acc += rot[i, b, u, w] * obs_rot[o, w, v]
-                    axes[u, v] = acc  # columns: the geom's axes in the world
-                centre[u] = x
+            _compose(pos[i, b], rot[i, b], obs_pos[o], obs_rot[o], centre, axes)  # axes: the geom's, as columns
             kind, size = obs_kind[o], obs_size[o]
             if _sdf(kind, size, mx - centre[0], my - centre[1], mz - centre[2], axes) - half - cap_slack[c] < reach:
                 best = np.inf
