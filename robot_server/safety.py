@@ -10,7 +10,7 @@ from typing import Literal
 import numpy as np
 
 from robot_server.body import BodyModel
-from robot_server.retarget import JointLimits, retarget_batch
+from robot_server.retarget import JointLimits, Retargeter, retarget_batch
 from shared.boundary import Box
 from shared.compiled import compiled
 from shared.search import Constraint, PointBox
@@ -78,8 +78,6 @@ def compile_kernels(body: BodyModel | None = None) -> None:
     """Run each compiled kernel of the safety path once on a small input: the first run on a machine compiles them
     (20-30 s, cached beside the source), later runs load them (about 1 s). `make` does it at install, and the
     pipeline at its construction, so no tick ever waits for a compiler."""
-    from robot_server.retarget import Retargeter
-
     body = body or BodyModel.of_robot()
     limits = JointLimits.default()
     body.evaluate(np.zeros((2, len(limits.lower))), exact=False)
