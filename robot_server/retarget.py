@@ -63,18 +63,31 @@ def _arm_from_shoulder(pitch: float, roll: float, f: np.ndarray, h: np.ndarray, 
     """One shoulder solution's arm, into out (5,): the forearm direction in the shoulder frame gives the elbow and
     the yaw (kept from before where the arm is straight), the hand's in the forearm frame the wrist."""
     cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-    # (Ry(p) Rx(r))^T f
-    g0, g2 = cp * f[0] - sp * f[2], sp * f[0] + cp * f[2]
-    f0, f1, f2 = g0, cr * f[1] + sr * g2, -sr * f[1] + cr * g2
+    f0, f1, f2 = _to_shoulder(cp, sp, cr, sr, f)
     elbow = np.arccos(min(max(-f2, -1.0), 1.0))
     yaw = np.arctan2(f1, f0) if np.sin(elbow) > 0.05 else prev_yaw
-    k0, k2 = cp * h[0] - sp * h[2], sp * h[0] + cp * h[2]
-    k0, k1, k2 = k0, cr * h[1] + sr * k2, -sr * h[1] + cr * k2
+    k0, k1, k2 = _to_shoulder(cp, sp, cr, sr, h)
     cy, sy = np.cos(yaw), np.sin(yaw)
     m0, m2 = cy * k0 + sy * k1, k2  # Rz(yaw)^T k (its y part does not reach the wrist angle)
     ce, se = np.cos(elbow), np.sin(elbow)
     out[0], out[1], out[2], out[3] = pitch, roll, yaw, elbow
     out[4] = np.arctan2(ce * m0 + se * m2, -(-se * m0 + ce * m2))  # Ry(-elbow)^T m
+
+
+@compiled
+def _to_shoulder(cp: float, sp: float, cr: float, sr: float, v: np.ndarray) -> tuple[float, float, float]:
+    """(Ry(p) Rx(r))^T v: a world direction in the shoulder's frame, from the cosines and sines of p and r."""
+    g0, g2 = cp * v[0] - sp * v[2], sp * v[0] + cp * v[2]
+    return g0, cr * v[1] + sr * g2, -sr * v[1] + cr * g2
+
+
+@compiled
+def _excess(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
+    """How far joint angles (5,) lie outside their limits, summed."""
+    e = 0.0
+    for j in range(q.shape[0]):
+        e += max(lower[j] - q[j], 0.0) + max(q[j] - upper[j], 0.0)
+    return e
 
 
 @compiled
@@ -99,11 +112,7 @@ def _arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev_yaw: float, lo
     _arm_from_shoulder(pitch, roll, f, h, prev_yaw, cands[0])
     _arm_from_shoulder(flipped, np.pi - roll, f, h, prev_yaw, cands[1])
     _arm_from_shoulder(flipped, -np.pi - roll, f, h, prev_yaw, cands[2])
-    e0, e1, e2 = 0.0, 0.0, 0.0
-    for j in range(5):
-        e0 += max(lower[j] - cands[0, j], 0.0) + max(cands[0, j] - upper[j], 0.0)
-        e1 += max(lower[j] - cands[1, j], 0.0) + max(cands[1, j] - upper[j], 0.0)
-        e2 += max(lower[j] - cands[2, j], 0.0) + max(cands[2, j] - upper[j], 0.0)
+    e0, e1, e2 = _excess(cands[0], lower, upper), _excess(cands[1], lower, upper), _excess(cands[2], lower, upper)
     least = min(e0, e1, e2)
     best = 0 if e0 <= least + TIE_RAD else (1 if e1 <= least + TIE_RAD else 2)
     out[:] = cands[best]
