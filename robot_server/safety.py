@@ -13,6 +13,7 @@ from robot_server.body import BodyModel
 from robot_server.retarget import JointLimits, Retargeter, retarget_batch
 from shared.boundary import Box
 from shared.compiled import compiled
+from shared.models.rollout_kernel import compile_rollout
 from shared.search import Constraint, PointBox
 
 
@@ -75,9 +76,9 @@ def velocity_limited(q: np.ndarray, start: np.ndarray, step: float) -> np.ndarra
 
 
 def compile_kernels(body: BodyModel | None = None) -> None:
-    """Run each compiled kernel of the safety path once on a small input: the first run on a machine compiles them
-    (20-30 s, cached beside the source), later runs load them (about 1 s). `make` does it at install, and the
-    pipeline at its construction, so no tick ever waits for a compiler."""
+    """Run each compiled kernel of the safety path and the decoder's rollout once on a small input: the first run on
+    a machine compiles them (20-30 s, cached beside the source), later runs load them (about 1 s). `make` does it at
+    install, and the pipeline at its construction, so no tick ever waits for a compiler."""
     body = body or BodyModel.of_robot()
     limits = JointLimits.default()
     body.evaluate(np.zeros((2, len(limits.lower))), exact=False)
@@ -85,6 +86,7 @@ def compile_kernels(body: BodyModel | None = None) -> None:
     retarget_batch(np.stack([hanging, hanging]), limits)
     Retargeter(limits)(hanging)
     velocity_limited(np.zeros((1, 2, len(limits.lower))), np.zeros(len(limits.lower)), 0.1)
+    compile_rollout()
 
 
 def outside_box(points: np.ndarray, box: Box) -> np.ndarray:

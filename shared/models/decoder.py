@@ -15,6 +15,7 @@ import numpy as np
 
 from shared.features import NUM_FEATURES, Standardizer
 from shared.models.checkpoint import load_npz, resolve, save_npz
+from shared.models.rollout_kernel import rollout_step
 
 KIND = "plbm-decoder"
 VERSION = 1
@@ -38,11 +39,6 @@ class DecoderConfig:
     def n_input(self) -> int:
         """Length of x in eq. (5): p poses, z, previous cell output."""
         return self.context_frames * self.n_pose + self.n_style + self.hidden
-
-
-def glogistic(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """The generalized logistic of eq. (7): lo + (hi - lo) / (1 + exp(-x))."""
-    return lo + (hi - lo) / (1.0 + np.exp(-np.clip(x, -60.0, 60.0)))
 
 
 @dataclass
@@ -79,64 +75,25 @@ class Decoder:
         c = self.config
         assert self.w_gates.shape == (4 * c.hidden, c.n_input), f"w_gates {self.w_gates.shape}"
         assert self.w_out.shape == (c.n_pose, c.hidden), f"w_out {self.w_out.shape}"
-        # split once so the hot path does no slicing; inference runs in float32 (twice the BLAS speed of float64)
+        # split once so the hot path does no slicing; inference runs in float32 (twice the BLAS speed of float64).
+        # The form every frame runs in: [context | h] @ W feeds one GEMM, and every logistic is a tanh of half its
+        # argument (sigma(a) = (1 + tanh(a / 2)) / 2), so the halves are folded into the weights; the frame carries
+        # g = 2 h / alpha_cell (a multiply less a frame), whose scale W_h and W_out absorb
         p18 = c.context_frames * c.n_pose
         f32 = np.float32
-        self._w_ctx = np.ascontiguousarray(self.w_gates[:, :p18].T, dtype=f32)  # (p*18, 4H)
+        w_ctx = self.w_gates[:, :p18].T  # (p*18, 4H)
         self._w_z = np.ascontiguousarray(self.w_gates[:, p18 : p18 + c.n_style].T, dtype=f32)  # (Nz, 4H)
-        self._w_h = np.ascontiguousarray(self.w_gates[:, p18 + c.n_style :].T, dtype=f32)  # (H, 4H)
-        # the rollout's form: [context | h] @ W feeds one GEMM a step, and every logistic is a tanh of half its
-        # argument (sigma(a) = (1 + tanh(a / 2)) / 2), so the halves are folded into the weights
+        w_h = self.w_gates[:, p18 + c.n_style :].T  # (H, 4H)
         self._b_gates = self.b_gates.astype(f32)
-        self._w_out_t = np.ascontiguousarray(self.w_out.T, dtype=f32)  # (H, 18)
-        self._b_out = self.b_out.astype(f32)
-        # the rollout also carries g = 2 h / alpha_cell (a multiply less a step): W_h and W_out absorb the scale
-        hs = f32(0.5 * c.alpha_cell)
-        self._w_xh_half = np.ascontiguousarray(0.5 * np.vstack([self._w_ctx, hs * self._w_h]))  # (p*18 + H, 4H)
-        self._w_out_half = (0.5 * hs) * self._w_out_t
-        self._b_out_half = 0.5 * self._b_out
+        hs = 0.5 * c.alpha_cell
+        self._w_xh_half = np.ascontiguousarray(0.5 * np.vstack([w_ctx, hs * w_h]), dtype=f32)  # (p*18 + H, 4H)
+        self._w_out_half_t = np.ascontiguousarray((0.5 * hs) * self.w_out, dtype=f32)  # (18, H)
+        self._b_out_half = (0.5 * self.b_out).astype(f32)
         self._mean = self.pose_std.mean.astype(f32)
         self._std = self.pose_std.std.astype(f32)
         self._inv_std = (1.0 / self._std).astype(f32)
 
-    # the equations ----------------------------------------------------------------------------------------------
-    def normalize(self, y_hat: np.ndarray) -> np.ndarray:
-        """Eq. (11)-(12) and back through (27): standardized (..., 18) -> unit limb vectors, standardized again."""
-        v = (y_hat * self._std + self._mean).reshape(*y_hat.shape[:-1], 6, 3)
-        v = v / np.maximum(np.sqrt(np.einsum("...k,...k->...", v, v))[..., None], 1e-9)
-        return (v.reshape(y_hat.shape) - self._mean) / self._std
-
-    def cell(self, state: DecoderState, z: np.ndarray, z_term: np.ndarray | None = None) -> np.ndarray:
-        """One step of eq. (5)-(13) for a batch: advances `state` in place, returns the new poses (B, 18).
-
-        `z_term` is z's contribution to the gates (z @ W_z + b), when the caller has it already (a rollout with a
-        constant style per candidate computes it once).
-        """
-        c = self.config
-        b = state.context.shape[0]
-        if z_term is None:
-            z_term = self.style_term(z)
-        pre = state.context.reshape(b, -1) @ self._w_ctx
-        pre += state.h @ self._w_h
-        pre += z_term
-        hdim = c.hidden
-        # one logistic over the input and the three gates, in place (exp may overflow to inf: the logistic is then 0)
-        with np.errstate(over="ignore"):
-            np.negative(pre, out=pre)
-            np.exp(pre, out=pre)
-        pre += 1.0
-        np.reciprocal(pre, out=pre)  # sigma_[0,1] of every pre-activation
-        y_in = (2.0 * c.alpha_in) * pre[:, :hdim] - c.alpha_in  # eq. (6): sigma_[-a, a] = -a + 2a sigma_[0,1]
-        g_in, g_for, g_out = pre[:, hdim : 2 * hdim], pre[:, 2 * hdim : 3 * hdim], pre[:, 3 * hdim :]  # eq. (7)
-        state.s = y_in * g_in + g_for * state.s  # eq. (8)
-        state.h = g_out * glogistic(state.s, -c.alpha_cell, c.alpha_cell)  # eq. (9)
-        y_out = glogistic(state.h @ self._w_out_t + self._b_out, -c.alpha_out, c.alpha_out)  # eq. (10)
-        if c.residual:
-            y_out += 2.0 * state.context[:, -1] - state.context[:, -2]
-        pose = self.normalize(y_out)  # eq. (11)-(12), then (27)
-        state.context = np.concatenate([state.context[:, 1:], pose[:, None]], axis=1)
-        return pose
-
+    # the equations (eq. 5-13: `rollout_kernel.rollout_step` runs them a frame, `_frames` below) ----------------
     def style_term(self, z: np.ndarray) -> np.ndarray:
         """z's contribution to the gate pre-activations, with the gate biases: (B, Nz) -> (B, 4H)."""
         return z.astype(np.float32, copy=False) @ self._w_z + self._b_gates
@@ -152,7 +109,14 @@ class Decoder:
 
     def step(self, state: DecoderState, z: np.ndarray) -> np.ndarray:
         """One tick, batch 1: style z (Nz,) -> the next standardized pose (18,); `state` advances."""
-        return self.cell(state, np.asarray(z, dtype=np.float32).reshape(1, -1))[0].astype(np.float64)
+        c = self.config
+        p18 = c.context_frames * c.n_pose
+        x, s_half = self._pack(state)
+        pose = self._frames(x, s_half, np.asarray(z, dtype=np.float32).reshape(1, -1), 1, None, False)[0, 0]
+        state.context = x[:, :p18].reshape(1, c.context_frames, c.n_pose).copy()
+        state.h = x[:, p18:] * np.float32(0.5 * c.alpha_cell)
+        state.s = 2.0 * s_half
+        return pose.astype(np.float64)
 
     def anchor(self, state: DecoderState, pose: np.ndarray) -> None:
         """Re-anchor a batch-1 state on a received standardized pose (18,): it replaces the newest context pose."""
@@ -166,67 +130,48 @@ class Decoder:
         z0 + (1 - (1 - a)^(k+1)) (z - z0): the exponential approach the robot's style low-pass makes from its current
         style z0 (the style term is affine in z, so this costs one blend per frame). `state` is not changed.
         """
+        st = state.repeat(len(z)) if state.context.shape[0] == 1 else state
+        x, s_half = self._pack(st)
+        return self._frames(x, s_half, np.asarray(z, dtype=np.float32), horizon, glide,
+                            state.context.shape[0] == 1).astype(np.float64)
+
+    def _pack(self, st: DecoderState) -> tuple[np.ndarray, np.ndarray]:
+        """A state as the frames run it: x (B, p*18 + H) = [context | g = 2 h / alpha_cell], and s / 2 (B, H)."""
         c = self.config
-        z = np.asarray(z, dtype=np.float32)
-        m, n, hdim = z.shape[0], c.n_pose, c.hidden
-        p18 = c.context_frames * n
-        st = state.repeat(m) if state.context.shape[0] == 1 else state
-        # the equations of `cell`, with every buffer allocated once and the logistics as tanh (see __post_init__)
-        x = np.empty((m, p18 + hdim), dtype=np.float32)  # (M, p*18 + H): the context, then g = 2 h / alpha_cell
-        x[:, :p18] = st.context.reshape(m, p18)
+        b, p18 = st.context.shape[0], c.context_frames * c.n_pose
+        x = np.empty((b, p18 + c.hidden), dtype=np.float32)
+        x[:, :p18] = st.context.reshape(b, p18)
         x[:, p18:] = st.h / (0.5 * c.alpha_cell)
-        s_half = 0.5 * st.s.astype(np.float32)  # (M, H): s / 2, the argument of eq. (9)'s tanh
-        t = np.empty((m, 4 * hdim), dtype=np.float32)  # (M, 4H): tanh(a / 2) of every pre-activation a
-        u = np.empty((m, hdim), dtype=np.float32)
-        out = np.empty((m, horizon, n))
-        half_z = 0.5 * self.style_term(z) if z.ndim == 2 else None
-        half_z0, diff, blend = None, None, None
-        if glide is not None and half_z is not None:
-            half_z0 = 0.5 * self.style_term(np.asarray(glide[0], dtype=np.float32).reshape(1, -1))
-            diff = half_z - half_z0
-            blend = np.empty_like(half_z)
-        in_scale = 0.25 * c.alpha_in  # the gated input, halved with s
-        t_in, t_gi, t_gf, t_go = (t[:, k * hdim : (k + 1) * hdim] for k in range(4))
-        g = x[:, p18:]
-        ctx, last, before = x[:, :p18], x[:, p18 - n : p18], x[:, p18 - 2 * n : p18 - n]
+        return x, np.ascontiguousarray(0.5 * st.s, dtype=np.float32)
+
+    def _frames(self, x: np.ndarray, s_half: np.ndarray, z: np.ndarray, horizon: int,
+                glide: tuple[np.ndarray, float] | None, same_start: bool) -> np.ndarray:
+        """Run `horizon` frames from (x, s_half), both advanced in place: the new standardized poses (B, horizon, 18),
+        float32. z: (B, Nz) or (B, horizon, Nz); `same_start`: every row starts from one state (one GEMM row first)."""
+        c = self.config
+        f32 = np.float32
+        m, n, hdim = x.shape[0], c.n_pose, c.hidden
+        t = np.empty((m, 4 * hdim), dtype=f32)  # (M, 4H): [context | g] @ W / 2
+        g, y = np.empty((m, hdim), dtype=f32), np.empty(n, dtype=f32)  # the step's scratch
+        out = np.empty((m, horizon, n), dtype=f32)
+        # the style's half gate term a frame is z_a + w z_b: constant (w = 0), per frame, or the glide from z0
+        z_a = z_b = 0.5 * self.style_term(z if z.ndim == 2 else z[:, 0])
+        if glide is not None and z.ndim == 2:
+            z_a = 0.5 * self.style_term(np.asarray(glide[0], dtype=f32).reshape(1, -1))
+            z_b = z_b - z_a
+        in_scale, alpha_out = f32(0.25 * c.alpha_in), f32(c.alpha_out)
         for k in range(horizon):
-            np.matmul(x, self._w_xh_half, out=t)
-            if half_z0 is not None and diff is not None and blend is not None:
-                w = np.float32(1.0 - (1.0 - glide[1]) ** (k + 1))  # type: ignore[index]
-                np.multiply(diff, w, out=blend)
-                t += blend
-                t += half_z0
+            if k == 0 and same_start:
+                t[:] = x[:1] @ self._w_xh_half  # every candidate starts from the one state: one row of the GEMM
             else:
-                t += half_z if half_z is not None else 0.5 * self.style_term(z[:, k])
-            np.tanh(t, out=t)
-            # eq. (6)-(8), halved: s/2 = a_in tanh(a/2) (1 + tanh(a_i/2)) / 4 + (1 + tanh(a_f/2)) / 2 * s/2
-            np.add(t_gi, 1.0, out=u)
-            u *= t_in
-            u *= in_scale
-            t_gf += 1.0
-            t_gf *= 0.5
-            s_half *= t_gf
-            s_half += u
-            # eq. (9): h = g_out a_cell tanh(s/2), carried as g = tanh(s/2) (1 + tanh(a_o/2)) = 2 h / a_cell
-            np.tanh(s_half, out=u)
-            t_go += 1.0
-            np.multiply(u, t_go, out=g)
-            y = np.tanh(g @ self._w_out_half + self._b_out_half)  # eq. (10): a_out tanh(./2)
-            y *= c.alpha_out
-            if c.residual:
-                y += 2.0 * last - before
-            # eq. (11)-(12), then (27), in place
-            y *= self._std
-            y += self._mean
-            v = y.reshape(m, 6, 3)
-            norm = np.sqrt(np.einsum("ijk,ijk->ij", v, v))
-            np.maximum(norm, 1e-9, out=norm)
-            v /= norm[..., None]
-            y -= self._mean
-            y *= self._inv_std
-            ctx[:, : p18 - n] = x[:, n:p18].copy()  # the context shifts by one pose
-            last[:] = y
-            out[:, k] = y
+                np.matmul(x, self._w_xh_half, out=t)
+            w = f32(0.0)
+            if z.ndim == 3 and k > 0:
+                z_a = z_b = 0.5 * self.style_term(z[:, k])
+            elif glide is not None and z.ndim == 2:
+                w = f32(1.0 - (1.0 - glide[1]) ** (k + 1))
+            rollout_step(t, z_a, z_b, w, s_half, x, g, y, self._w_out_half_t, self._b_out_half, in_scale, alpha_out,
+                         c.residual, self._mean, self._std, self._inv_std, out, k)
         return out
 
     def decode(self, styles: np.ndarray, context: np.ndarray) -> np.ndarray:

@@ -187,11 +187,13 @@ def test_each_compiled_kernel_is_compiled_once_before_any_tick(robot, body):
     from robot_server.pipeline import Pipeline, PipelineConfig
     from shared.associator import Associator, AssociatorConfig
     from shared.data.synth_gestures import GestureSynth, Segment, Subject
+    from shared.models import rollout_kernel
     from shared.models.bundle import Models
 
     safety.compile_kernels(body)
-    kernels = [f for mod in (body_kernels, retarget, safety) for f in vars(mod).values() if hasattr(f, "signatures")]
-    assert len(kernels) >= 8
+    kernels = [f for mod in (body_kernels, retarget, safety, rollout_kernel)
+               for f in vars(mod).values() if hasattr(f, "signatures")]
+    assert len(kernels) >= 10
     before = {f: len(f.signatures) for f in kernels}
     assert all(n <= 1 for n in before.values()), before  # 0: called only from compiled code
     m = Models.load()
