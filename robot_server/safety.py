@@ -129,9 +129,8 @@ class BodyConstraint(Constraint):
         d, box = self._scores(poses_raw)
         m = self.cfg.margin_m
         body = np.sum(np.where(d < m, 1.0 + (m - d) / m, 0.0), axis=(1, 2))
-        cost = self.points.cost(poses_raw) + body + box
-        count = self.points.count(poses_raw) + np.count_nonzero(d < 0.0, axis=(1, 2)) + box
-        return cost, count
+        points_cost, points_count = self.points.scores(poses_raw)
+        return points_cost + body + box, points_count + np.count_nonzero(d < 0.0, axis=(1, 2)) + box
 
     def cost(self, poses_raw: np.ndarray) -> np.ndarray:
         """Eq. (16)'s C (see `scores`)."""

@@ -50,7 +50,16 @@ class SearchResult:
 
 def count_outside(poses_raw: np.ndarray, box: Box, geometry: ArmGeometry) -> np.ndarray:
     """Collision points (eq. 32) of each candidate's projection: raw limb vectors (M, H, 18) -> (M,)."""
-    pts = arm_points(poses_raw, geometry)[..., 1:, :]  # (M, H, arm, 3, xyz): elbows, wrists, hand tips
+    return _outside(_box_points(poses_raw, geometry), box)
+
+
+def _box_points(poses_raw: np.ndarray, geometry: ArmGeometry) -> np.ndarray:
+    """The points eq. (32) checks: elbows, wrists and hand tips (M, H, arm, 3, xyz) of raw limb vectors (M, H, 18)."""
+    return arm_points(poses_raw, geometry)[..., 1:, :]
+
+
+def _outside(pts: np.ndarray, box: Box) -> np.ndarray:
+    """(point, axis, frame) values of each candidate's points (M, H, arm, 3, xyz) outside the box: (M,)."""
     lo, hi = np.asarray(box.lower_m), np.asarray(box.upper_m)
     return np.count_nonzero((pts >= hi) | (pts <= lo), axis=(1, 2, 3, 4))
 
@@ -87,6 +96,11 @@ class PointBox(Constraint):
     def count(self, poses_raw: np.ndarray) -> np.ndarray:
         """(point, axis, frame) values outside the box itself."""
         return count_outside(poses_raw, self.boundary, self.geometry)
+
+    def scores(self, poses_raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`cost` and `count` from one rebuild of the points."""
+        pts = _box_points(poses_raw, self.geometry)
+        return self.weight * _outside(pts, self.inner).astype(np.float64), _outside(pts, self.boundary)
 
 
 class CollisionSearch:

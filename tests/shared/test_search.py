@@ -4,7 +4,7 @@ import pytest
 from shared.boundary import DEFAULT_BOUNDARY
 from shared.data.synth_gestures import GestureSynth, Segment, Subject
 from shared.models.bundle import Models
-from shared.search import CollisionSearch, SearchConfig
+from shared.search import CollisionSearch, PointBox, SearchConfig
 
 
 @pytest.fixture(scope="module")
@@ -67,3 +67,15 @@ def test_a_gliding_rollout_is_the_rollout_of_the_glided_styles(models):
     w = 1 - 0.7 ** (np.arange(10) + 1)
     per_frame = z0 + w[None, :, None] * (z - z0)[:, None]
     np.testing.assert_allclose(dec.rollout(state, z, 10, (z0, 0.3)), dec.rollout(state, per_frame, 10), atol=1e-5)
+
+
+def test_the_point_box_scores_at_once_what_cost_and_count_give(models):
+    dec = models.decoder
+    rng = np.random.default_rng(3)
+    state = dec.init_state(np.zeros((5, 18)))
+    poses = dec.pose_std.invert(dec.rollout(state, 2.0 * rng.normal(size=(16, dec.config.n_style)), 20))
+    box = PointBox(DEFAULT_BOUNDARY, margin_m=0.05)
+    cost, count = box.scores(poses)
+    np.testing.assert_array_equal(cost, box.cost(poses))
+    np.testing.assert_array_equal(count, box.count(poses))
+    assert count.sum() > 0 and (cost > count).any()  # some candidates leave the box, more leave the shrunk box
