@@ -23,7 +23,7 @@ from shared.face_features import NUM_FACE_FEATURES, face_features
 from shared.features import mirror
 from shared.models.encoder import Encoder
 from shared.models.fit_decoder import DecoderTrainConfig, Sequences, fit_decoder
-from shared.models.fit_encoder import EncoderTrainConfig, fit_encoder, objective
+from shared.models.fit_encoder import EncoderTrainConfig, fit_encoder, objective, repooled
 from shared.models.rbm import RBMConfig
 from shared.process import cli_main
 
@@ -42,7 +42,7 @@ class TrainConfig:
     name: str = "gesture"  # checkpoint base name: <name>.encoder.npz, <name>.decoder.npz
     face: bool = True  # also train the face encoder (face.encoder.npz)
     search: bool = True  # pick encoder sizes by objective (28) on validation data
-    encoder_from: str | None = None  # reuse this checkpoint's gesture encoder (an anchored decoder for its styles)
+    encoder_from: str | None = None  # reuse this checkpoint's gesture encoder, with the pooling configured below
     seed: int = 0
     encoder: EncoderTrainConfig = EncoderTrainConfig()
     decoder: DecoderTrainConfig = DecoderTrainConfig()
@@ -133,7 +133,8 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
 
     search_rows: list[dict[str, Any]] = []
     if cfg.encoder_from is not None:
-        enc = Encoder.from_checkpoint(cfg.encoder_from)
+        # its weights as trained; the pooling as configured (`--encoder.encoder.pooling`), statistics refit
+        enc = repooled(Encoder.from_checkpoint(cfg.encoder_from), cfg.encoder.encoder, train_feats)
     else:
         enc, search_rows = train_encoder(train_feats, val_feats, val_labels, cfg.encoder, cfg.search, "gesture")
     val_objective = objective(enc, val_feats, val_labels)

@@ -28,10 +28,22 @@ class EncoderConfig:
     n_temporal: int = 30  # N(2): convolution features = the style vector's size
     conv_frames: int = 5  # c: frames per convolution window
     window_frames: int = 25  # T: frames per encoded window
-    pooling: Literal["mean", "max"] = "mean"
+    pooling: Literal["mean", "max", "recency"] = "mean"  # the paper's mean; recency: a causal weighted mean
+    recency_half_life_frames: float = 4.0  # recency pooling: a position's weight halves every this many frames back
+    # (the style follows a change of gesture sooner: Fig. 11b's transition delay)
 
     def __post_init__(self) -> None:
         assert 1 <= self.conv_frames <= self.window_frames, "need 1 <= conv_frames <= window_frames"
+        assert self.recency_half_life_frames > 0, f"recency_half_life_frames {self.recency_half_life_frames} <= 0"
+
+    @property
+    def pool_weights(self) -> np.ndarray:
+        """The weighted mean's weights over the convolution positions, oldest first (P,), summing to 1."""
+        if self.pooling == "recency":
+            w = 0.5 ** ((self.positions - 1 - np.arange(self.positions)) / self.recency_half_life_frames)
+        else:
+            w = np.ones(self.positions)
+        return w / w.sum()
 
     @property
     def positions(self) -> int:
@@ -78,7 +90,7 @@ class Encoder:
 
     def pool(self, h2: np.ndarray) -> np.ndarray:
         """Eq. (3): (B, P, N2) -> (B, N2)."""
-        return h2.mean(axis=1) if self.config.pooling == "mean" else h2.max(axis=1)
+        return h2.max(axis=1) if self.config.pooling == "max" else np.einsum("bpn,p->bn", h2, self.config.pool_weights)
 
     def encode_raw(self, windows: np.ndarray) -> np.ndarray:
         """Eq. (4) without the final standardization: raw features (B, T, F) -> h3 (B, N2)."""
@@ -137,6 +149,7 @@ class EncoderStream:
         self._frames = 0
         # the temporal weights split per frame of the convolution window: (c, N2, N1)
         self._w_t = encoder.w_temporal.reshape(c.n_temporal, c.conv_frames, c.n_spatial).transpose(1, 0, 2).copy()
+        self._weights = c.pool_weights
 
     def reset(self) -> None:
         """Forget the history (a new operator run)."""
@@ -161,5 +174,9 @@ class EncoderStream:
             self._h2[:] = h2
         self._h2[self._frames % c.positions] = h2
         self._frames += 1
-        pooled = self._h2.mean(axis=0) if c.pooling == "mean" else self._h2.max(axis=0)
+        if c.pooling == "max":
+            pooled = self._h2.max(axis=0)
+        else:
+            order = (self._frames + np.arange(c.positions)) % c.positions  # oldest first (this frame's is newest)
+            pooled = self._weights @ self._h2[order]
         return enc.style_std.apply(pooled)

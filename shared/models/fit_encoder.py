@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -64,9 +64,26 @@ def fit_encoder(sequences: list[np.ndarray], cfg: EncoderTrainConfig = EncoderTr
 
     enc = Encoder(ec, input_std, w_s, b_s, spatial_std, w_t, b_t, Standardizer(np.zeros(ec.n_temporal),
                   np.ones(ec.n_temporal)), meta=dict(meta or {}))
-    raw = [enc.encode_raw(windows_of([s], ec.window_frames, stride=4)) for s in sequences if len(s) >= ec.window_frames]
-    enc.style_std = Standardizer.fit(np.concatenate(raw))
+    enc.style_std = style_statistics(enc, sequences)
     return enc
+
+
+def style_statistics(enc: Encoder, sequences: list[np.ndarray]) -> Standardizer:
+    """The statistics z is standardized with: the pooled outputs of the sequences' windows (every 4th)."""
+    w = enc.config.window_frames
+    raw = [enc.encode_raw(windows_of([s], w, stride=4)) for s in sequences if len(s) >= w]
+    return Standardizer.fit(np.concatenate(raw))
+
+
+def repooled(enc: Encoder, config: EncoderConfig, sequences: list[np.ndarray]) -> Encoder:
+    """A trained encoder with `config`'s pooling (its weights unchanged), its style statistics refit on the
+    sequences; the encoder itself when the pooling is the same."""
+    if (config.pooling, config.recency_half_life_frames) == (enc.config.pooling, enc.config.recency_half_life_frames):
+        return enc
+    c = replace(enc.config, pooling=config.pooling, recency_half_life_frames=config.recency_half_life_frames)
+    out = replace(enc, config=c, meta={**enc.meta, "repooled_from": asdict(enc.config)})
+    out.style_std = style_statistics(out, sequences)
+    return out
 
 
 def objective(enc: Encoder, sequences: list[np.ndarray], labels: list[np.ndarray]) -> dict[str, float]:

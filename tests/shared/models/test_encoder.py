@@ -4,7 +4,7 @@ import pytest
 from shared.data.synth_gestures import gesture_corpus
 from shared.models.checkpoint import CheckpointError
 from shared.models.encoder import Encoder, EncoderConfig
-from shared.models.fit_encoder import EncoderTrainConfig, fit_encoder, objective, windows_of
+from shared.models.fit_encoder import EncoderTrainConfig, fit_encoder, objective, repooled, windows_of
 from shared.models.rbm import RBM, RBMConfig
 
 
@@ -34,6 +34,21 @@ def test_stream_matches_batch_windows(small_encoder):
     z_batch = enc.encode(windows_of([feats], t))  # window ending at frame t-1, t, ...
     np.testing.assert_allclose(z_stream[t - 1 :], z_batch, atol=1e-9)
     assert z_stream.shape == (200, enc.style_size)
+
+
+def test_recency_pooling_streams_as_it_pools_and_weighs_the_newest_most(small_encoder):
+    enc, clips = small_encoder
+    feats = [c.features() for c in clips]
+    recent = repooled(enc, EncoderConfig(pooling="recency", recency_half_life_frames=3.0), feats)
+    w = recent.config.pool_weights
+    assert w.sum() == pytest.approx(1.0) and np.all(np.diff(w) > 0) and w[-1] / w[-4] == pytest.approx(2.0)
+    np.testing.assert_array_equal(recent.w_temporal, enc.w_temporal)
+    z = recent.encode(windows_of(feats, recent.config.window_frames, stride=4))
+    np.testing.assert_allclose(z.mean(0), 0.0, atol=1e-6)  # its statistics refit: z standardized again
+    t = recent.config.window_frames
+    z_stream = recent.encode_sequence(feats[0][:200])
+    np.testing.assert_allclose(z_stream[t - 1 :], recent.encode(windows_of([feats[0][:200]], t)), atol=1e-9)
+    assert repooled(enc, EncoderConfig(), feats) is enc
 
 
 def test_styles_are_standardized_and_separate_styles(small_encoder):
