@@ -126,35 +126,35 @@ def clearance(pos: np.ndarray, rot: np.ndarray, cap_body: np.ndarray, cap_a: np.
             s = cap_samples[c]
             ax, ay, az = ends[c, 0, 0], ends[c, 0, 1], ends[c, 0, 2]
             sx, sy, sz = (ends[c, 1, 0] - ax) / (s - 1), (ends[c, 1, 1] - ay) / (s - 1), (ends[c, 1, 2] - az) / (s - 1)
+            if o >= 0:  # an obstacle: its frame on this configuration (axes: the geom's, as columns)
+                _compose(pos[i, obs_body[o]], rot[i, obs_body[o]], obs_pos[o], obs_rot[o], centre, axes)
+            kind, size = obs_kind[max(o, 0)], obs_size[max(o, 0)]
             # the axis's middle and half length: a pair whose middle is out of reach by more than the half length
             # is out of reach at every sample (the distance is 1-Lipschitz along the axis), and takes no samples
             mx, my, mz = ax + 0.5 * (s - 1) * sx, ay + 0.5 * (s - 1) * sy, az + 0.5 * (s - 1) * sz
             half = 0.5 * (s - 1) * np.sqrt(sx * sx + sy * sy + sz * sz)
-            if o < 0:  # the other arm's capsule: the distance to its axis, less its radius
-                d = -1 - o
-                qx, qy, qz = ends[d, 0, 0], ends[d, 0, 1], ends[d, 0, 2]
-                ux, uy, uz = ends[d, 1, 0] - qx, ends[d, 1, 1] - qy, ends[d, 1, 2] - qz
-                if _to_segment(mx - qx, my - qy, mz - qz, ux, uy, uz) - cap_radius[d] - half - cap_slack[c] < reach:
-                    best = np.inf
-                    for j in range(s):
-                        best = min(best, _to_segment(ax + j * sx - qx, ay + j * sy - qy, az + j * sz - qz,
-                                                     ux, uy, uz) - cap_radius[d])
-                    out[i, k] = min(best - cap_slack[c], reach)
-                else:
-                    out[i, k] = reach
-                continue
-            b = obs_body[o]
-            _compose(pos[i, b], rot[i, b], obs_pos[o], obs_rot[o], centre, axes)  # axes: the geom's, as columns
-            kind, size = obs_kind[o], obs_size[o]
-            if _sdf(kind, size, mx - centre[0], my - centre[1], mz - centre[2], axes) - half - cap_slack[c] < reach:
+            if _to_other(o, mx, my, mz, ends, cap_radius, kind, size, centre, axes) - half - cap_slack[c] < reach:
                 best = np.inf
                 for j in range(s):
-                    best = min(best, _sdf(kind, size, ax + j * sx - centre[0], ay + j * sy - centre[1],
-                                          az + j * sz - centre[2], axes))
+                    best = min(best, _to_other(o, ax + j * sx, ay + j * sy, az + j * sz, ends, cap_radius, kind, size,
+                                               centre, axes))
                 out[i, k] = min(best - cap_slack[c], reach)
             else:
                 out[i, k] = reach
     return out
+
+
+@compiled
+def _to_other(o: int, px: float, py: float, pz: float, ends: np.ndarray, cap_radius: np.ndarray, kind: int,
+              size: np.ndarray, centre: np.ndarray, axes: np.ndarray) -> float:
+    """Signed distance of a world point to a pair's other geom: obstacle o >= 0 (kind, size, centre and axes), or the
+    surface of the other arm's capsule -1 - o (its axis `ends`, less its radius)."""
+    if o < 0:
+        d = -1 - o
+        qx, qy, qz = ends[d, 0, 0], ends[d, 0, 1], ends[d, 0, 2]
+        return _to_segment(px - qx, py - qy, pz - qz, ends[d, 1, 0] - qx, ends[d, 1, 1] - qy,
+                           ends[d, 1, 2] - qz) - cap_radius[d]
+    return _sdf(kind, size, px - centre[0], py - centre[1], pz - centre[2], axes)
 
 
 @compiled
