@@ -13,6 +13,7 @@ K="$DATA/kinect"
 
 synthetic() {
   $LAB reconstruct --out $RUNS/synthetic/reconstruct --json > /dev/null
+  $LAB reconstruct --models mocap.recency --out $RUNS/synthetic/reconstruct_recency --json > /dev/null
   $LAB associator --out $RUNS/synthetic/associator --json > /dev/null
   $LAB dropout --out $RUNS/synthetic/dropout --json > /dev/null
   $LAB collision --out $RUNS/synthetic/collision --json > /dev/null
@@ -20,6 +21,8 @@ synthetic() {
 real() {
   $LAB reconstruct "${TEST[@]}" --out $RUNS/bandai/reconstruct --json > /dev/null
   $LAB reconstruct "$K" --out $RUNS/kinect/reconstruct --json > /dev/null
+  $LAB reconstruct "${TEST[@]}" --models mocap.recency --out $RUNS/bandai/reconstruct_recency --json > /dev/null
+  $LAB reconstruct "$K" --models mocap.recency --out $RUNS/kinect/reconstruct_recency --json > /dev/null
   $LAB dropout --data "$K/drawlines.csv" --validation "$K/wavehand.csv" --out $RUNS/kinect/dropout_drawlines --json > /dev/null
   $LAB dropout --data "$K/wavehand.csv" --validation "$K/drawlines.csv" --out $RUNS/kinect/dropout_wavehand --json > /dev/null
   $LAB collision --data "$K" --out $RUNS/kinect/collision --json > /dev/null

@@ -21,8 +21,9 @@ from shared.data.synth_gestures import gesture_corpus
 from shared.errors import PlbmError
 from shared.face_features import NUM_FACE_FEATURES, face_features
 from shared.features import mirror
+from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
-from shared.models.fit_decoder import DecoderTrainConfig, Sequences, fit_decoder
+from shared.models.fit_decoder import DecoderTrainConfig, Sequences, fit_decoder, validate
 from shared.models.fit_encoder import EncoderTrainConfig, fit_encoder, objective, repooled
 from shared.models.rbm import RBMConfig
 from shared.process import cli_main
@@ -43,6 +44,8 @@ class TrainConfig:
     face: bool = True  # also train the face encoder (face.encoder.npz)
     search: bool = True  # pick encoder sizes by objective (28) on validation data
     encoder_from: str | None = None  # reuse this checkpoint's gesture encoder, with the pooling configured below
+    decoder_from: str | None = None  # reuse this checkpoint's decoder as it is (no decoder training; with
+    # --encoder-from, a pair that repools the same encoder)
     seed: int = 0
     encoder: EncoderTrainConfig = EncoderTrainConfig()
     decoder: DecoderTrainConfig = DecoderTrainConfig()
@@ -155,9 +158,15 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
         bar.update(1)
 
     t_dec = time.perf_counter()
-    dec, curve = fit_decoder(train_seq, val_seq, std, cfg.decoder, progress)
+    if cfg.decoder_from is not None:  # as it is: its validation figures on these styles, the curve one row long
+        dec = Decoder.from_checkpoint(cfg.decoder_from)
+        hi = cfg.decoder.rollout_frames[1]
+        val = validate(dec, val_seq, dec.config.context_frames, hi, 24, cfg.decoder.band_frames)
+        curve = [{"step": 0, "loss": float("nan"), "rollout_frames": 0, **{f"val_{k}": v for k, v in val.items()}}]
+    else:
+        dec, curve = fit_decoder(train_seq, val_seq, std, cfg.decoder, progress)
     bar.close()
-    dec_seconds = time.perf_counter() - t_dec
+    dec_seconds = max(time.perf_counter() - t_dec, 1e-9)
 
     face_rows: list[dict[str, Any]] = []
     if cfg.face:
@@ -178,14 +187,15 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
             "train_minutes": round(minutes, 2),
             "val": curve[-1], "licence_note": _licence(cfg)}
     enc.meta = {**meta, "objective": val_objective}
-    dec.meta = meta
+    dec.meta = meta if cfg.decoder_from is None else {**dec.meta, "decoder_from": cfg.decoder_from, "paired": meta}
     enc.save(cfg.out / f"{cfg.name}.encoder.npz")
     dec.save(cfg.out / f"{cfg.name}.decoder.npz")
     total_windows = sum(r["rollout_frames"] for r in curve) * windows_per_step
     report = {
         "data": trained_on, "train_takes": len(train_clips), "validation_takes": val_names, "test_takes": test_names,
         "train_minutes": round(minutes, 2), "decoder_seconds": round(dec_seconds, 1),
-        "train_windows_per_s": round(cfg.decoder.steps * windows_per_step / dec_seconds, 1),
+        "train_windows_per_s": (round(cfg.decoder.steps * windows_per_step / dec_seconds, 1)
+                                if cfg.decoder_from is None else 0.0),
         "train_frames_per_s": round(total_windows / dec_seconds, 1),
         "encoder_search": search_rows, "encoder_objective": val_objective, "face_encoder": face_rows,
         "decoder_final": {k: v for k, v in curve[-1].items() if k.startswith("val_")},

@@ -11,7 +11,7 @@ from experiments.association import run_association
 from experiments.collision import Commanded, joint_targets, run_collision, safety_figures
 from experiments.dropout import reception_mask, run_dropout
 from experiments.paper import SIGNALS, paper_sequences, split_report, synthetic_sequences, validation_sequences
-from experiments.reconstruct import reconstruct
+from experiments.reconstruct import reconstruct, transition_figure
 from shared.boundary import DEFAULT_BOUNDARY
 from shared.errors import ConfigError
 from shared.models.bundle import Models
@@ -111,6 +111,16 @@ def test_reconstruction_beats_the_mean_pose_and_is_smoother(models, seqs):
         assert m["mse"] < m["mse_mean_pose"] and m["mse"] >= m["mse_dtw"]
         assert 0 <= m["lag_frames"] <= 25
         assert m["jerk_decoded"] < m["jerk_truth"]
+
+
+def test_recency_pooling_follows_a_change_of_gesture_within_8_frames(tmp_path):
+    """Fig. 11b's transition delay: the shipped mean-pooled encoder and the same weights pooled by recency."""
+    mean, recency = Models.load("mocap").gesture_encoder, Models.load("mocap.recency").gesture_encoder
+    assert recency.config.pooling == "recency" and np.array_equal(recency.w_temporal, mean.w_temporal)
+    for styles in (("wave_right", "beat"), ("beat", "wave_right")):
+        slow = transition_figure(mean, tmp_path / "mean.png", styles)["transition_delay_frames"]
+        fast = transition_figure(recency, tmp_path / "recency.png", styles)["transition_delay_frames"]
+        assert 0 <= fast <= 8 < slow, (styles, fast, slow)
 
 
 def test_decoder_settles_into_a_style_from_a_wrong_start(models):
