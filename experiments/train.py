@@ -44,8 +44,7 @@ class TrainConfig:
     face: bool = True  # also train the face encoder (face.encoder.npz)
     search: bool = True  # pick encoder sizes by objective (28) on validation data
     encoder_from: str | None = None  # reuse this checkpoint's gesture encoder, with the pooling configured below
-    decoder_from: str | None = None  # reuse this checkpoint's decoder as it is (no decoder training; with
-    # --encoder-from, a pair that repools the same encoder)
+    decoder_from: str | None = None  # reuse this checkpoint's decoder untrained (with --encoder-from: a repooled pair)
     seed: int = 0
     encoder: EncoderTrainConfig = EncoderTrainConfig()
     decoder: DecoderTrainConfig = DecoderTrainConfig()
