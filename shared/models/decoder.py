@@ -53,11 +53,6 @@ class DecoderState:
         """An independent copy."""
         return DecoderState(self.context.copy(), self.h.copy(), self.s.copy())
 
-    def repeat(self, m: int) -> DecoderState:
-        """The state of batch 1 repeated m times (for candidate rollouts)."""
-        assert self.context.shape[0] == 1, "repeat a batch-1 state"
-        return DecoderState(np.repeat(self.context, m, 0), np.repeat(self.h, m, 0), np.repeat(self.s, m, 0))
-
 
 @dataclass
 class Decoder:
@@ -130,10 +125,11 @@ class Decoder:
         z0 + (1 - (1 - a)^(k+1)) (z - z0): the exponential approach the robot's style low-pass makes from its current
         style z0 (the style term is affine in z, so this costs one blend per frame). `state` is not changed.
         """
-        st = state.repeat(len(z)) if state.context.shape[0] == 1 else state
-        x, s_half = self._pack(st)
-        return self._frames(x, s_half, np.asarray(z, dtype=np.float32), horizon, glide,
-                            state.context.shape[0] == 1).astype(np.float64)
+        x, s_half = self._pack(state)
+        same_start = len(x) == 1
+        if same_start:  # every candidate starts from the one state
+            x, s_half = np.repeat(x, len(z), 0), np.repeat(s_half, len(z), 0)
+        return self._frames(x, s_half, np.asarray(z, dtype=np.float32), horizon, glide, same_start).astype(np.float64)
 
     def _pack(self, st: DecoderState) -> tuple[np.ndarray, np.ndarray]:
         """A state as the frames run it: x (B, p*18 + H) = [context | g = 2 h / alpha_cell], and s / 2 (B, H)."""
