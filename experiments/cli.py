@@ -55,7 +55,7 @@ def reconstruct(paths: Annotated[tuple[Path, ...], tyro.conf.Positional] = (), m
         json_out: print the per-clip metrics and their mean as JSON.
         seed: seed of the synthetic test sequences and figures.
     """
-    from experiments.reconstruct import decoded_styles_figure, reconstruct, summarize, transition_figure
+    from experiments import reconstruct as rec
     from shared.data.load import load_clips
     from shared.data.scenarios import expression_set, identity_set
     from shared.models.bundle import Models
@@ -68,11 +68,14 @@ def reconstruct(paths: Annotated[tuple[Path, ...], tyro.conf.Positional] = (), m
         named = [(s.name, s.gesture.features()) for s in scenes]
     rows = []
     for name, feats in named:
-        _, metrics = reconstruct(feats, m)
+        _, metrics = rec.reconstruct(feats, m)
         rows.append({"file": name, **metrics})
-    figs: dict[str, Any] = {**transition_figure(m.gesture_encoder, out / "fig11b_transition.png", seed=seed)}
-    decoded_styles_figure(m.gesture_encoder, m.decoder, out / "fig11c_decoded_styles.png", seed=seed)
-    result: dict[str, Any] = {"clips": rows, "mean": summarize(rows), "models": models, **figs,
+    figs: dict[str, Any] = {**rec.transition_figure(m.gesture_encoder, out / "fig11b_transition.png", seed=seed)}
+    if m.anchored is not None:  # the same change of gesture, decoded in anchored mode: every frame, and half of them
+        figs["transition_delay_frames_anchored"] = rec.anchored_transition_delay(m, seed=seed)
+        figs["transition_delay_frames_anchored_p50"] = rec.anchored_transition_delay(m, seed=seed, p_connect=0.5)
+    rec.decoded_styles_figure(m.gesture_encoder, m.decoder, out / "fig11c_decoded_styles.png", seed=seed)
+    result: dict[str, Any] = {"clips": rows, "mean": rec.summarize(rows), "models": models, **figs,
                               "files": {"fig11b": str(out / "fig11b_transition.png"),
                                         "fig11c": str(out / "fig11c_decoded_styles.png")}}
     (out / "reconstruct.json").write_text(json.dumps(result, indent=2))
@@ -85,7 +88,9 @@ def reconstruct(paths: Annotated[tuple[Path, ...], tyro.conf.Positional] = (), m
         print(f"{r['file'][:48]:48s} {r['frames']:6d} {r['mse']:7.3f} {r['mse_dtw']:8.3f} {r['lag_frames']:5.1f} "
               f"{r['mse_dtw_mean_pose']:9.3f} {r['jerk_truth']:7.3f} {r['jerk_decoded']:7.3f}")
     print(f"DTW-MSE / mean-pose DTW-MSE = {result['mean']['mse_dtw_over_mean_pose']:.3f}; "
-          f"encoder transition delay {figs['transition_delay_frames']} frames; figures in {out}")
+          f"encoder transition delay {figs['transition_delay_frames']} frames"
+          + (f" (anchored: {figs['transition_delay_frames_anchored']})" if m.anchored is not None else "")
+          + f"; figures in {out}")
 
 
 def bench(only: list[str] | None = None, json_out: JsonFlag = False) -> None:

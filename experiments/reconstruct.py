@@ -60,6 +60,35 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, float]:
     return mean
 
 
+def transition_clip(styles: tuple[str, str] = ("wave_right", "beat"), seed: int = 0) -> tuple[np.ndarray, int]:
+    """Fig. 11b's clip: 6 s of one style, then 6 s of the other; its limb vectors (T, 18) and the switch's frame."""
+    clip = GestureSynth(transition_s=0.3).clip([Segment(styles[0], 6.0), Segment(styles[1], 6.0)], Subject(),
+                                               np.random.default_rng(seed))
+    return clip.features(), int(6.0 * clip.fps)
+
+
+def anchored_transition_delay(models: Models, styles: tuple[str, str] = ("wave_right", "beat"), seed: int = 0,
+                              p_connect: float = 1.0, window_frames: int = 60) -> int | None:
+    """The anchored robot's delay at a change of gesture [frames]: the lag of its command behind the truth over the
+    `window_frames` after the switch of Fig. 11b's clip, with each frame received with probability `p_connect` (a
+    seeded mask; the first frames always arrive). The style mode's motion is decoded from the style, so its delay is
+    the style's (`transition_figure`); the anchored mode's command follows the received poses, so its delay is the
+    motion's own. None without an anchored decoder."""
+    from experiments.paper import ANCHORED, Sequence, run_pipeline
+    from shared.boundary import UNBOUNDED
+
+    if models.anchored is None:
+        return None
+    feats, switch = transition_clip(styles, seed)
+    received = np.random.default_rng(seed + 1).random(len(feats)) < p_connect
+    received[: models.decoder.config.context_frames] = True
+    seq = Sequence("transition", feats, models.gesture_encoder.encode_sequence(feats), None, None)
+    run = run_pipeline(models, seq, received, ANCHORED, boundary=UNBOUNDED)
+    std = models.anchored.pose_std
+    window = slice(switch, switch + window_frames)
+    return lag_frames(std.apply(run.poses)[window], std.apply(feats)[window], 25)
+
+
 def transition_figure(enc: Encoder, path: Path, styles: tuple[str, str] = ("wave_right", "beat"), seed: int = 0
                       ) -> dict[str, float]:
     """Fig. 11b: the layers' outputs over a sequence with two styles, and the encoder's transition delay [frames].
@@ -67,13 +96,10 @@ def transition_figure(enc: Encoder, path: Path, styles: tuple[str, str] = ("wave
     The delay is the number of frames after the true switch until the style vector is closer to the second style's
     settled mean than to the first's.
     """
-    rng = np.random.default_rng(seed)
-    clip = GestureSynth(transition_s=0.3).clip([Segment(styles[0], 6.0), Segment(styles[1], 6.0)], Subject(), rng)
-    feats = clip.features()
+    feats, switch = transition_clip(styles, seed)
     x_hat = enc.input_std.apply(feats)
     h1 = enc.spatial(x_hat)
     z = enc.encode_sequence(feats)
-    switch = int(6.0 * clip.fps)
     a, b = z[switch - 60 : switch].mean(0), z[-60:].mean(0)
     closer_b = np.linalg.norm(z - b, axis=1) < np.linalg.norm(z - a, axis=1)
     after = np.nonzero(closer_b[switch:])[0]

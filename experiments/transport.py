@@ -26,6 +26,70 @@ with zenoh.open(conf) as s:
     time.sleep(120)
 """
 
+ONEWAY = """
+import sys, time, zenoh
+sys.path.insert(0, {root!r})
+from shared.process import SWITCH_INTERVAL_S
+from shared.zenoh_config import ZenohArgs, build_config
+sys.setswitchinterval(SWITCH_INTERVAL_S)  # as the robot runs
+conf = build_config(ZenohArgs(), default_listen=[{endpoint!r}], default_connect=[])
+got = []
+def on_frame(sample):
+    recv_ns = time.time_ns()
+    got.append(recv_ns - int.from_bytes(sample.payload.to_bytes()[:8], "little"))
+with zenoh.open(conf) as s:
+    sub = s.declare_subscriber("bench/oneway", on_frame)
+    print("oneway ready", flush=True)
+    while sys.stdin.readline().strip() != "done":
+        pass
+    print("oneway " + " ".join(str(x) for x in got), flush=True)
+"""
+
+
+def zenoh_oneway(n: int = 400, payload_bytes: int = 600, interval_s: float = 1.0 / 30.0) -> np.ndarray:
+    """One-way latency [ms] of raw Zenoh, as the link is measured: a wall-clock stamp just before `put`, read in
+    the other process's callback; `n` frames `interval_s` apart from a sender that sleeps in between.
+
+    Unlike a ping-pong's half round trip, which averages a cold put (after a sleep) with the echo's warm one, this
+    is what one frame of the operator pays in Zenoh alone.
+    """
+    import subprocess
+
+    import zenoh
+
+    from experiments.launch import Proc
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with launched(Path(tempfile.mkdtemp(prefix="plbm-oneway-"))) as launcher:
+        script = Path(launcher.out) / "oneway.py"
+        script.write_text(ONEWAY.format(root=str(Path(__file__).resolve().parents[1]), endpoint=endpoint))
+        log = launcher.out / "oneway.log"
+        with log.open("wb") as f:
+            popen = subprocess.Popen([sys.executable, str(script)], stdout=f, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.PIPE)
+        launcher.procs.append(Proc("oneway", popen, log))
+        launcher.procs[-1].wait_for("oneway ready", 30)
+        conf = build_config(ZenohArgs(), default_listen=[EPHEMERAL_LOOPBACK], default_connect=[endpoint])
+        with zenoh.open(conf) as s:
+            pub = s.declare_publisher("bench/oneway", congestion_control=zenoh.CongestionControl.DROP,
+                                      priority=zenoh.Priority.REAL_TIME, express=True)
+            deadline = time.monotonic() + 10
+            while not pub.matching_status.matching and time.monotonic() < deadline:  # type: ignore[attr-defined]
+                time.sleep(0.05)
+            time.sleep(0.5)
+            pad = b"x" * max(payload_bytes - 8, 0)
+            for _ in range(n):
+                pub.put(time.time_ns().to_bytes(8, "little") + pad)
+                time.sleep(interval_s)
+            time.sleep(0.2)
+            pub.undeclare()
+        assert popen.stdin is not None
+        popen.stdin.write(b"done\n")
+        popen.stdin.flush()
+        popen.wait(10)
+    line = next(x for x in log.read_text().splitlines() if x.startswith("oneway ") and x != "oneway ready")
+    return np.asarray([int(x) for x in line.split()[1:]], dtype=float) / 1e6
+
 
 def zenoh_ping(n: int = 2000, payload_bytes: int = 200, interval_s: float = 0.002, spin: bool = True) -> np.ndarray:
     """One-way latency [ms] = round trip / 2, to an echo in another process, `n` pings `interval_s` apart.
@@ -108,6 +172,7 @@ def measure_transport(seconds: float = 60.0) -> dict[str, float]:
     """
     ping = zenoh_ping(n=600, interval_s=1.0 / 30.0, spin=False)
     fast = zenoh_ping()
+    oneway = zenoh_oneway()
     out = Path(tempfile.mkdtemp(prefix="plbm-transport-"))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with launched(out) as launcher:
@@ -131,6 +196,9 @@ def measure_transport(seconds: float = 60.0) -> dict[str, float]:
         "zenoh_ping_2ms_ms_p50": round(float(np.percentile(fast, 50)), 3),
         "zenoh_ping_2ms_ms_p99": round(float(np.percentile(fast, 99)), 3),
         "transport_over_ping_2ms_p50": round(transport["p50"] / max(float(np.percentile(fast, 50)), 1e-9), 3),
+        "zenoh_oneway_ms_p50": round(float(np.percentile(oneway, 50)), 3),
+        "zenoh_oneway_ms_p99": round(float(np.percentile(oneway, 99)), 3),
+        "transport_over_oneway_p50": round(transport["p50"] / max(float(np.percentile(oneway, 50)), 1e-9), 3),
         **{f"stage_{k}_ms_{q}": v[q] for k, v in stages.items() for q in ("p50", "p99")},
         "stage_publish_call_us_p50": operator["publish_us_p50"],
         "stage_publish_call_us_p99": operator["publish_us_p99"],

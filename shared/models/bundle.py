@@ -63,9 +63,13 @@ class Models:
             raise CheckpointError(f"decoder {g!r} expects styles of {dec.config.n_style}, encoder gives "
                                   f"{enc.style_size}: they were not trained together")
         anchored = None
-        if resolve(f"{g}.anchored", ".decoder.npz").exists():
-            anchored = Decoder.from_checkpoint(f"{g}.anchored")
+        # a pair's own anchored decoder, else its decoder's origin's (a repooled pair keeps the decoders it came with)
+        origin = dec.meta.get("decoder_from")
+        tried = (g, *([str(origin)] if origin else []))
+        found = [n for n in tried if resolve(f"{n}.anchored", ".decoder.npz").exists()]
+        if found:
+            anchored = Decoder.from_checkpoint(f"{found[0]}.anchored")
             if anchored.config.n_style != enc.style_size:
-                raise CheckpointError(f"anchored decoder {g!r}.anchored expects styles of {anchored.config.n_style}, "
-                                      f"the encoder gives {enc.style_size}")
+                raise CheckpointError(f"anchored decoder {found[0]!r}.anchored expects styles of "
+                                      f"{anchored.config.n_style}, the encoder gives {enc.style_size}")
         return cls(enc, dec, Encoder.from_checkpoint(f), anchored, (g, f))

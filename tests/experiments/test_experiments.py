@@ -11,7 +11,7 @@ from experiments.association import run_association
 from experiments.collision import Commanded, joint_targets, run_collision, safety_figures
 from experiments.dropout import reception_mask, run_dropout
 from experiments.paper import SIGNALS, paper_sequences, split_report, synthetic_sequences, validation_sequences
-from experiments.reconstruct import reconstruct, transition_figure
+from experiments.reconstruct import anchored_transition_delay, reconstruct, transition_figure
 from shared.boundary import DEFAULT_BOUNDARY
 from shared.errors import ConfigError
 from shared.models.bundle import Models
@@ -121,6 +121,22 @@ def test_recency_pooling_follows_a_change_of_gesture_within_8_frames(tmp_path):
         slow = transition_figure(mean, tmp_path / "mean.png", styles)["transition_delay_frames"]
         fast = transition_figure(recency, tmp_path / "recency.png", styles)["transition_delay_frames"]
         assert 0 <= fast <= 8 < slow, (styles, fast, slow)
+
+
+def test_the_default_pair_pools_by_recency_and_finds_its_anchored_decoder():
+    """The live robot's default: the recency pair, which keeps the `mocap` decoders (its anchored one too)."""
+    m = Models.load()
+    assert m.names[0] == "mocap.recency" and m.gesture_encoder.config.pooling == "recency"
+    assert m.anchored is not None and np.array_equal(m.anchored.w_gates, Models.load("mocap").anchored.w_gates)
+
+
+def test_anchored_mode_follows_a_change_of_gesture_when_frames_arrive():
+    """`transition_delay_frames_anchored`: the anchored command's lag behind the truth after Fig. 11b's switch; it
+    follows the received poses, and falls behind when most frames are lost."""
+    m = Models.load()
+    assert anchored_transition_delay(m) == 0
+    assert anchored_transition_delay(m, p_connect=0.5) <= 1
+    assert anchored_transition_delay(m, p_connect=0.2) > 1
 
 
 def test_decoder_settles_into_a_style_from_a_wrong_start(models):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from experiments.scale import run_scale
@@ -18,3 +19,14 @@ def test_two_sessions_through_one_router_stay_apart(tmp_path):
         assert row["robot_cpu_pct_per_session"] > 0 and 0 < row["machine_cpu_pct"] <= 100
         assert row["run_queue_wait_ms_per_s"] >= 0
     assert r["checks"]["no_frame_crossed_sessions"]
+
+
+def test_the_raw_zenoh_baselines_of_the_transport_bench_measure_every_frame():
+    """The bench's baselines: the ping-pong and the one-way stamp, each a short run between two real processes."""
+    from experiments.transport import zenoh_oneway, zenoh_ping
+
+    oneway = zenoh_oneway(n=40, interval_s=0.01)
+    ping = zenoh_ping(n=40, interval_s=0.01, spin=False)
+    assert len(oneway) == 40 and len(ping) >= 38
+    for sample in (oneway, ping):
+        assert np.all(sample > 0) and np.median(sample) < 20.0
