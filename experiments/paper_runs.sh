@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The full runs behind experiments/RESULTS.md (about an hour on 2 cores), then the report.
+# The full runs behind experiments/RESULTS.md (about two hours on 2 cores), then the report.
 # Usage: experiments/paper_runs.sh [DATA_DIR]   (DATA_DIR defaults to ../shared/data: bandai/ and kinect/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,23 +11,31 @@ mapfile -t TEST < <($SPLIT split "$DATA/bandai" --which test)
 mapfile -t VAL < <($SPLIT split "$DATA/bandai" --which validation)
 K="$DATA/kinect"
 
+# the default models (the recency-pooled pair), then the paper's mean pooling (`--models mocap`) as `<run>_mean`
+M="--models mocap"
 synthetic() {
   $LAB reconstruct --out $RUNS/synthetic/reconstruct --json > /dev/null
-  $LAB reconstruct --models mocap.recency --out $RUNS/synthetic/reconstruct_recency --json > /dev/null
   $LAB associator --out $RUNS/synthetic/associator --json > /dev/null
   $LAB dropout --out $RUNS/synthetic/dropout --json > /dev/null
   $LAB collision --out $RUNS/synthetic/collision --json > /dev/null
+  $LAB reconstruct $M --out $RUNS/synthetic/reconstruct_mean --json > /dev/null
+  $LAB associator $M --out $RUNS/synthetic/associator_mean --json > /dev/null
+  $LAB dropout $M --out $RUNS/synthetic/dropout_mean --json > /dev/null
+  $LAB collision $M --out $RUNS/synthetic/collision_mean --json > /dev/null
 }
 real() {
-  $LAB reconstruct "${TEST[@]}" --out $RUNS/bandai/reconstruct --json > /dev/null
-  $LAB reconstruct "$K" --out $RUNS/kinect/reconstruct --json > /dev/null
-  $LAB reconstruct "${TEST[@]}" --models mocap.recency --out $RUNS/bandai/reconstruct_recency --json > /dev/null
-  $LAB reconstruct "$K" --models mocap.recency --out $RUNS/kinect/reconstruct_recency --json > /dev/null
-  $LAB dropout --data "$K/drawlines.csv" --validation "$K/wavehand.csv" --out $RUNS/kinect/dropout_drawlines --json > /dev/null
-  $LAB dropout --data "$K/wavehand.csv" --validation "$K/drawlines.csv" --out $RUNS/kinect/dropout_wavehand --json > /dev/null
-  $LAB collision --data "$K" --out $RUNS/kinect/collision --json > /dev/null
-  $LAB dropout --data "${TEST[@]}" --validation "${VAL[@]}" --out $RUNS/bandai/dropout --json > /dev/null
-  $LAB collision --data "${TEST[@]}" --out $RUNS/bandai/collision --json > /dev/null
+  for m in "" "$M"; do
+    sfx=${m:+_mean}
+    $LAB reconstruct "${TEST[@]}" $m --out $RUNS/bandai/reconstruct$sfx --json > /dev/null
+    $LAB reconstruct "$K" $m --out $RUNS/kinect/reconstruct$sfx --json > /dev/null
+    $LAB dropout --data "$K/drawlines.csv" --validation "$K/wavehand.csv" $m --out $RUNS/kinect/dropout_drawlines$sfx \
+      --json > /dev/null
+    $LAB dropout --data "$K/wavehand.csv" --validation "$K/drawlines.csv" $m --out $RUNS/kinect/dropout_wavehand$sfx \
+      --json > /dev/null
+    $LAB collision --data "$K" $m --out $RUNS/kinect/collision$sfx --json > /dev/null
+    $LAB dropout --data "${TEST[@]}" --validation "${VAL[@]}" $m --out $RUNS/bandai/dropout$sfx --json > /dev/null
+    $LAB collision --data "${TEST[@]}" $m --out $RUNS/bandai/collision$sfx --json > /dev/null
+  done
 }
 PART=${PART:-all}  # all | synthetic | real
 if [ "$PART" != real ]; then synthetic & s=$!; fi

@@ -96,7 +96,7 @@ def test_associator_reduced(models, tmp_path):
     seqs = synthetic_sequences(models, 2)
     others = synthetic_sequences(models, 2, session=1)
     assert seqs[0].name != others[0].name and seqs[0].z_g.shape[1] == others[0].z_g.shape[1]
-    seqs, others = ([s.trimmed(360) for s in ss] for ss in (seqs, others))
+    seqs, others = ([s.trimmed(600) for s in ss] for ss in (seqs, others))  # 12 s hold too few gestures to learn
     r = run_association(models, seqs, others, replicas=2, out=tmp_path, progress=False)
     assert r["checks"]["recalled_online_beats_random_node"]
     res = r["results"]
