@@ -27,6 +27,7 @@ from shared.features import DEFAULT_GEOMETRY, arm_points
 from shared.metrics import collision_points
 from shared.models.bundle import Models
 from shared.policies import ReactiveClamp
+from shared.process import freeze_heap
 from shared.search import SearchConfig
 
 # plbm: unconstrained; plbm_ea: the search against the robot's body and the boundary on the executed motion, with the
@@ -135,6 +136,9 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
     for seq in seqs:
         fixed: dict[str, dict[str, float]] = {}  # only the searching signals (*_ea) depend on the replica's seed
         for r in range(replicas):
+            # what the runs so far left (rows, MuJoCo scenes) out of the collector's reach, as the live robot's heap
+            # is at start: a full collection walked it for 25 ms here, a pause the timed replans met
+            freeze_heap()
             signals, times = collision_signals(models, seq, boundary, search, seed + r)
             search_ms += times
             ticks += len(seq.features) - models.decoder.config.context_frames
