@@ -172,7 +172,10 @@ def section(kind: str, name: str, r: dict[str, Any], dataset: str, figs_dir: Pat
                 f"({m['mse_over_mean_pose']:.3g} of the mean pose's), DTW-MSE {m['mse_dtw']:.3g} "
                 f"({m['mse_dtw_over_mean_pose']:.3g} of the mean pose's), lag {m['lag_frames']:.3g} frames; jerk "
                 f"{m['jerk_decoded']:.3g} against the truth's {m['jerk_truth']:.3g}. Encoder transition delay "
-                f"{r.get('transition_delay_frames', '-')} frames.\n")
+                f"{r.get('transition_delay_frames', '-')} frames"
+                + (f"; the anchored command's delay {r['transition_delay_frames_anchored']} frames (every frame "
+                   f"received), {r.get('transition_delay_frames_anchored_p50', '-')} (half of them)"
+                   if "transition_delay_frames_anchored" in r else "") + ".\n")
         return head + body + ("\n" + " ".join(figs) + "\n" if figs else "")
     reps = f", {r['replicas']} replicas" if "replicas" in r else ""
     body = f"{len(r['sequences'])} sequences{reps}. Median [q1, q3].\n\n"
