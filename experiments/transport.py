@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.launch import free_port, launched
+from shared.errors import PlbmError
 from shared.zenoh_config import EPHEMERAL_LOOPBACK, ZenohArgs, build_config
 
 ECHO = """
@@ -53,22 +54,15 @@ def zenoh_oneway(n: int = 400, payload_bytes: int = 600, interval_s: float = 1.0
     Unlike a ping-pong's half round trip, which averages a cold put (after a sleep) with the echo's warm one, this
     is what one frame of the operator pays in Zenoh alone.
     """
-    import subprocess
-
     import zenoh
-
-    from experiments.launch import Proc
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with launched(Path(tempfile.mkdtemp(prefix="plbm-oneway-"))) as launcher:
         script = Path(launcher.out) / "oneway.py"
         script.write_text(ONEWAY.format(root=str(Path(__file__).resolve().parents[1]), endpoint=endpoint))
-        log = launcher.out / "oneway.log"
-        with log.open("wb") as f:
-            popen = subprocess.Popen([sys.executable, str(script)], stdout=f, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.PIPE)
-        launcher.procs.append(Proc("oneway", popen, log))
-        launcher.procs[-1].wait_for("oneway ready", 30)
+        receiver = _start_script(launcher, script, stdin=True)
+        receiver.wait_for("oneway ready", 30)
+        popen = receiver.popen
         conf = build_config(ZenohArgs(), default_listen=[EPHEMERAL_LOOPBACK], default_connect=[endpoint])
         with zenoh.open(conf) as s:
             pub = s.declare_publisher("bench/oneway", congestion_control=zenoh.CongestionControl.DROP,
@@ -87,8 +81,10 @@ def zenoh_oneway(n: int = 400, payload_bytes: int = 600, interval_s: float = 1.0
         popen.stdin.write(b"done\n")
         popen.stdin.flush()
         popen.wait(10)
-    line = next(x for x in log.read_text().splitlines() if x.startswith("oneway ") and x != "oneway ready")
-    return np.asarray([int(x) for x in line.split()[1:]], dtype=float) / 1e6
+    lines = [x for x in receiver.text().splitlines() if x.startswith("oneway ") and x != "oneway ready"]
+    if not lines:
+        raise PlbmError(f"the one-way receiver reported nothing:\n{receiver.text()}")
+    return np.asarray([int(x) for x in lines[0].split()[1:]], dtype=float) / 1e6
 
 
 def zenoh_ping(n: int = 2000, payload_bytes: int = 200, interval_s: float = 0.002, spin: bool = True) -> np.ndarray:
@@ -140,17 +136,17 @@ def zenoh_ping(n: int = 2000, payload_bytes: int = 200, interval_s: float = 0.00
     return np.asarray(rtt) / 2.0
 
 
-def _start_script(launcher, script: Path):
-    """Run a Python file as a launched process."""
+def _start_script(launcher, script: Path, stdin: bool = False):
+    """Run a Python file as a launched process (named after the file; its stdin a pipe with `stdin`)."""
     import subprocess
 
     from experiments.launch import Proc
 
-    log = launcher.out / "echo.log"
+    log = launcher.out / f"{script.stem}.log"
     with log.open("wb") as f:
         popen = subprocess.Popen([sys.executable, str(script)], stdout=f, stderr=subprocess.STDOUT,
-                                 stdin=subprocess.DEVNULL)
-    proc = Proc("echo", popen, log)
+                                 stdin=subprocess.PIPE if stdin else subprocess.DEVNULL)
+    proc = Proc(script.stem, popen, log)
     launcher.procs.append(proc)
     return proc
 
