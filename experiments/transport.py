@@ -8,6 +8,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -58,19 +59,13 @@ def zenoh_oneway(n: int = 400, payload_bytes: int = 600, interval_s: float = 1.0
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with launched(Path(tempfile.mkdtemp(prefix="plbm-oneway-"))) as launcher:
-        script = Path(launcher.out) / "oneway.py"
-        script.write_text(ONEWAY.format(root=str(Path(__file__).resolve().parents[1]), endpoint=endpoint))
-        receiver = _start_script(launcher, script, stdin=True)
-        receiver.wait_for("oneway ready", 30)
+        receiver = _start_peer(launcher, "oneway", ONEWAY, endpoint, stdin=True)
         popen = receiver.popen
         conf = build_config(ZenohArgs(), default_listen=[EPHEMERAL_LOOPBACK], default_connect=[endpoint])
         with zenoh.open(conf) as s:
             pub = s.declare_publisher("bench/oneway", congestion_control=zenoh.CongestionControl.DROP,
                                       priority=zenoh.Priority.REAL_TIME, express=True)
-            deadline = time.monotonic() + 10
-            while not pub.matching_status.matching and time.monotonic() < deadline:  # type: ignore[attr-defined]
-                time.sleep(0.05)
-            time.sleep(0.5)
+            _wait_matched(pub)
             pad = b"x" * max(payload_bytes - 8, 0)
             for _ in range(n):
                 pub.put(time.time_ns().to_bytes(8, "little") + pad)
@@ -97,10 +92,7 @@ def zenoh_ping(n: int = 2000, payload_bytes: int = 200, interval_s: float = 0.00
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with launched(Path(tempfile.mkdtemp(prefix="plbm-ping-"))) as launcher:
-        script = Path(launcher.out) / "echo.py"
-        script.write_text(ECHO.format(root=str(Path(__file__).resolve().parents[1]), endpoint=endpoint))
-        echo = _start_script(launcher, script)
-        echo.wait_for("echo ready", 30)
+        _start_peer(launcher, "echo", ECHO, endpoint)
         conf = build_config(ZenohArgs(), default_listen=[EPHEMERAL_LOOPBACK], default_connect=[endpoint])
         with zenoh.open(conf) as s:
             got: list[int] = []
@@ -112,10 +104,7 @@ def zenoh_ping(n: int = 2000, payload_bytes: int = 200, interval_s: float = 0.00
 
             sub = s.declare_subscriber("bench/pong", on_pong)
             pub = s.declare_publisher("bench/ping", congestion_control=zenoh.CongestionControl.DROP, express=True)
-            deadline = time.monotonic() + 10
-            while not pub.matching_status.matching and time.monotonic() < deadline:  # type: ignore[attr-defined]
-                time.sleep(0.05)
-            time.sleep(0.5)
+            _wait_matched(pub)
             rtt = []
             data = b"x" * payload_bytes
             for _ in range(n):
@@ -136,18 +125,30 @@ def zenoh_ping(n: int = 2000, payload_bytes: int = 200, interval_s: float = 0.00
     return np.asarray(rtt) / 2.0
 
 
-def _start_script(launcher, script: Path, stdin: bool = False):
-    """Run a Python file as a launched process (named after the file; its stdin a pipe with `stdin`)."""
+def _wait_matched(pub: Any) -> None:
+    """Wait until a publisher's subscriber is there (10 s at most), then half a second for the route to settle."""
+    deadline = time.monotonic() + 10
+    while not pub.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+
+
+def _start_peer(launcher, name: str, template: str, endpoint: str, stdin: bool = False):
+    """Write one of the scripts above as `<name>.py`, run it as a launched process listening on `endpoint` (its
+    stdin a pipe with `stdin`), and return it once it prints `<name> ready`."""
     import subprocess
 
     from experiments.launch import Proc
 
-    log = launcher.out / f"{script.stem}.log"
+    script = Path(launcher.out) / f"{name}.py"
+    script.write_text(template.format(root=str(Path(__file__).resolve().parents[1]), endpoint=endpoint))
+    log = launcher.out / f"{name}.log"
     with log.open("wb") as f:
         popen = subprocess.Popen([sys.executable, str(script)], stdout=f, stderr=subprocess.STDOUT,
                                  stdin=subprocess.PIPE if stdin else subprocess.DEVNULL)
-    proc = Proc(script.stem, popen, log)
+    proc = Proc(name, popen, log)
     launcher.procs.append(proc)
+    proc.wait_for(f"{name} ready", 30)
     return proc
 
 
