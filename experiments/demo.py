@@ -75,8 +75,8 @@ def print_summary(s: dict[str, Any]) -> None:
     t = s["ticks"]
     total = max(sum(t.values()), 1)
     print(f"\nPLBM demo: {s['seconds']:.1f} s, netem loss {s['loss_rate']:g}")
-    print(f"  frames: received {s['received']}, accepted {s['accepted']}, rejected {sum(s['rejected'].values())}"
-          f" {s['rejected'] or ''}")
+    why = f" {s['rejected']}" if s["rejected"] else ""  # the reasons, when there are any
+    print(f"  frames: received {s['received']}, accepted {s['accepted']}, rejected {sum(s['rejected'].values())}{why}")
     print("  ticks:  " + ", ".join(f"{k} {v} ({100 * v / total:.0f}%)" for k, v in t.items()))
     print(f"  safety: crossings before the clamp {s['crossings_pre_clamp']} ({s['crossing_ticks']} ticks), clamp ticks "
           f"{s['clamp_ticks']}, replans {s['replans']}; executed collision points {s['executed_collision_points']}, "
