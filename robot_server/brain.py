@@ -15,6 +15,7 @@ import numpy as np
 from shared.associator import Associator
 from shared.boundary import Box
 from shared.data.synth_gestures import GestureSynth, Segment, Subject
+from shared.errors import ConfigError
 from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize, slerp
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
@@ -48,6 +49,21 @@ class BrainConfig:
     reanchor_s: float = 0.2  # anchored decoding: when frames return after a gap, the command glides from the
     # decoder's continuation onto the received pose with this time constant instead of jumping
     reanchor_gap_frames: int = 3  # ... after a gap of at least this many frames (a shorter one is followed at once)
+
+    def __post_init__(self) -> None:
+        times = ("hold_s", "rest_s", "rest_blend_s", "resume_blend_s", "correction_decay_s", "style_smoothing_s",
+                 "recall_smoothing_s", "reanchor_s")
+        for name in times:
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ConfigError(f"--brain.{name.replace('_', '-')} must be a time of at least 0 s, got {v:g}")
+        if self.rest_blend_s <= 0 or self.resume_blend_s <= 0:
+            raise ConfigError("--brain.rest-blend-s and --brain.resume-blend-s must be longer than 0 s")
+        if self.rest_s < self.hold_s:
+            raise ConfigError(f"--brain.rest-s ({self.rest_s:g}) must be at least --brain.hold-s ({self.hold_s:g}): "
+                              "the robot holds the last style, then recalls, then rests")
+        if self.commit_ticks < 1 or self.reanchor_gap_frames < 1:
+            raise ConfigError("--brain.commit-ticks and --brain.reanchor-gap-frames must be at least 1")
 
 
 @dataclass(frozen=True)

@@ -52,6 +52,12 @@ class PipelineConfig:
     search: SearchConfig = field(default_factory=SearchConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
 
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.tick_hz) and self.tick_hz > 0):
+            raise ConfigError(f"--tick-hz must be a positive rate, got {self.tick_hz:g}")
+        if not (np.isfinite(self.max_joint_speed_rad_s) and self.max_joint_speed_rad_s > 0):
+            raise ConfigError(f"--max-joint-speed-rad-s must be positive, got {self.max_joint_speed_rad_s:g}")
+
     @classmethod
     def offline(cls, *, search: bool = False, learn: bool = False, hold_s: float = FOREVER_S,
                 rest_s: float = FOREVER_S, seed: int = 0, search_cfg: SearchConfig | None = None,

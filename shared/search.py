@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.boundary import Box
+from shared.errors import ConfigError
 from shared.features import DEFAULT_GEOMETRY, ArmGeometry, arm_points
 from shared.models.decoder import Decoder, DecoderState
 
@@ -31,6 +32,19 @@ class SearchConfig:
     margin_m: float = 0.02  # the search aims this far inside the boundary, so decoding noise stays inside
     collision_weight: float = 1.0  # cost per (point, axis, frame) outside, eq. (32)
     previous_winners: int = 4  # the last winners seeded into the first generation (z'_{t-1..t-p})
+
+    def __post_init__(self) -> None:
+        if self.horizon_frames < 1 or self.max_iterations < 1 or self.previous_winners < 0:
+            raise ConfigError("--search.horizon-frames and --search.max-iterations must be at least 1, "
+                              "--search.previous-winners at least 0")
+        if not 1 <= self.elite <= self.population:
+            raise ConfigError(f"--search.elite must lie in [1, --search.population = {self.population}], "
+                              f"got {self.elite}")
+        if not (self.mutation_sigma > 0 and 0 <= self.crossover_frac <= 1 and self.margin_m >= 0):
+            raise ConfigError("--search.mutation-sigma must be positive, --search.crossover-frac in [0, 1] and "
+                              "--search.margin-m at least 0")
+        if self.budget_ms is not None and not self.budget_ms > 0:
+            raise ConfigError(f"--search.budget-ms must be positive (or None for no budget), got {self.budget_ms:g}")
 
 
 @dataclass(frozen=True)

@@ -108,3 +108,21 @@ def test_joint_safety_limits_and_velocity():
     assert safety.limited == 1
     nan = safety(np.full(12, np.nan))
     assert np.isfinite(nan).all()
+
+
+@pytest.mark.parametrize(("flags", "message"), [
+    (["--tick-hz", "-5"], "--tick-hz must be a positive rate"),
+    (["--max-joint-speed-rad-s", "nan"], "--max-joint-speed-rad-s must be positive"),
+    (["--brain.hold-s", "2", "--brain.rest-s", "1"], "--brain.rest-s (1) must be at least --brain.hold-s (2)"),
+    (["--brain.style-smoothing-s", "-0.1"], "--brain.style-smoothing-s must be a time of at least 0 s"),
+    (["--search.elite", "40"], "--search.elite must lie in [1, --search.population = 32]"),
+    (["--search.budget-ms", "0"], "--search.budget-ms must be positive"),
+])
+def test_out_of_range_robot_flags_are_one_clear_line_and_exit_2(flags, message, capsys):
+    from robot_server.main import main
+
+    assert main([*flags, "--duration-s", "1", "--rerun", "off"]) == 2
+    err = capsys.readouterr().err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("plbm-robot: error: ") and message in last, last
+    assert "Traceback" not in err
