@@ -9,7 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from experiments.launch import free_port, launched
-from shared.errors import PlbmError
+from shared.errors import ConfigError, PlbmError
+from shared.loss import make_loss
+from shared.wire import key_operator_style
 
 
 def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = None, seed: int = 0,
@@ -23,6 +25,9 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
 
     The robot's summary JSON gains the operator's and netem's exit summaries and the exit codes.
     """
+    if not duration_s > 0:
+        raise ConfigError(f"--duration-s must be positive, got {duration_s:g}")
+    make_loss(loss_rate, None, seed)  # netem's own check of the flag, before anything is launched
     out = out or Path("runs") / f"demo-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     out = out.resolve()
     port = free_port()
@@ -41,7 +46,7 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
             log(f"demo: watch the robot live at {url}")
         netem = launcher.start("netem", "netem.main", "--loss-rate", str(loss_rate), "--seed", str(seed),
                                "--zenoh.connect", endpoint, "--summary", str(out / "netem.json"))
-        netem.wait_for("netem:", 30.0)
+        netem.wait_for(f"netem: {key_operator_style('default')} ->", 30.0)  # its line once it forwards
         time.sleep(0.5)  # let the routes form: frames put before a subscriber's route exists are lost
         tracked = skeleton.partition(":")[0] in ("camera", "video")
         operator = launcher.start("operator", "operator_client.main", "--duration-s", str(duration_s), "--seed",
@@ -55,6 +60,8 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
         # the robot renders its video after the session (about 20 frames a second here, slower beside a browser)
         codes = {"operator": operator.popen.returncode, "netem": netem.stop(),
                  "robot": robot.stop(timeout_s=120.0 + (4.0 * duration_s if video else 0.0))}
+        failed = {name: proc.text().strip().splitlines()[-3:] for name, proc in
+                  (("operator", operator), ("netem", netem), ("robot", robot)) if codes[name] != 0}
     if not summary_path.exists():
         raise PlbmError(f"the robot wrote no summary; its log:\n{robot.text()}")
     summary = json.loads(summary_path.read_text())
@@ -67,6 +74,9 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
     if tracked and (out / "preview.mp4").exists():
         summary.setdefault("artifacts", {})["preview"] = str(out / "preview.mp4")
     summary_path.write_text(json.dumps(summary, indent=2))
+    if failed:  # a session in which a process failed is no demo: say which and why
+        why = "; ".join(f"{name} exited with {codes[name]}: {' / '.join(lines)}" for name, lines in failed.items())
+        raise PlbmError(f"{why} (the session's summary: {summary_path})")
     return summary
 
 

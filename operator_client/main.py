@@ -56,6 +56,14 @@ class OperatorConfig:
     json: bool = False  # print the exit summary as JSON (otherwise a few lines for a person)
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise ConfigError(f"--fps must be a positive rate, got {self.fps:g}")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise ConfigError(f"--duration-s must be positive (or None to run until stopped), got {self.duration_s:g}")
+        if not self.status_every_s > 0:
+            raise ConfigError(f"--status-every-s must be positive, got {self.status_every_s:g}")
+
 
 def parse_schedule(text: str) -> list[tuple[float, float]]:
     """`"10-15,30-40"` -> [(10, 15), (30, 40)] seconds."""
@@ -108,15 +116,18 @@ class OperatorStats:
     publish_us: Window = field(default_factory=Window)  # the frame's msgpack encoding and the Zenoh put
     late_ms: Window = field(default_factory=Window)
     ended: str = ""  # why the source stopped, when it did
+    publishing_s: float = 0.0  # how long the publishing loop ran (the rate's denominator; start-up not included)
 
     def summary(self, run: int, seconds: float) -> dict[str, Any]:
-        """The exit summary."""
+        """The exit summary; `seconds`: the whole run, start-up (Zenoh, the models, the source) included."""
         enc = self.encode_us.values() if len(self.encode_us) else np.zeros(1)
         pub = self.publish_us.values() if len(self.publish_us) else np.zeros(1)
         late = self.late_ms.values() if len(self.late_ms) else np.zeros(1)
-        return {"run": f"{run:016x}", "seconds": round(seconds, 2), "frames_sent": self.frames_sent,
-                "frames_decoupled": self.frames_decoupled, "frames_without_skeleton": self.frames_without_skeleton,
-                "rate_hz": round(self.frames_sent / max(seconds, 1e-9), 2),
+        loop_s = self.publishing_s or seconds
+        return {"run": f"{run:016x}", "seconds": round(seconds, 2), "publishing_s": round(loop_s, 2),
+                "frames_sent": self.frames_sent, "frames_decoupled": self.frames_decoupled,
+                "frames_without_skeleton": self.frames_without_skeleton,
+                "rate_hz": round(self.frames_sent / max(loop_s, 1e-9), 2),
                 "encode_us_p50": round(float(np.percentile(enc, 50)), 1),
                 "encode_us_p99": round(float(np.percentile(enc, 99)), 1),
                 "publish_us_p50": round(float(np.percentile(pub, 50)), 1),
@@ -182,6 +193,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             skeleton.wait(2 * timer.period_s)
         else:
             stats.late_ms.add(timer.wait(stop) * 1e3)
+        stats.publishing_s = time.monotonic() - t0
     return stats
 
 
@@ -282,7 +294,8 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
 
 def human_summary(s: dict[str, Any]) -> str:
     """The exit summary for a person."""
-    lines = [f"operator: sent {s['frames_sent']} frames in {s['seconds']:.1f} s ({s['rate_hz']:.1f} Hz), "
+    lines = [f"operator: sent {s['frames_sent']} frames in {s.get('publishing_s', s['seconds']):.1f} s "
+             f"({s['rate_hz']:.1f} Hz; {s['seconds']:.1f} s with the start-up), "
              f"{s['frames_decoupled']} decoupled; encoding p50 {s['encode_us_p50'] / 1e3:.2f} ms"
              + (f"; {s['ended']}" if s.get("ended") else "")]
     t = s.get("tracker")

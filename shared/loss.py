@@ -140,6 +140,8 @@ def make_loss(loss_rate: float = 0.0, burst_len: float | None = None, seed: int 
               jitter_ms: float = 0.0, duplicate_rate: float = 0.0, reorder_rate: float = 0.0) -> LossModel:
     """The model the flags describe: Bernoulli, or Gilbert-Elliott with `burst_len`, plus impairments."""
     base: LossModel
+    if not 0.0 <= loss_rate <= 1.0:  # NaN too
+        raise ConfigError(f"--loss-rate must lie in [0, 1], got {loss_rate}")
     if burst_len is not None and loss_rate > 0:
         base = GilbertElliott(loss_rate, burst_len, seed)
     elif loss_rate > 0:

@@ -5,6 +5,7 @@ Killing and restarting processes, bursts and hostile frames are the fault campai
 from __future__ import annotations
 
 import json
+import re
 import time
 
 import pytest
@@ -138,3 +139,16 @@ def test_a_person_on_video_drives_the_arms_and_the_head(launcher, endpoint, tmp_
     assert s["executed_collision_points"] == 0
     assert s["contacts_table"] == s["contacts_self"] == s["contacts_audience"] == 0
     assert (tmp_path / "preview.mp4").stat().st_size > 10_000
+
+
+def test_the_demo_refuses_bad_flags_before_launching_and_names_a_process_that_failed(tmp_path):
+    from experiments.demo import run_demo
+    from shared.errors import ConfigError, PlbmError
+
+    with pytest.raises(ConfigError, match=r"--loss-rate must lie in \[0, 1\], got 3"):
+        run_demo(loss_rate=3.0, out=tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()  # nothing was launched
+    failed = "operator exited with 2: plbm-operator: error: source 'video:/no/such.mp4'"
+    with pytest.raises(PlbmError, match=re.escape(failed)):
+        run_demo(duration_s=2.0, out=tmp_path / "s", video=False, skeleton="video:/no/such.mp4", log=lambda *_: None)
+    assert json.loads((tmp_path / "s" / "summary.json").read_text())["exit_codes"]["operator"] == 2

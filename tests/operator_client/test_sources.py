@@ -123,3 +123,23 @@ def test_a_bad_tracker_width_is_refused():
 
     with pytest.raises(ConfigError, match="must be 64-4096 pixels"):
         camera.open_frames("camera:0", TrackerConfig(width=0), loop=False)
+
+
+def test_out_of_range_operator_flags_are_one_clear_line_and_exit_2(capsys):
+    from operator_client.main import main
+
+    for flags, message in ((["--fps", "0"], "--fps must be a positive rate, got 0"),
+                           (["--duration-s", "-1"], "--duration-s must be positive"),
+                           (["--status-every-s", "0"], "--status-every-s must be positive")):
+        assert main([*flags, "--no-keyboard"]) == 2
+        err = capsys.readouterr().err
+        assert err.strip().splitlines()[-1].startswith(f"plbm-operator: error: {message}"), err
+        assert "Traceback" not in err
+
+
+def test_the_operators_rate_is_over_its_publishing_time_not_its_start_up():
+    from operator_client.main import OperatorStats
+
+    stats = OperatorStats(frames_sent=60, publishing_s=2.0)
+    s = stats.summary(run=1, seconds=2.8)
+    assert s["rate_hz"] == 30.0 and s["publishing_s"] == 2.0 and s["seconds"] == 2.8

@@ -126,3 +126,15 @@ def test_out_of_range_robot_flags_are_one_clear_line_and_exit_2(flags, message, 
     last = err.strip().splitlines()[-1]
     assert last.startswith("plbm-robot: error: ") and message in last, last
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(("flags", "message"), [
+    (["--state-hz", "0"], "--state-hz must be positive"),
+    (["--duration-s", "-1"], "--duration-s must be positive"),
+])
+def test_out_of_range_server_flags_are_one_clear_line_and_exit_2(flags, message, capsys):
+    from robot_server.main import main
+
+    assert main([*flags, "--rerun", "off"]) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith(f"plbm-robot: error: {message}"), last
