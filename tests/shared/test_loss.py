@@ -39,8 +39,17 @@ def test_impairments_delay_and_duplicates():
     assert isinstance(make_loss(), NoLoss)
 
 
-@pytest.mark.parametrize("kw", [{"loss_rate": 1.5}, {"loss_rate": 0.3, "burst_len": 0.5},
+@pytest.mark.parametrize("kw", [{"loss_rate": 1.5}, {"loss_rate": -0.5}, {"loss_rate": float("nan")},
+                                {"loss_rate": 0.3, "burst_len": 0.5},
                                 {"delay_ms": -1.0}, {"duplicate_rate": 2.0}])
 def test_bad_flags(kw):
     with pytest.raises(ConfigError):
         make_loss(**kw)
+
+
+def test_netem_refuses_a_negative_duration_in_one_line(capsys):
+    from netem.main import main
+
+    assert main(["--duration-s", "-1"]) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith("plbm-netem: error: --duration-s must be positive"), last
