@@ -162,6 +162,22 @@ def _emit(result: dict[str, Any], json_out: bool, metrics: tuple[str, ...], key:
     print(json.dumps(result["checks"]), "\nfiles:", json.dumps(result["files"]))
 
 
+def _check_run(replicas: int, max_sequences: int | None = None, seconds: float | None = None,
+               p_connect: tuple[float, ...] = (), sequences_flag: str = "--max-sequences") -> None:
+    """The experiments' common flags, checked before anything loads."""
+    from shared.errors import ConfigError
+
+    if replicas < 1:
+        raise ConfigError(f"--replicas must be at least 1, got {replicas}")
+    if max_sequences is not None and max_sequences < 1:
+        raise ConfigError(f"{sequences_flag} must be at least 1, got {max_sequences}")
+    if seconds is not None and not seconds > 0:
+        raise ConfigError(f"--seconds must be positive, got {seconds:g}")
+    bad = [p for p in p_connect if not 0.0 < p <= 1.0]
+    if bad:
+        raise ConfigError(f"--p-connect values must lie in (0, 1], got {bad}")
+
+
 def _sequences(data: tuple[Path, ...], max_sequences: int | None, seconds: float | None, seed: int, models: str
                ) -> Any:
     from experiments.paper import paper_sequences
@@ -196,6 +212,7 @@ def dropout(data: tuple[Path, ...] = (), validation: tuple[Path, ...] = (),
     from experiments.dropout import run_dropout
     from experiments.paper import validation_sequences
 
+    _check_run(replicas, max_sequences, seconds, tuple(p_connect))
     m, seqs = _sequences(data, max_sequences, seconds, seed, models)
     val = validation_sequences(m, list(validation) or None, seed, seconds=seconds)
     result = run_dropout(m, seqs, val, tuple(p_connect), replicas, seed, out, progress=not json_out)
@@ -219,6 +236,7 @@ def collision(data: tuple[Path, ...] = (), replicas: int = 5, seed: int = 0, out
     """
     from experiments.collision import run_collision
 
+    _check_run(replicas, max_sequences, seconds)
     m, seqs = _sequences(data, max_sequences, seconds, seed, models)
     result = run_collision(m, seqs, replicas, seed, out=out, progress=not json_out)
     _emit(result, json_out, ("jerk", "mse", "crossings_pre_clamp", "executed_collision_points", "contacts_self"),
@@ -242,6 +260,7 @@ def associator(replicas: int = 5, seed: int = 0, out: Path = Path("runs/associat
     from experiments.paper import synthetic_sequences
     from shared.models.bundle import Models
 
+    _check_run(replicas, sequences, seconds, sequences_flag="--sequences")
     m = Models.load(models)
     seqs = synthetic_sequences(m, sequences, seed)
     others = synthetic_sequences(m, sequences, seed, session=1)

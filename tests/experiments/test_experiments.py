@@ -159,3 +159,18 @@ def test_decoder_settles_into_a_style_from_a_wrong_start(models):
         others = min(mse_dtw(out[after], dec.pose_std.apply(f)[60:][after]) for s, f in clips.items() if s != style)
         settled += own < 0.5 * others
     assert settled >= 3
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["dropout", "--p-connect", "1.5", "0"], "--p-connect values must lie in (0, 1], got [1.5, 0.0]"),
+    (["dropout", "--replicas", "0"], "--replicas must be at least 1, got 0"),
+    (["collision", "--max-sequences", "0"], "--max-sequences must be at least 1, got 0"),
+    (["collision", "--seconds", "-1"], "--seconds must be positive, got -1"),
+    (["associator", "--sequences", "0"], "--sequences must be at least 1, got 0"),
+    (["demo", "--loss-rate", "3"], "--loss-rate must lie in [0, 1], got 3.0"),
+])
+def test_the_labs_bad_flags_are_one_clear_line_before_any_work(argv, message, capsys):
+    from experiments.cli import main
+
+    assert main(argv) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == f"plbm-lab: error: {message}"
