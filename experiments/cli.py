@@ -280,7 +280,7 @@ def report(collect: Path | None = None, dataset: str = "synthetic", figures: boo
 
     Args:
         collect: a folder of experiment outputs (dropout/, collision/, ...) to copy into results/<dataset>/ first.
-        dataset: the data set's name for --collect (synthetic, bandai, kinect).
+        dataset: the results folder for --collect (synthetic, mocap, kinect, or a new one).
         figures: with --collect, copy the run's figures too (never for licensed data).
         results: the committed results folder.
         out: the report.
@@ -326,7 +326,12 @@ def soak(minutes: float = 30.0, loss_rate: float = 0.3, out: Path | None = None,
         json_out: print the result as JSON.
     """
     from experiments.soak import run_soak
+    from shared.errors import ConfigError
+    from shared.loss import make_loss
 
+    if not minutes > 0:
+        raise ConfigError(f"--minutes must be positive, got {minutes:g}")
+    make_loss(loss_rate)  # netem's own check of the flag
     result = run_soak(minutes, loss_rate, out)
     if json_out:
         print(json.dumps(result, indent=2))
@@ -346,7 +351,12 @@ def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem
         json_out: print the result as JSON.
     """
     from experiments.scale import run_scale
+    from shared.errors import ConfigError
 
+    if not sessions or min(sessions) < 1:
+        raise ConfigError(f"--sessions must be one or more counts of at least 1, got {list(sessions)}")
+    if not seconds > 0:
+        raise ConfigError(f"--seconds must be positive, got {seconds:g}")
     result = run_scale(tuple(sessions), seconds, netem, out)
     if json_out:
         print(json.dumps(result, indent=2))

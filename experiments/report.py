@@ -14,6 +14,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from shared.errors import ConfigError
+
 PAPER = {
     "dropout": "PLBM signals (B, C, D) jerk 0.45-0.50; A 0.88; E mostly above 0.6 (above 0.88 for P 0.5-0.9); "
                "D more accurate than C for most P and close to B for P 0.1-0.8 (DTW-aligned)",
@@ -33,13 +35,19 @@ def collect(src: Path, dataset: str, results: Path = Path("experiments/results")
             ) -> list[Path]:
     """Copy every experiment JSON under `src` into `results/<dataset>/` (figure paths as file names; the figures
     themselves only with `figures`)."""
+    if not src.is_dir():
+        raise ConfigError(f"--collect {src}: no such folder")
+    if not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", dataset):
+        raise ConfigError(f"--dataset {dataset!r}: a results folder name (lower case, digits, - and _), "
+                          f"such as {sorted(p.name for p in results.iterdir() if p.is_dir())}")
+    runs = [(path, json.loads(path.read_text())) for path in sorted(src.rglob("*.json"))]
+    runs = [(path, r) for path, r in runs if "results" in r or "clips" in r]
+    if not runs:
+        raise ConfigError(f"--collect {src}: no experiment output (a JSON with results) under it")
     dest = results / dataset
     dest.mkdir(parents=True, exist_ok=True)
     written = []
-    for path in sorted(src.rglob("*.json")):
-        r = json.loads(path.read_text())
-        if "results" not in r and "clips" not in r:
-            continue
+    for path, r in runs:
         kept = {}
         for key, f in r.get("files", {}).items():
             fig = path.parent / Path(f).name  # figures are written beside their JSON
