@@ -11,6 +11,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from shared.errors import ConfigError
 from shared.features import Standardizer
 from shared.metrics import mse_dtw
 from shared.models.decoder import Decoder, DecoderConfig
@@ -38,6 +39,19 @@ class DecoderTrainConfig:
     grad_clip: float = 1.0
     threads: int = 2
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.batch_size < 1 or self.threads < 1:
+            raise ConfigError("--decoder.steps, --decoder.batch-size and --decoder.threads must be at least 1")
+        lo, hi = self.rollout_frames
+        if not 1 <= lo <= hi:
+            raise ConfigError(f"--decoder.rollout-frames must be two lengths 1 <= first <= second, got {lo} {hi}")
+        if not (self.lr > 0 and 0 < self.lr_final_frac <= 1):
+            raise ConfigError("--decoder.lr must be positive and --decoder.lr-final-frac in (0, 1]")
+        probs = ("wrong_context_prob", "hold_style_prob")
+        for name in probs:
+            if not 0 <= getattr(self, name) <= 1:
+                raise ConfigError(f"--decoder.{name.replace('_', '-')} must lie in [0, 1], got {getattr(self, name)}")
 
 
 class DecoderNet(nn.Module):

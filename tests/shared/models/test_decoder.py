@@ -73,3 +73,14 @@ def test_short_training_reduces_loss_and_round_trips(tmp_path):
     np.testing.assert_allclose(back.w_gates, dec.w_gates)
     with pytest.raises(CheckpointError, match="a 'plbm-decoder' checkpoint, expected 'plbm-encoder'"):
         Encoder.from_checkpoint(path)
+
+
+def test_out_of_range_training_flags_are_clear_errors():
+    import pytest
+
+    from shared.errors import ConfigError
+
+    for kw, message in (({"steps": 0}, "--decoder.steps"), ({"rollout_frames": (50, 20)}, "--decoder.rollout-frames"),
+                        ({"lr": 0.0}, "--decoder.lr"), ({"hold_style_prob": 1.5}, "--decoder.hold-style-prob")):
+        with pytest.raises(ConfigError, match=message):
+            DecoderTrainConfig(**kw)
