@@ -165,14 +165,13 @@ def _emit(result: dict[str, Any], json_out: bool, metrics: tuple[str, ...], key:
 def _check_run(replicas: int, max_sequences: int | None = None, seconds: float | None = None,
                p_connect: tuple[float, ...] = (), sequences_flag: str = "--max-sequences") -> None:
     """The experiments' common flags, checked before anything loads."""
-    from shared.errors import ConfigError
+    from shared.errors import ConfigError, require_positive
 
     if replicas < 1:
         raise ConfigError(f"--replicas must be at least 1, got {replicas}")
     if max_sequences is not None and max_sequences < 1:
         raise ConfigError(f"{sequences_flag} must be at least 1, got {max_sequences}")
-    if seconds is not None and not seconds > 0:
-        raise ConfigError(f"--seconds must be positive, got {seconds:g}")
+    require_positive("--seconds", seconds, "use whole sequences")
     bad = [p for p in p_connect if not 0.0 < p <= 1.0]
     if bad:
         raise ConfigError(f"--p-connect values must lie in (0, 1], got {bad}")
@@ -326,11 +325,10 @@ def soak(minutes: float = 30.0, loss_rate: float = 0.3, out: Path | None = None,
         json_out: print the result as JSON.
     """
     from experiments.soak import run_soak
-    from shared.errors import ConfigError
+    from shared.errors import require_positive
     from shared.loss import make_loss
 
-    if not minutes > 0:
-        raise ConfigError(f"--minutes must be positive, got {minutes:g}")
+    require_positive("--minutes", minutes)
     make_loss(loss_rate)  # netem's own check of the flag
     result = run_soak(minutes, loss_rate, out)
     if json_out:
@@ -351,12 +349,11 @@ def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem
         json_out: print the result as JSON.
     """
     from experiments.scale import run_scale
-    from shared.errors import ConfigError
+    from shared.errors import ConfigError, require_positive
 
     if not sessions or min(sessions) < 1:
         raise ConfigError(f"--sessions must be one or more counts of at least 1, got {list(sessions)}")
-    if not seconds > 0:
-        raise ConfigError(f"--seconds must be positive, got {seconds:g}")
+    require_positive("--seconds", seconds)
     result = run_scale(tuple(sessions), seconds, netem, out)
     if json_out:
         print(json.dumps(result, indent=2))

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.launch import free_port, launched
-from shared.errors import ConfigError, PlbmError
+from shared.errors import PlbmError, require_positive
 from shared.loss import make_loss
 from shared.wire import key_operator_style
 
@@ -25,8 +25,7 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
 
     The robot's summary JSON gains the operator's and netem's exit summaries and the exit codes.
     """
-    if not duration_s > 0:
-        raise ConfigError(f"--duration-s must be positive, got {duration_s:g}")
+    require_positive("--duration-s", duration_s)
     make_loss(loss_rate, None, seed)  # netem's own check of the flag, before anything is launched
     out = out or Path("runs") / f"demo-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     out = out.resolve()

@@ -13,7 +13,7 @@ from typing import Any
 
 import msgpack
 
-from shared.errors import ConfigError
+from shared.errors import require_positive
 from shared.loss import Delivery, LossModel, make_loss
 from shared.process import StopFlag, entry_point, write_json
 from shared.wire import MAX_FRAME_BYTES, key_netem_style, key_operator_style
@@ -38,8 +38,7 @@ class NetemConfig:
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 
     def __post_init__(self) -> None:
-        if self.duration_s is not None and not self.duration_s > 0:
-            raise ConfigError(f"--duration-s must be positive (or None to run until stopped), got {self.duration_s:g}")
+        require_positive("--duration-s", self.duration_s, "run until stopped")
 
 
 def peek_run_seq(data: bytes) -> tuple[int, int] | None:

@@ -18,7 +18,7 @@ from operator_client.camera import TrackerConfig
 from operator_client.sources import FACE_SOURCES, SKELETON_SOURCES, FaceSource, SkeletonSource, make_source
 from operator_client.view import OperatorView, OperatorViewConfig
 from shared.data.playback import Playback, ScenarioKind
-from shared.errors import ConfigError
+from shared.errors import ConfigError, require_positive
 from shared.face_features import face_features
 from shared.metrics import Window
 from shared.models.bundle import Models
@@ -57,12 +57,9 @@ class OperatorConfig:
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.fps) and self.fps > 0):
-            raise ConfigError(f"--fps must be a positive rate, got {self.fps:g}")
-        if self.duration_s is not None and not self.duration_s > 0:
-            raise ConfigError(f"--duration-s must be positive (or None to run until stopped), got {self.duration_s:g}")
-        if not self.status_every_s > 0:
-            raise ConfigError(f"--status-every-s must be positive, got {self.status_every_s:g}")
+        require_positive("--fps", self.fps)
+        require_positive("--duration-s", self.duration_s, "run until stopped")
+        require_positive("--status-every-s", self.status_every_s)
 
 
 def parse_schedule(text: str) -> list[tuple[float, float]]:

@@ -9,7 +9,6 @@ from datetime import datetime
 from pathlib import Path
 from typing import Annotated, Any
 
-import numpy as np
 import tyro
 
 from robot_server.audience import AUDIENCE_SOURCES, make_audience
@@ -21,7 +20,7 @@ from robot_server.sim import SimRobot
 from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY
 from shared.data.playback import ScenarioKind
-from shared.errors import ConfigError
+from shared.errors import require_positive
 from shared.loss import make_loss
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
@@ -64,12 +63,10 @@ class RobotConfig:
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 
     def __post_init__(self) -> None:
-        for flag, v in (("--state-hz", self.state_hz), ("--status-every-s", self.status_every_s),
-                        ("--associator-save-every-s", self.associator_save_every_s)):
-            if not (np.isfinite(v) and v > 0):
-                raise ConfigError(f"{flag} must be positive, got {v:g}")
-        if self.duration_s is not None and not self.duration_s > 0:
-            raise ConfigError(f"--duration-s must be positive (or None to run until stopped), got {self.duration_s:g}")
+        require_positive("--state-hz", self.state_hz)
+        require_positive("--status-every-s", self.status_every_s)
+        require_positive("--associator-save-every-s", self.associator_save_every_s)
+        require_positive("--duration-s", self.duration_s, "run until stopped")
 
 
 def load_associator(path: Path | None, sizes: tuple[int, int, int], log: Any) -> Associator:

@@ -24,7 +24,7 @@ from robot_server.safety import (
 )
 from shared.associator import Associator
 from shared.boundary import DEFAULT_BOUNDARY, Box
-from shared.errors import ConfigError
+from shared.errors import ConfigError, require_positive
 from shared.models.bundle import Models
 from shared.search import SearchConfig, SearchResult
 
@@ -53,10 +53,8 @@ class PipelineConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.tick_hz) and self.tick_hz > 0):
-            raise ConfigError(f"--tick-hz must be a positive rate, got {self.tick_hz:g}")
-        if not (np.isfinite(self.max_joint_speed_rad_s) and self.max_joint_speed_rad_s > 0):
-            raise ConfigError(f"--max-joint-speed-rad-s must be positive, got {self.max_joint_speed_rad_s:g}")
+        require_positive("--tick-hz", self.tick_hz)
+        require_positive("--max-joint-speed-rad-s", self.max_joint_speed_rad_s)
 
     @classmethod
     def offline(cls, *, search: bool = False, learn: bool = False, hold_s: float = FOREVER_S,

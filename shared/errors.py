@@ -27,3 +27,12 @@ class SkeletonError(PlbmError):
 
 class ConfigError(PlbmError):
     """A configuration value is out of range or inconsistent with another."""
+
+
+def require_positive(flag: str, value: float | None, none_means: str | None = None) -> None:
+    """A flag's value must be a positive finite number (or None, when `none_means` says what None does)."""
+    if value is None and none_means is not None:
+        return
+    if value is None or not (value > 0 and value < float("inf")):
+        alternative = f" (or None to {none_means})" if none_means is not None else ""
+        raise ConfigError(f"{flag} must be positive{alternative}, got {value if value is None else format(value, 'g')}")

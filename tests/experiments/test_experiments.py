@@ -165,7 +165,7 @@ def test_decoder_settles_into_a_style_from_a_wrong_start(models):
     (["dropout", "--p-connect", "1.5", "0"], "--p-connect values must lie in (0, 1], got [1.5, 0.0]"),
     (["dropout", "--replicas", "0"], "--replicas must be at least 1, got 0"),
     (["collision", "--max-sequences", "0"], "--max-sequences must be at least 1, got 0"),
-    (["collision", "--seconds", "-1"], "--seconds must be positive, got -1"),
+    (["collision", "--seconds", "-1"], "--seconds must be positive (or None to use whole sequences), got -1"),
     (["associator", "--sequences", "0"], "--sequences must be at least 1, got 0"),
     (["demo", "--loss-rate", "3"], "--loss-rate must lie in [0, 1], got 3.0"),
     (["scale", "--sessions", "0"], "--sessions must be one or more counts of at least 1, got [0]"),

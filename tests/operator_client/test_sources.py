@@ -128,7 +128,7 @@ def test_a_bad_tracker_width_is_refused():
 def test_out_of_range_operator_flags_are_one_clear_line_and_exit_2(capsys):
     from operator_client.main import main
 
-    for flags, message in ((["--fps", "0"], "--fps must be a positive rate, got 0"),
+    for flags, message in ((["--fps", "0"], "--fps must be positive, got 0"),
                            (["--duration-s", "-1"], "--duration-s must be positive"),
                            (["--status-every-s", "0"], "--status-every-s must be positive")):
         assert main([*flags, "--no-keyboard"]) == 2

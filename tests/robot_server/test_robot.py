@@ -111,7 +111,7 @@ def test_joint_safety_limits_and_velocity():
 
 
 @pytest.mark.parametrize(("flags", "message"), [
-    (["--tick-hz", "-5"], "--tick-hz must be a positive rate"),
+    (["--tick-hz", "-5"], "--tick-hz must be positive, got -5"),
     (["--max-joint-speed-rad-s", "nan"], "--max-joint-speed-rad-s must be positive"),
     (["--brain.hold-s", "2", "--brain.rest-s", "1"], "--brain.rest-s (1) must be at least --brain.hold-s (2)"),
     (["--brain.style-smoothing-s", "-0.1"], "--brain.style-smoothing-s must be a time of at least 0 s"),

@@ -53,3 +53,15 @@ def test_netem_refuses_a_negative_duration_in_one_line(capsys):
     assert main(["--duration-s", "-1"]) == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert last.startswith("plbm-netem: error: --duration-s must be positive"), last
+
+
+def test_require_positive_names_the_flag_and_what_none_means():
+    from shared.errors import require_positive
+
+    require_positive("--x", 1.5)
+    require_positive("--x", None, "run until stopped")
+    for v in (0.0, -1.0, float("nan"), float("inf"), None):
+        with pytest.raises(ConfigError, match="--x must be positive"):
+            require_positive("--x", v)
+    with pytest.raises(ConfigError, match=r"--x must be positive \(or None to run until stopped\), got -2"):
+        require_positive("--x", -2.0, "run until stopped")
