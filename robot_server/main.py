@@ -20,7 +20,7 @@ from robot_server.sim import SimRobot
 from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY
 from shared.data.playback import ScenarioKind
-from shared.errors import require_positive
+from shared.errors import ConfigError, require_positive
 from shared.loss import make_loss
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
@@ -70,17 +70,22 @@ class RobotConfig:
 
 
 def load_associator(path: Path | None, sizes: tuple[int, int, int], log: Any) -> Associator:
-    """The saved associator, or a new one when there is none (or it does not fit these models)."""
+    """The saved associator, or a new one when there is none. The robot saves to `path` as it learns, so nothing there
+    is ever overwritten unread: a file that is no associator is refused (a wrong path), and one learned with other
+    style sizes (other models) is kept beside it under a name that says its sizes."""
     cfg = AssociatorConfig(sizes=sizes)
     if path is not None and path.exists():
         try:
             a = Associator.load(path)
-            if tuple(a.cfg.sizes) == sizes:
-                log(f"robot: restored associator from {path} ({a.n} nodes)")
-                return a
-            log(f"robot: {path} was learned with other style sizes {a.cfg.sizes}; starting afresh")
         except CheckpointError as exc:
-            log(f"robot: cannot restore the associator ({exc}); starting afresh")
+            raise ConfigError(f"--associator {path}: {exc}. The robot saves what it learns there, so it does not "
+                              "overwrite a file it cannot read: give another path, or move the file away") from exc
+        if tuple(a.cfg.sizes) == sizes:
+            log(f"robot: restored associator from {path} ({a.n} nodes)")
+            return a
+        kept = path.with_name(f"{path.stem}.sizes-{'-'.join(str(n) for n in a.cfg.sizes)}{path.suffix}")
+        path.replace(kept)
+        log(f"robot: {path} was learned with other style sizes {tuple(a.cfg.sizes)}; kept as {kept}, starting afresh")
     return Associator(cfg)
 
 

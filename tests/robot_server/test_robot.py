@@ -138,3 +138,22 @@ def test_out_of_range_server_flags_are_one_clear_line_and_exit_2(flags, message,
     assert main([*flags, "--rerun", "off"]) == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert last.startswith(f"plbm-robot: error: {message}"), last
+
+
+def test_the_robot_never_overwrites_an_associator_file_it_cannot_use(tmp_path):
+    from robot_server.main import load_associator
+    from shared.associator import Associator, AssociatorConfig
+
+    log: list[str] = []
+    notes = tmp_path / "notes.txt"
+    notes.write_text("a user's file, not an associator")
+    with pytest.raises(ConfigError, match="does not overwrite a file it cannot read"):
+        load_associator(notes, (16, 16, 30), log.append)
+    assert notes.read_text() == "a user's file, not an associator"
+    other = Associator(AssociatorConfig(sizes=(8, 8, 20)))
+    other.learn([np.ones(8), np.ones(8), np.ones(20)])
+    path = other.save(tmp_path / "assoc.npz")
+    fresh = load_associator(path, (16, 16, 30), log.append)
+    assert fresh.n == 0 and not path.exists()  # afresh, and the robot's next save writes a new file there
+    kept = tmp_path / "assoc.sizes-8-8-20.npz"
+    assert Associator.load(kept).n == 1 and str(kept) in log[-1]
