@@ -190,7 +190,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             skeleton.wait(2 * timer.period_s)
         else:
             stats.late_ms.add(timer.wait(stop) * 1e3)
-        stats.publishing_s = time.monotonic() - t0
+    stats.publishing_s = time.monotonic() - t0
     return stats
 
 

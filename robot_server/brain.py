@@ -15,7 +15,7 @@ import numpy as np
 from shared.associator import Associator
 from shared.boundary import Box
 from shared.data.synth_gestures import GestureSynth, Segment, Subject
-from shared.errors import ConfigError
+from shared.errors import ConfigError, require_positive
 from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize, slerp
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
@@ -57,8 +57,8 @@ class BrainConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError(f"--brain.{name.replace('_', '-')} must be a time of at least 0 s, got {v:g}")
-        if self.rest_blend_s <= 0 or self.resume_blend_s <= 0:
-            raise ConfigError("--brain.rest-blend-s and --brain.resume-blend-s must be longer than 0 s")
+        require_positive("--brain.rest-blend-s", self.rest_blend_s)
+        require_positive("--brain.resume-blend-s", self.resume_blend_s)
         if self.rest_s < self.hold_s:
             raise ConfigError(f"--brain.rest-s ({self.rest_s:g}) must be at least --brain.hold-s ({self.hold_s:g}): "
                               "the robot holds the last style, then recalls, then rests")

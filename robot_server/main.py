@@ -84,6 +84,8 @@ def load_associator(path: Path | None, sizes: tuple[int, int, int], log: Any) ->
             log(f"robot: restored associator from {path} ({a.n} nodes)")
             return a
         kept = path.with_name(f"{path.stem}.sizes-{'-'.join(str(n) for n in a.cfg.sizes)}{path.suffix}")
+        if kept.exists():  # an older one with these sizes is kept too
+            kept = kept.with_name(f"{kept.stem}-{time.strftime('%Y%m%d-%H%M%S')}{path.suffix}")
         path.replace(kept)
         log(f"robot: {path} was learned with other style sizes {tuple(a.cfg.sizes)}; kept as {kept}, starting afresh")
     return Associator(cfg)

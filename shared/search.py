@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.boundary import Box
-from shared.errors import ConfigError
+from shared.errors import ConfigError, require_positive
 from shared.features import DEFAULT_GEOMETRY, ArmGeometry, arm_points
 from shared.models.decoder import Decoder, DecoderState
 
@@ -43,8 +43,7 @@ class SearchConfig:
         if not (self.mutation_sigma > 0 and 0 <= self.crossover_frac <= 1 and self.margin_m >= 0):
             raise ConfigError("--search.mutation-sigma must be positive, --search.crossover-frac in [0, 1] and "
                               "--search.margin-m at least 0")
-        if self.budget_ms is not None and not self.budget_ms > 0:
-            raise ConfigError(f"--search.budget-ms must be positive (or None for no budget), got {self.budget_ms:g}")
+        require_positive("--search.budget-ms", self.budget_ms, "stop on --search.max-iterations alone")
 
 
 @dataclass(frozen=True)
