@@ -99,7 +99,7 @@ def collision_signals(models: Models, seq: Sequence, boundary: Box, search: Sear
 
     def searched(mode: str, safety: SafetyConfig, paper: bool = False) -> tuple[Commanded, list[float]]:
         cfg = PipelineConfig.offline(search=True, seed=seed, search_cfg=search, mode=mode, safety=safety,  # type: ignore[arg-type]
-                                     search_after_command=not paper, follow_correction=not paper)
+                                     search_after_command=not paper, follow_correction=not paper, relax=not paper)
         run = run_pipeline(models, seq, every, cfg, boundary=boundary)
         guard = run.pipeline.guard
         return (Commanded(run.poses, run.pre_clamp, run.clamped, run.q, p, 0 if guard is None else guard.cut),

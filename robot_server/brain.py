@@ -22,6 +22,8 @@ from shared.models.encoder import Encoder
 from shared.policies import ReactiveClamp
 from shared.search import CollisionSearch, Constraint, SearchConfig, SearchResult
 
+_ARMS = (slice(0, 9), slice(9, 18))  # the left and the right arm's three limb vectors
+_RELAX_GRID = 8  # blends per arm and round of the relaxation
 SOURCES: tuple[str, ...] = ("fresh", "last", "recalled", "rest")
 
 
@@ -49,6 +51,10 @@ class BrainConfig:
     reanchor_s: float = 0.2  # anchored decoding: when frames return after a gap, the command glides from the
     # decoder's continuation onto the received pose with this time constant instead of jumping
     reanchor_gap_frames: int = 3  # ... after a gap of at least this many frames (a shorter one is followed at once)
+    relax: bool = True  # each tick, each arm of the command moves from the search's motion towards the unconstrained
+    # one (the operator's styles decoded without the search) as far as the safety model allows; False: the search's
+    # command alone
+    relax_return_s: float = 1.0  # the blend returns towards the unconstrained motion at most this fast (0 to 1, s)
 
     def __post_init__(self) -> None:
         times = ("hold_s", "rest_s", "rest_blend_s", "resume_blend_s", "correction_decay_s", "style_smoothing_s",
@@ -59,6 +65,7 @@ class BrainConfig:
                 raise ConfigError(f"--brain.{name.replace('_', '-')} must be a time of at least 0 s, got {v:g}")
         require_positive("--brain.rest-blend-s", self.rest_blend_s)
         require_positive("--brain.resume-blend-s", self.resume_blend_s)
+        require_positive("--brain.relax-return-s", self.relax_return_s)
         if self.rest_s < self.hold_s:
             raise ConfigError(f"--brain.rest-s ({self.rest_s:g}) must be at least --brain.hold-s ({self.hold_s:g}): "
                               "the robot holds the last style, then recalls, then rests")
@@ -89,6 +96,14 @@ class TickOutput:
     clamped: bool = False
     rest_weight: float = 0.0
     pre_clamp: np.ndarray | None = None  # the command before the reactive clamp (where crossings are counted)
+
+
+def _blend(pose: np.ndarray, free: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Each arm of `pose` moved towards `free` by its weight (0: pose, 1: free), on the unit sphere per limb."""
+    out = pose.copy()
+    for arm, cols in enumerate(_ARMS):
+        out[cols] += weights[arm] * (free - pose)[cols]
+    return renormalize(out)
 
 
 def rest_pose(seed: int = 0) -> np.ndarray:
@@ -153,14 +168,19 @@ class Brain:
         self._commit_left = 0  # follow_correction: ticks the correction is kept whole before it may fade
         self.search_ms: deque[float] = deque(maxlen=100_000)  # wall time of the recent replans
         self._smoothed: np.ndarray | None = None
+        self._free_state = self.state.copy()  # relax: the decoder run on the operator's styles without the search
+        self._free_smoothed: np.ndarray | None = None
+        self.relax_weight = np.ones(2)  # relax: each arm's blend from the search's pose (0) to the unconstrained (1)
+        self.constraint = constraint
 
     def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
         """Begin mid-motion (offline experiments): p raw poses as the boundary condition, no rest blend."""
         self.state = self.dec.init_state(self.dec.pose_std.apply(np.asarray(context_raw)))
         self.clamp.last_inside = self.clamp.clamp_start(np.asarray(context_raw)[-1])
         self.rest_weight = 0.0
+        self._free_state = self.state.copy()
         if style is not None:
-            self.last_style = self._smoothed = np.asarray(style, dtype=np.float64)
+            self.last_style = self._smoothed = self._free_smoothed = np.asarray(style, dtype=np.float64)
             self.ticks_since_frame = 0
 
     # ------------------------------------------------------------------------------------------------------------
@@ -223,6 +243,7 @@ class Brain:
         # the style fed to the decoder glides towards the chosen one: a fresh style after a hold, a recalled node
         # after another, a search winner after the original would otherwise jump
         tau = self.cfg.recall_smoothing_s if source == "recalled" else self.cfg.style_smoothing_s
+        free_style = self._free_smoothed if source == "rest" and self._free_smoothed is not None else style
         if source == "rest" and self._smoothed is not None:
             style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
         elif self.cfg.search:
@@ -231,6 +252,8 @@ class Brain:
             style = self._smoothed + (1.0 - np.exp(-1.0 / (self.tick_hz * tau))) * (style - self._smoothed)
         self._smoothed = style
         pose = self.dec.pose_std.invert(self.dec.step(self.state, style))
+        if self.cfg.relax and self.cfg.search and not self.anchored:
+            pose = self._relax(pose, free_style, tau)
         if self.anchored:
             pose = self._reanchor(pose, frame if source == "fresh" else None)
         # the watchdog's rest: a smooth blend towards the rest pose, and back out when frames return
@@ -260,6 +283,46 @@ class Brain:
         command = renormalize(received + self._offset)
         self._offset *= np.exp(-1.0 / (self.tick_hz * self.cfg.reanchor_s))
         return command
+
+    def _relax(self, pose: np.ndarray, free_style: np.ndarray, tau_s: float) -> np.ndarray:
+        """The search's pose, each arm moved towards the unconstrained decoder's pose as far as the safety model
+        allows: the largest blend of a grid, then of a finer one, whose pose has no violation (the search aims a
+        margin inside; this is the executed command itself, checked as it will run). A blend rises by at most
+        1 / `relax_return_s` a second, so an arm leaves the search's motion smoothly when it is no longer needed."""
+        if tau_s > 0 and self._free_smoothed is not None:
+            free_style = self._free_smoothed + (1.0 - np.exp(-1.0 / (self.tick_hz * tau_s))) * (
+                free_style - self._free_smoothed)
+        self._free_smoothed = free_style
+        free = self.dec.pose_std.invert(self.dec.step(self._free_state, free_style))
+        constraint = self.constraint or self.searcher.constraint
+        step = 1.0 / (self.tick_hz * self.cfg.relax_return_s)
+        caps = np.minimum(1.0, self.relax_weight + step)
+        if np.all(caps >= 1.0) and constraint.count(free[None, None])[0] == 0:
+            self.relax_weight[:] = 1.0
+            return free
+        lo, hi = np.zeros(2), caps
+        for _ in range(2):  # each arm on a grid (the other at the search's pose), then on a finer one
+            alphas = np.linspace(lo, hi, _RELAX_GRID)  # (grid, arm)
+            cands = np.repeat(pose[None, None], _RELAX_GRID, 0).repeat(2, 1)  # (grid, arm, 18)
+            for arm, cols in enumerate(_ARMS):
+                cands[:, arm, cols] += alphas[:, arm, None] * (free - pose)[cols]
+            clear = constraint.count(renormalize(cands).reshape(-1, 1, 18)).reshape(_RELAX_GRID, 2) == 0
+            for arm in range(2):
+                k = np.flatnonzero(clear[:, arm])
+                if len(k):
+                    lo[arm] = alphas[k[-1], arm]
+                    hi[arm] = alphas[min(k[-1] + 1, _RELAX_GRID - 1), arm]
+                else:
+                    hi[arm] = alphas[1, arm]
+        out = _blend(pose, free, lo)
+        if np.any(lo > 0) and constraint.count(out[None, None])[0] > 0:  # the arms together collide: the one
+            lo[int(np.argmin(lo))] = 0.0  # that moved less goes back to the search's pose, then both if need be
+            out = _blend(pose, free, lo)
+            if constraint.count(out[None, None])[0] > 0:
+                lo[:] = 0.0
+                out = pose
+        self.relax_weight[:] = lo
+        return out
 
     def _glide(self, tau_s: float) -> tuple[np.ndarray, float] | None:
         """The low-pass the decoder's style goes through, for projecting it as the decoder will receive it."""

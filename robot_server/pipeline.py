@@ -60,12 +60,14 @@ class PipelineConfig:
     def offline(cls, *, search: bool = False, learn: bool = False, hold_s: float = FOREVER_S,
                 rest_s: float = FOREVER_S, seed: int = 0, search_cfg: SearchConfig | None = None,
                 mode: Literal["style", "anchored"] = "style", safety: SafetyConfig | None = None,
-                search_after_command: bool = True, follow_correction: bool = True) -> PipelineConfig:
+                search_after_command: bool = True, follow_correction: bool = True, relax: bool = True
+                ) -> PipelineConfig:
         """The experiments' settings: by default no watchdog, no learning, no search, the paper's decoding, and no
         last line on the joints (an experiment that counts contacts asks for the live robot's `SafetyConfig()`)."""
         return cls(seed=seed, decoder=DecodingConfig(mode),
                    brain=replace(BrainConfig(), learn=learn, search=search, hold_s=hold_s, rest_s=rest_s,
-                                 search_after_command=search_after_command, follow_correction=follow_correction),
+                                 search_after_command=search_after_command, follow_correction=follow_correction,
+                                 relax=relax),
                    search=search_cfg or SearchConfig(), safety=safety or SafetyConfig(guard=False))
 
 

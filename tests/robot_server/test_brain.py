@@ -144,6 +144,31 @@ def test_a_winner_is_kept_as_a_correction_the_operator_moves_under(setup):
             break  # a new winner, with its own correction from here
 
 
+def test_the_relaxation_brings_the_searched_command_back_towards_the_unconstrained_motion(setup):
+    # each arm of the command moves from the search's pose towards the unconstrained decoder's as far as the
+    # constraint allows: every relaxed command is clear, nearer the unconstrained motion than the search's alone,
+    # and an arm's blend rises by at most 1 / relax_return_s a second
+    m, _, z_g, z_f, z_a = setup
+    free, relaxed, searched = _brain(m, search=False), _brain(m, search=True), _brain(m, search=True, relax=False)
+    step = 1.0 / (relaxed.tick_hz * relaxed.cfg.relax_return_s)
+    d_relaxed = d_searched = 0.0
+    weights, blended = [], 0
+    for t in range(len(z_g)):
+        frame = StyleInput(z_g[t], z_f[t])
+        target = free.step(frame, z_a[t]).pre_clamp
+        before = relaxed.relax_weight.copy()
+        r, s = relaxed.step(frame, z_a[t]).pre_clamp, searched.step(frame, z_a[t]).pre_clamp
+        assert relaxed.searcher.constraint.count(r[None, None])[0] == 0
+        assert np.all(relaxed.relax_weight <= before + step + 1e-9)
+        weights.append(relaxed.relax_weight.copy())
+        blended += int(np.any(relaxed.relax_weight < 1.0))
+        d_relaxed += float(np.sum((r - target) ** 2))
+        d_searched += float(np.sum((s - target) ** 2))
+    assert relaxed.counters.replans > 0 and blended > 0  # the clip leaves the boundary: the search and the blend ran
+    assert np.all((np.asarray(weights) >= 0) & (np.asarray(weights) <= 1))
+    assert d_relaxed < 0.8 * d_searched
+
+
 def test_hostile_style_values_do_not_break_the_brain(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m)
