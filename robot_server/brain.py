@@ -171,7 +171,6 @@ class Brain:
         self._free_state = self.state.copy()  # relax: the decoder run on the operator's styles without the search
         self._free_smoothed: np.ndarray | None = None
         self.relax_weight = np.ones(2)  # relax: each arm's blend from the search's pose (0) to the unconstrained (1)
-        self.constraint = constraint
 
     def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
         """Begin mid-motion (offline experiments): p raw poses as the boundary condition, no rest blend."""
@@ -294,7 +293,7 @@ class Brain:
                 free_style - self._free_smoothed)
         self._free_smoothed = free_style
         free = self.dec.pose_std.invert(self.dec.step(self._free_state, free_style))
-        constraint = self.constraint or self.searcher.constraint
+        constraint = self.searcher.constraint
         step = 1.0 / (self.tick_hz * self.cfg.relax_return_s)
         caps = np.minimum(1.0, self.relax_weight + step)
         if np.all(caps >= 1.0) and constraint.count(free[None, None])[0] == 0:
