@@ -247,9 +247,7 @@ class Brain:
             style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
         elif self.cfg.search:
             style = self._avoid(style, tau, out)
-        if tau > 0 and self._smoothed is not None:
-            style = self._smoothed + (1.0 - np.exp(-1.0 / (self.tick_hz * tau))) * (style - self._smoothed)
-        self._smoothed = style
+        style = self._smoothed = self._low_pass(self._smoothed, style, tau)
         pose = self.dec.pose_std.invert(self.dec.step(self.state, style))
         if self.cfg.relax and self.cfg.search and not self.anchored:
             pose = self._relax(pose, free_style, tau)
@@ -288,10 +286,7 @@ class Brain:
         allows: the largest blend of a grid, then of a finer one, whose pose has no violation (the search aims a
         margin inside; this is the executed command itself, checked as it will run). A blend rises by at most
         1 / `relax_return_s` a second, so an arm leaves the search's motion smoothly when it is no longer needed."""
-        if tau_s > 0 and self._free_smoothed is not None:
-            free_style = self._free_smoothed + (1.0 - np.exp(-1.0 / (self.tick_hz * tau_s))) * (
-                free_style - self._free_smoothed)
-        self._free_smoothed = free_style
+        free_style = self._free_smoothed = self._low_pass(self._free_smoothed, free_style, tau_s)
         free = self.dec.pose_std.invert(self.dec.step(self._free_state, free_style))
         constraint = self.searcher.constraint
         step = 1.0 / (self.tick_hz * self.cfg.relax_return_s)
@@ -323,10 +318,18 @@ class Brain:
         self.relax_weight[:] = lo
         return out
 
+    def _gain(self, tau_s: float) -> float:
+        """The style low-pass's step a tick for time constant `tau_s` > 0."""
+        return 1.0 - float(np.exp(-1.0 / (self.tick_hz * tau_s)))
+
+    def _low_pass(self, smoothed: np.ndarray | None, style: np.ndarray, tau_s: float) -> np.ndarray:
+        """One tick of the style low-pass from `smoothed` towards `style` (`style` itself when off or first)."""
+        return style if tau_s <= 0 or smoothed is None else smoothed + self._gain(tau_s) * (style - smoothed)
+
     def _glide(self, tau_s: float) -> tuple[np.ndarray, float] | None:
         """The low-pass the decoder's style goes through, for projecting it as the decoder will receive it."""
         if tau_s > 0 and self._smoothed is not None:
-            return self._smoothed, 1.0 - float(np.exp(-1.0 / (self.tick_hz * tau_s)))
+            return self._smoothed, self._gain(tau_s)
         return None
 
     def _avoid(self, style: np.ndarray, tau_s: float, out: TickOutput) -> np.ndarray:
