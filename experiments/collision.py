@@ -19,9 +19,9 @@ from experiments.paper import Sequence, five_numbers, run_pipeline, score, write
 from robot_server.body import BodyModel
 from robot_server.brain import rest_pose
 from robot_server.pipeline import JointCommand, PipelineConfig
-from robot_server.retarget import JointLimits, forward
+from robot_server.retarget import JointLimits
 from robot_server.safety import JointGuard, SafetyConfig
-from robot_server.sim import SimRobot
+from robot_server.sim import Execution
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED, Box
 from shared.features import DEFAULT_GEOMETRY, arm_points
 from shared.metrics import collision_points
@@ -49,30 +49,36 @@ class Commanded:
     q: np.ndarray  # (T, 12) joint targets after retargeting, the joint limits, the velocity limit (and the last line)
     start: int = 0  # the first tick the signal decides (before it: the boundary condition, not counted)
     guard_ticks: int = 0  # ticks on which the last line cut the joint step
+    execution: Execution | None = None  # the robot run beside the command, when the last line checked from it
 
 
 def execute(q: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
     """Drive the MuJoCo robot with joint targets (T, 12), as the live robot does; returns the executed limb vectors
     (T, 18) and the arms' contacts by kind."""
-    robot = SimRobot()
-    robot.data.qpos[robot.qpos_adr] = q[0]
-    executed = []
+    run = Execution(q[0])
     for target in q:
-        robot.step_tick(target)
-        executed.append(forward(robot.qpos))
-    return np.asarray(executed), robot.contacts.as_dict()
+        run.step(target)
+    return run.executed, run.robot.contacts.as_dict()
 
 
 def joint_targets(poses: np.ndarray, cfg: PipelineConfig | None = None, boundary: Box = DEFAULT_BOUNDARY
-                  ) -> tuple[np.ndarray, int]:
+                  ) -> tuple[np.ndarray, int, Execution | None]:
     """The joint targets (T, 12) of a command stream (T, 18) that no pipeline made (the reactive baseline), through
-    the live robot's joint command (with its last line unless `cfg.safety.guard` is off), and the guarded ticks."""
+    the live robot's joint command, the guarded ticks, and with the last line on (unless `cfg.safety.guard` is off)
+    the robot run beside it, whose measured joints the last line checks from."""
     cfg = cfg or PipelineConfig()
     guard = (JointGuard(BodyModel.of_robot(cfg.robot), boundary, cfg.safety, JointLimits.default(),
                         cfg.max_joint_speed_rad_s / cfg.tick_hz) if cfg.safety.guard else None)
     joints = JointCommand(JointLimits.default(), cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_pose=poses[0],
                           guard=guard)
-    return np.stack([joints(p) for p in poses]), 0 if guard is None else guard.cut
+    if guard is None:
+        return np.stack([joints(p) for p in poses]), 0, None
+    run = Execution(joints.safety.last, cfg.robot, cfg.tick_hz)
+    q = []
+    for p in poses:
+        q.append(joints(p, measured=run.measured))
+        run.step(q[-1])
+    return np.stack(q), guard.cut, run
 
 
 def safety_figures(c: Commanded, boundary: Box, mujoco: bool = True) -> dict[str, float]:
@@ -84,7 +90,8 @@ def safety_figures(c: Commanded, boundary: Box, mujoco: bool = True) -> dict[str
                              "clamp_ticks": float(np.count_nonzero(c.clamped[c.start :])),
                              "guard_ticks": float(c.guard_ticks)}
     if mujoco:
-        executed, kinds = execute(c.q)
+        executed, kinds = ((c.execution.executed, c.execution.robot.contacts.as_dict()) if c.execution is not None
+                           else execute(c.q))
         out["executed_collision_points"] = float(collision_points(executed[c.start :], boundary))
         out.update({f"contacts_{k}": float(v) for k, v in kinds.items()})
     return out
@@ -102,8 +109,8 @@ def collision_signals(models: Models, seq: Sequence, boundary: Box, search: Sear
                                      search_after_command=not paper, follow_correction=not paper, relax=not paper)
         run = run_pipeline(models, seq, every, cfg, boundary=boundary)
         guard = run.pipeline.guard
-        return (Commanded(run.poses, run.pre_clamp, run.clamped, run.q, p, 0 if guard is None else guard.cut),
-                list(run.brain.search_ms))
+        return (Commanded(run.poses, run.pre_clamp, run.clamped, run.q, p, 0 if guard is None else guard.cut,
+                          run.execution), list(run.brain.search_ms))
 
     plbm = run_pipeline(models, seq, every, PipelineConfig.offline(seed=seed), boundary=UNBOUNDED)  # no search/clamp
     ea, times = searched("style", live)
@@ -112,11 +119,11 @@ def collision_signals(models: Models, seq: Sequence, boundary: Box, search: Sear
     clamp.last_inside = clamp.clamp_start(seq.features[0])
     reactive = [clamp(f) for f in seq.features]
     reactive_poses = np.stack([r[0] for r in reactive])
-    q_reactive, guarded = joint_targets(reactive_poses, PipelineConfig(safety=live), boundary)
+    q_reactive, guarded, executed = joint_targets(reactive_poses, PipelineConfig(safety=live), boundary)
     out = {"plbm": Commanded(plbm.poses, plbm.poses, np.zeros(len(every), dtype=bool), plbm.q, p),
            "plbm_ea": ea, "plbm_ea_points": points,
            "reactive": Commanded(reactive_poses, seq.features, np.array([r[1] for r in reactive]), q_reactive, p,
-                                 guarded)}
+                                 guarded, executed)}
     if models.anchored is not None:
         out["anchored_ea"], more = searched("anchored", live)
         times += more

@@ -15,6 +15,7 @@ import numpy as np
 from experiments.tuning import Tuned
 from robot_server.brain import Brain, StyleInput
 from robot_server.pipeline import Pipeline, PipelineConfig
+from robot_server.sim import Execution
 from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED, Box
 from shared.data.load import expand_paths, load_clips
@@ -122,6 +123,7 @@ class PipelineRun:
     clamped: np.ndarray  # (T,) whether the clamp changed the command
     q: np.ndarray  # (T, 12) the joint targets sent to the robot
     pipeline: Pipeline
+    execution: Execution | None = None  # the robot run beside the pipeline, when its last line is on
 
     @property
     def brain(self) -> Brain:
@@ -131,22 +133,33 @@ class PipelineRun:
 
 def run_pipeline(models: Models, seq: Sequence, received: np.ndarray, cfg: PipelineConfig,
                  associator: Associator | None = None, boundary: Box = DEFAULT_BOUNDARY) -> PipelineRun:
-    """Run the live robot's pipeline over a sequence: frame t arrives when received[t]."""
+    """Run the live robot's pipeline over a sequence: frame t arrives when received[t]. With the last line on, the
+    MuJoCo robot runs beside it, as live: the last line checks from the joints it measures."""
     p = models.decoder.config.context_frames
     pipe = Pipeline(models, associator or new_associator(seq), cfg, boundary)
     pipe.start(seq.features[:p], seq.z_g[p - 1])
+    run = Execution(pipe.joints.safety.last, cfg.robot, cfg.tick_hz) if pipe.guard is not None else None
+
+    def command(q: np.ndarray) -> np.ndarray:
+        if run is not None:
+            run.step(q)
+        return q
+
+    def measured() -> np.ndarray | None:
+        return None if run is None else run.measured
+
     first = [pipe.brain.clamp(seq.features[t]) for t in range(p)]  # the boundary condition, inside the boundary too
     poses, pre, clamped = [f[0] for f in first], list(seq.features[:p]), [f[1] for f in first]
-    q = [pipe.joints(f[0]) for f in first]
+    q = [command(pipe.joints(f[0], measured=measured())) for f in first]
     for t in range(p, len(seq.features)):
         frame = (StyleInput(seq.z_g[t], None if seq.z_f is None else seq.z_f[t], pose=seq.features[t])
                  if received[t] else None)
-        out = pipe.step(frame, None if seq.z_a is None else seq.z_a[t])
+        out = pipe.step(frame, None if seq.z_a is None else seq.z_a[t], measured())
         poses.append(out.brain.pose)
         pre.append(out.brain.pre_clamp if out.brain.pre_clamp is not None else out.brain.pose)
         clamped.append(out.brain.clamped)
-        q.append(out.q)
-    return PipelineRun(np.asarray(poses), np.asarray(pre), np.asarray(clamped), np.asarray(q), pipe)
+        q.append(command(out.q))
+    return PipelineRun(np.asarray(poses), np.asarray(pre), np.asarray(clamped), np.asarray(q), pipe, run)
 
 
 def new_associator(seq: Sequence) -> Associator:

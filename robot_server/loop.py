@@ -165,7 +165,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         landmarks = audience.read(operator_frame)
         z_a = None if landmarks is None else face_stream.push(landmarks)
         previous_q = pipeline.joints.safety.last
-        command = pipeline.tick(frame, z_a)
+        command = pipeline.tick(frame, z_a, robot.qpos)  # the last line checks from where the arms are
         result, q = command.brain, command.q
         if got is not None:  # the command is out when the joint targets go to the robot (then simulated here)
             out.capture_to_command_ms.add((time.time_ns() - got.frame.t_ns) / 1e6)

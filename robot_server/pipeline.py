@@ -87,12 +87,13 @@ class JointCommand:
         if guard is not None:  # never start inside the body
             self.safety.last = guard.clear_start(self.safety.last)
 
-    def __call__(self, pose: np.ndarray, head: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
-        """The joint targets of one tick."""
+    def __call__(self, pose: np.ndarray, head: tuple[float, float] = (0.0, 0.0),
+                 measured: np.ndarray | None = None) -> np.ndarray:
+        """The joint targets of one tick; `measured`, the robot's joints now, is where the last line checks from."""
         last = self.safety.last.copy()
         q = self.safety(self.retarget(pose, head))
         if self.guard is not None:
-            q, self.guarded = self.guard(last, q)
+            q, self.guarded = self.guard(last, q, measured)
             self.safety.last = q.copy()
         return q
 
@@ -140,9 +141,10 @@ class Pipeline:
         self.joints = JointCommand(self.limits, self.cfg.tick_hz, self.cfg.max_joint_speed_rad_s,
                                    initial_pose=self.brain.clamp.last_inside, guard=self.guard)
 
-    def step(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> PipelineOutput:
+    def step(self, frame: StyleInput | None, audience_z: np.ndarray | None = None,
+             measured: np.ndarray | None = None) -> PipelineOutput:
         """`tick`, then `plan`: one whole tick, for callers with no command to send in between (the experiments)."""
-        out = self.tick(frame, audience_z)
+        out = self.tick(frame, audience_z, measured)
         searched = self.plan()
         if searched is not None:
             out.brain.search, out.brain.replanned = searched, True
@@ -158,13 +160,14 @@ class Pipeline:
             self.constraint.q_now = self.joints.safety.last
             self.constraint.yaw = self.joints.retarget.yaw
 
-    def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> PipelineOutput:
-        """The newest fresh frame (or None) and the audience's face style -> this tick's command; a collision search
-        it needs waits for `plan`."""
+    def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None,
+             measured: np.ndarray | None = None) -> PipelineOutput:
+        """The newest fresh frame (or None), the audience's face style and the robot's joints now (None: where the
+        last command put them) -> this tick's command; a collision search it needs waits for `plan`."""
         self._project_from_here()
         out = self.brain.tick(frame, audience_z)
         if out.source in ("rest", "recalled") or (frame is not None and frame.decoupled):
             self.head = (0.0, 0.0)  # the link is gone or the operator decoupled: the head faces ahead
         elif out.source == "fresh" and frame is not None and frame.head is not None:
             self.head = frame.head
-        return PipelineOutput(out, self.joints(out.pose, self.head))
+        return PipelineOutput(out, self.joints(out.pose, self.head, measured))

@@ -142,60 +142,65 @@ class BodyConstraint(Constraint):
 
 
 class JointGuard:
-    """The last line on the executed command: the step from the last joint target to this tick's is cut short where
-    it would bring an arm nearer than the margin to the body or the table, or a point out of the boundary. From a
-    configuration already nearer than the margin (a recording that starts with an arm against the body, a push), a
-    step is taken only if it gains clearance; otherwise the arms back out along the clearance's gradient, within the
-    joint limits and the velocity limit."""
+    """The last line on the executed command. The arm runs from where it is (the measured joints, which lag the
+    targets: the servo's damping holds them about 0.1 s behind a fast target) towards this tick's target, so the
+    path checked for each candidate target is the straight joint-space segment from the measured joints to it. The
+    candidates are points of the step from the last target to this tick's, the whole step first; the first whose
+    path keeps the arms the margin from the body and the table, and their points the margin inside the boundary, is
+    the command. From a configuration already nearer than the margin (a recording that starts with an arm against the
+    body, a push, a lagging arm), a step is taken only if it gains clearance; otherwise the arms back out along the
+    clearance's gradient. Every command stays within the joint limits and one velocity-limited step of the last."""
 
     def __init__(self, body: BodyModel, boundary: Box, cfg: SafetyConfig = SafetyConfig(),
                  limits: JointLimits | None = None, step_rad: float = 4.0 / 30.0) -> None:
         self.body, self.cfg = body, cfg
         m = cfg.guard_box_margin_m
         self.boundary = Box(tuple(v + m for v in boundary.lower_m), tuple(v - m for v in boundary.upper_m))  # type: ignore[arg-type]
+        self._lo, self._hi = np.asarray(self.boundary.lower_m), np.asarray(self.boundary.upper_m)
         self.limits = limits or JointLimits.default()
         self.step_rad = step_rad
-        self.fractions = np.linspace(0.0, 1.0, cfg.guard_steps + 1)
+        self.shares = np.linspace(1.0, 0.0, cfg.guard_steps + 1)  # candidate targets: shares of the step
+        self.along = np.linspace(0.0, 1.0, cfg.guard_steps + 1)[1:]  # points checked along each candidate's path
         self.cut = 0  # ticks on which the guard shortened a step
         self.escapes = 0  # ticks on which it backed an arm out instead
         self.min_clearance_m = np.inf
 
-    def __call__(self, last: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, bool]:
-        """The guarded target and whether it was changed.
+    def slack(self, d: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Per configuration, how far [m] it is from the nearest of the guard's limits (negative: past it): the
+        clearance to the body and the table beyond the margin, and the depth of its points inside the shrunk box."""
+        p = points.reshape(len(points), -1, 3)
+        depth = np.minimum(p - self._lo, self._hi - p).min(axis=(1, 2))
+        return np.minimum(d.min(axis=1) - self.cfg.guard_margin_m, depth)
 
-        From a configuration clear of everything by more than the step can sweep (`BodyModel.sweep_m`), the whole
-        step is clear without checking it: one query instead of one per checked point."""
-        margin = self.cfg.guard_margin_m
-        d0, p0 = self.body.evaluate(last[None])
-        worst0 = float(d0.min())
-        sweep = self.body.sweep_m(target - last)
-        if worst0 - sweep >= margin and self._depth(p0[0]) > sweep:
-            self.min_clearance_m = min(self.min_clearance_m, worst0)
+    def __call__(self, last: np.ndarray, target: np.ndarray, measured: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, bool]:
+        """The guarded target and whether it was changed. `measured`: the joints now (None: at the last target).
+
+        From a configuration clear by more than the step can sweep (`BodyModel.sweep_m`), the whole path is clear
+        without checking it: one query instead of one per checked point."""
+        start = last if measured is None else np.clip(measured, self.limits.lower, self.limits.upper)
+        d0, p0 = self.body.evaluate(start[None])
+        s0 = float(self.slack(d0, p0)[0])
+        self.min_clearance_m = min(self.min_clearance_m, float(d0.min()))
+        if s0 - self.body.sweep_m(target - start) >= 0.0:
             return target, False
-        qs = last + self.fractions[:, None] * (target - last)
-        d, pts = self.body.evaluate(qs[1:])
-        d, pts = np.concatenate([d0, d]), np.concatenate([p0, pts])
-        worst = d.min(axis=1)
-        out = outside_box(pts, self.boundary)
-        if worst[0] < margin:  # already too near: only a step that gains clearance, else back out
-            if worst[-1] > worst[0] + 1e-4 and out[-1] <= out[0]:
-                self.min_clearance_m = min(self.min_clearance_m, float(worst[-1]))
-                return target, False
-            self.cut += 1
-            self.escapes += 1
-            return self._escape(last, float(worst[0])), True
-        ok = (worst >= margin) & (out <= out[0])
-        k = int(np.argmin(ok[1:])) if not ok[1:].all() else len(ok) - 1  # leading clear steps
-        self.min_clearance_m = min(self.min_clearance_m, float(worst[k]))
-        if k == len(ok) - 1:
+        cands = last + self.shares[:, None] * (target - last)  # (C, 12)
+        if self._clear(start, cands[:1], s0)[0]:  # the whole step first: most checked ticks end here
             return target, False
         self.cut += 1
-        return qs[k].copy(), True
+        ok = self._clear(start, cands[1:], s0)
+        if ok.any():
+            return cands[1 + int(np.argmax(ok))].copy(), True
+        self.escapes += 1  # no share of the step is clear from here: back out, within one step of the last target
+        return np.clip(self._escape(start, s0), last - self.step_rad, last + self.step_rad), True
 
-    def _depth(self, points: np.ndarray) -> float:
-        """How far the nearest of the points (..., 3) is inside the guard's box [m] (negative: outside)."""
-        p = points.reshape(-1, 3)
-        return float(min((p - np.asarray(self.boundary.lower_m)).min(), (np.asarray(self.boundary.upper_m) - p).min()))
+    def _clear(self, start: np.ndarray, cands: np.ndarray, s0: float) -> np.ndarray:
+        """Per candidate target (C, 12), whether its path from `start` (slack s0) is clear, or from a start already
+        past the guard's limits, whether it gains slack (MuJoCo's distances, exact)."""
+        paths = start + self.along[None, :, None] * (cands[:, None, :] - start)  # (C, S, 12)
+        d, pts = self.body.evaluate(paths.reshape(-1, len(start)), exact=True)
+        s = self.slack(d, pts).reshape(len(cands), len(self.along))
+        return (s.min(axis=1) >= 0.0) if s0 >= 0.0 else (s[:, -1] > s0 + 1e-4)
 
     def clear_start(self, q: np.ndarray, max_steps: int = 60) -> np.ndarray:
         """A starting configuration clear of the body: q itself, or q backed out step by step (an offline run that
@@ -205,15 +210,17 @@ class JointGuard:
             worst = float(self.body.evaluate(q[None], exact=True)[0].min())
             if worst >= self.cfg.guard_margin_m:
                 break
-            q = self._escape(q, worst)
+            q = self._escape(q, worst - self.cfg.guard_margin_m, box=False)
         return q
 
-    def _escape(self, q: np.ndarray, worst: float, h: float = 0.02) -> np.ndarray:
-        """One velocity-limited step of the arm joints up the gradient of the smallest clearance."""
+    def _escape(self, q: np.ndarray, worst: float, h: float = 0.02, box: bool = True) -> np.ndarray:
+        """One velocity-limited step of the arm joints up the gradient of the slack (with `box`) or of the body's
+        clearance beyond the margin; `worst` is its value at q."""
         arm = np.arange(2, len(q))  # the neck stays where it is
         probes = np.repeat(q[None], len(arm), axis=0)
         probes[np.arange(len(arm)), arm] += h
-        gained = self.body.evaluate(probes, exact=True)[0].min(axis=1) - worst
+        d, pts = self.body.evaluate(probes, exact=True)
+        gained = (self.slack(d, pts) if box else d.min(axis=1) - self.cfg.guard_margin_m) - worst
         step = np.zeros_like(q)
         if np.max(np.abs(gained)) > 1e-9:
             step[arm] = self.step_rad * gained / np.max(np.abs(gained))

@@ -8,7 +8,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from robot_server.retarget import JOINT_NAMES, JointLimits
+from robot_server.retarget import JOINT_NAMES, JointLimits, forward
 from shared.errors import ConfigError
 
 ASSETS = Path(__file__).resolve().parent / "assets"
@@ -131,3 +131,29 @@ class SimRobot:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+class Execution:
+    """The robot run beside a command stream, tick by tick, as the live robot runs (the offline experiments): the
+    joints measured before each command (where the last line checks from), the executed limb vectors and the arms'
+    contacts after."""
+
+    def __init__(self, q0: np.ndarray, robot: str = ROBOT, tick_hz: float = 30.0) -> None:
+        self.robot = SimRobot(robot, tick_hz)
+        self.robot.place(np.asarray(q0, dtype=np.float64))
+        self.poses: list[np.ndarray] = []
+
+    @property
+    def measured(self) -> np.ndarray:
+        """The joint angles (12,) now."""
+        return self.robot.qpos
+
+    def step(self, q: np.ndarray) -> None:
+        """Run one tick towards the joint targets (12,)."""
+        self.robot.step_tick(q)
+        self.poses.append(forward(self.robot.qpos))
+
+    @property
+    def executed(self) -> np.ndarray:
+        """The executed limb vectors (T, 18), one per step."""
+        return np.asarray(self.poses)

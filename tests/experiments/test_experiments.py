@@ -85,9 +85,9 @@ def test_crossings_pre_clamp_count_a_command_the_clamp_then_fixes(models):
     clamp = ReactiveClamp(DEFAULT_BOUNDARY, rest)
     clamped = [clamp(p) for p in poses]
     commanded = np.stack([c[0] for c in clamped])
-    q, _ = joint_targets(commanded)
-    figures = safety_figures(Commanded(commanded, poses, np.array([c[1] for c in clamped]), q), DEFAULT_BOUNDARY,
-                             mujoco=True)
+    q, _, run = joint_targets(commanded)
+    figures = safety_figures(Commanded(commanded, poses, np.array([c[1] for c in clamped]), q, execution=run),
+                             DEFAULT_BOUNDARY, mujoco=True)
     assert figures["crossings_pre_clamp"] > 0 and figures["crossing_ticks"] == 2 and figures["clamp_ticks"] == 2
     assert figures["executed_collision_points"] == 0  # what executed stayed inside
 

@@ -206,3 +206,36 @@ def test_each_compiled_kernel_is_compiled_once_before_any_tick(robot, body):
         pipe.step(StyleInput(z[t], None))
     assert pipe.brain.counters.replans > 0
     assert {f: len(f.signatures) for f in kernels} == before
+
+
+def test_the_last_line_checks_the_path_from_where_the_lagging_arm_is(body):
+    """The servo holds a fast arm about 0.1 s behind its target, so the arm runs from the measured joints, not from
+    the last target. Random cases near the boundary where the step from the last target is clear but the path from
+    the measured joints is not: the last line cuts, and what it sends is clear from the measured joints (or an escape
+    within one velocity-limited step of the last target)."""
+    lim = JointLimits.default()
+    guard = JointGuard(body, DEFAULT_BOUNDARY, SafetyConfig(), lim)
+    rng = np.random.default_rng(5)
+
+    def clear(a, b):
+        path = a + guard.along[:, None] * (b - a)
+        d, pts = body.evaluate(np.vstack([a[None], path]), exact=True)
+        return bool(np.all(guard.slack(d, pts) >= 0.0))
+
+    found = 0
+    for _ in range(10000):
+        last = rng.uniform(lim.lower, lim.upper)
+        target = np.clip(last + rng.uniform(-1.0, 1.0, 12) * guard.step_rad, lim.lower, lim.upper)
+        measured = np.clip(last - rng.uniform(0.0, 0.35, 12) * np.sign(target - last), lim.lower, lim.upper)
+        if not clear(last, target) or clear(measured, target) or not clear(measured, measured):
+            continue
+        escapes = guard.escapes
+        q, cut = guard(last, target, measured)
+        assert cut
+        assert clear(measured, q) or guard.escapes == escapes + 1
+        assert np.all(np.abs(q - last) <= guard.step_rad + 1e-12)
+        assert guard(last, target)[0] is target or not clear(last, target)  # from the last target it would pass
+        found += 1
+        if found == 4:
+            break
+    assert found == 4
