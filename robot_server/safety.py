@@ -35,7 +35,7 @@ class SafetyConfig:
     guard: bool = True  # the last line: a joint step that would bring an arm into contact is cut short
     guard_margin_m: float = 0.01  # the last line keeps the arms this far from the body and the table
     guard_box_margin_m: float = 0.02  # ... and the joint targets this far inside the boundary (fast arms overshoot)
-    guard_steps: int = 4  # points checked along each tick's joint step
+    guard_steps: int = 4  # the last line checks this many points along each path and cuts a step into as many parts
 
 
 class JointSafety:
