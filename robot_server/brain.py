@@ -20,7 +20,7 @@ from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize, slerp
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
 from shared.policies import ReactiveClamp
-from shared.search import CollisionSearch, Constraint, SearchConfig, SearchResult
+from shared.search import CollisionSearch, Constraint, PointBox, SearchConfig, SearchResult
 
 _ARMS = (slice(0, 9), slice(9, 18))  # the left and the right arm's three limb vectors
 _RELAX_GRID = 8  # blends per arm and round of the relaxation
@@ -52,8 +52,8 @@ class BrainConfig:
     # decoder's continuation onto the received pose with this time constant instead of jumping
     reanchor_gap_frames: int = 3  # ... after a gap of at least this many frames (a shorter one is followed at once)
     relax: bool = True  # each tick, each arm of the command moves from the search's motion towards the unconstrained
-    # one (the operator's styles decoded without the search) as far as the safety model allows; False: the search's
-    # command alone
+    # one (the operator's styles decoded without the search) as far as its points stay in the boundary (the last line
+    # keeps it off the body); False: the search's command alone
     relax_return_s: float = 1.0  # the blend returns towards the unconstrained motion at most this fast (0 to 1, s)
 
     def __post_init__(self) -> None:
@@ -171,6 +171,7 @@ class Brain:
         self._free_state = self.state.copy()  # relax: the decoder run on the operator's styles without the search
         self._free_smoothed: np.ndarray | None = None
         self.relax_weight = np.ones(2)  # relax: each arm's blend from the search's pose (0) to the unconstrained (1)
+        self._inside = PointBox(boundary, geometry)  # relax: the paper's test, the decoded points inside the boundary
 
     def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
         """Begin mid-motion (offline experiments): p raw poses as the boundary condition, no rest blend."""
@@ -282,13 +283,14 @@ class Brain:
         return command
 
     def _relax(self, pose: np.ndarray, free_style: np.ndarray, tau_s: float) -> np.ndarray:
-        """The search's pose, each arm moved towards the unconstrained decoder's pose as far as the safety model
-        allows: the largest blend of a grid, then of a finer one, whose pose has no violation (the search aims a
-        margin inside; this is the executed command itself, checked as it will run). A blend rises by at most
+        """The search's pose, each arm moved towards the unconstrained decoder's pose as far as its decoded points stay
+        inside the boundary: the largest blend of a grid, then of a finer one, with no point outside. The body, the
+        table and the executed motion are the last line's, which checks this command from the measured joints (a
+        second check here cost a MuJoCo query a tick and held the arms back further). A blend rises by at most
         1 / `relax_return_s` a second, so an arm leaves the search's motion smoothly when it is no longer needed."""
         free_style = self._free_smoothed = self._low_pass(self._free_smoothed, free_style, tau_s)
         free = self.dec.pose_std.invert(self.dec.step(self._free_state, free_style))
-        constraint = self.searcher.constraint
+        constraint = self._inside
         step = 1.0 / (self.tick_hz * self.cfg.relax_return_s)
         caps = np.minimum(1.0, self.relax_weight + step)
         if np.all(caps >= 1.0) and constraint.count(free[None, None])[0] == 0:

@@ -8,6 +8,7 @@ from shared.data.playback import Playback
 from shared.face_features import face_features
 from shared.metrics import collision_points
 from shared.models.bundle import Models
+from shared.search import count_outside
 
 
 @pytest.fixture(scope="module")
@@ -145,8 +146,8 @@ def test_a_winner_is_kept_as_a_correction_the_operator_moves_under(setup):
 
 
 def test_the_relaxation_brings_the_searched_command_back_towards_the_unconstrained_motion(setup):
-    # each arm of the command moves from the search's pose towards the unconstrained decoder's as far as the
-    # constraint allows: every relaxed command is clear, nearer the unconstrained motion than the search's alone,
+    # each arm of the command moves from the search's pose towards the unconstrained decoder's as far as its points
+    # stay in the boundary: every relaxed command is inside, nearer the unconstrained motion than the search's alone,
     # and an arm's blend rises by at most 1 / relax_return_s a second
     m, _, z_g, z_f, z_a = setup
     free, relaxed, searched = _brain(m, search=False), _brain(m, search=True), _brain(m, search=True, relax=False)
@@ -158,7 +159,7 @@ def test_the_relaxation_brings_the_searched_command_back_towards_the_unconstrain
         target = free.step(frame, z_a[t]).pre_clamp
         before = relaxed.relax_weight.copy()
         r, s = relaxed.step(frame, z_a[t]).pre_clamp, searched.step(frame, z_a[t]).pre_clamp
-        assert relaxed.searcher.constraint.count(r[None, None])[0] == 0
+        assert count_outside(r[None, None], relaxed.boundary, relaxed.geometry)[0] == 0
         assert np.all(relaxed.relax_weight <= before + step + 1e-9)
         weights.append(relaxed.relax_weight.copy())
         blended += int(np.any(relaxed.relax_weight < 1.0))
