@@ -20,7 +20,7 @@ from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize, slerp
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
 from shared.policies import ReactiveClamp
-from shared.search import CollisionSearch, Constraint, PointBox, SearchConfig, SearchResult
+from shared.search import CollisionSearch, Constraint, SearchConfig, SearchResult, count_outside
 
 _ARMS = (slice(0, 9), slice(9, 18))  # the left and the right arm's three limb vectors
 _RELAX_GRID = 8  # blends per arm and round of the relaxation
@@ -171,7 +171,6 @@ class Brain:
         self._free_state = self.state.copy()  # relax: the decoder run on the operator's styles without the search
         self._free_smoothed: np.ndarray | None = None
         self.relax_weight = np.ones(2)  # relax: each arm's blend from the search's pose (0) to the unconstrained (1)
-        self._inside = PointBox(boundary, geometry)  # relax: the paper's test, the decoded points inside the boundary
 
     def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
         """Begin mid-motion (offline experiments): p raw poses as the boundary condition, no rest blend."""
@@ -290,10 +289,13 @@ class Brain:
         1 / `relax_return_s` a second, so an arm leaves the search's motion smoothly when it is no longer needed."""
         free_style = self._free_smoothed = self._low_pass(self._free_smoothed, free_style, tau_s)
         free = self.dec.pose_std.invert(self.dec.step(self._free_state, free_style))
-        constraint = self._inside
+
+        def outside(poses: np.ndarray) -> np.ndarray:  # the paper's test: decoded points outside, per pose
+            return count_outside(poses, self.boundary, self.geometry)
+
         step = 1.0 / (self.tick_hz * self.cfg.relax_return_s)
         caps = np.minimum(1.0, self.relax_weight + step)
-        if np.all(caps >= 1.0) and constraint.count(free[None, None])[0] == 0:
+        if np.all(caps >= 1.0) and outside(free[None, None])[0] == 0:
             self.relax_weight[:] = 1.0
             return free
         lo, hi = np.zeros(2), caps
@@ -302,7 +304,7 @@ class Brain:
             cands = np.repeat(pose[None, None], _RELAX_GRID, 0).repeat(2, 1)  # (grid, arm, 18)
             for arm, cols in enumerate(_ARMS):
                 cands[:, arm, cols] += alphas[:, arm, None] * (free - pose)[cols]
-            clear = constraint.count(renormalize(cands).reshape(-1, 1, 18)).reshape(_RELAX_GRID, 2) == 0
+            clear = outside(renormalize(cands).reshape(-1, 1, 18)).reshape(_RELAX_GRID, 2) == 0
             for arm in range(2):
                 k = np.flatnonzero(clear[:, arm])
                 if len(k):
@@ -311,10 +313,10 @@ class Brain:
                 else:
                     hi[arm] = alphas[1, arm]
         out = _blend(pose, free, lo)
-        if np.any(lo > 0) and constraint.count(out[None, None])[0] > 0:  # the arms together collide: the one
+        if np.any(lo > 0) and outside(out[None, None])[0] > 0:  # the arms together collide: the one
             lo[int(np.argmin(lo))] = 0.0  # that moved less goes back to the search's pose, then both if need be
             out = _blend(pose, free, lo)
-            if constraint.count(out[None, None])[0] > 0:
+            if outside(out[None, None])[0] > 0:
                 lo[:] = 0.0
                 out = pose
         self.relax_weight[:] = lo
