@@ -16,11 +16,11 @@ from shared.associator import Associator
 from shared.boundary import Box
 from shared.data.synth_gestures import GestureSynth, Segment, Subject
 from shared.errors import ConfigError, require_positive
-from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize, slerp
+from shared.features import DEFAULT_GEOMETRY, ArmGeometry, arm_points, renormalize, slerp
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
 from shared.policies import ReactiveClamp
-from shared.search import CollisionSearch, Constraint, SearchConfig, SearchResult, count_outside
+from shared.search import CollisionSearch, Constraint, SearchConfig, SearchResult, count_outside, nearest_inside
 
 _ARMS = (slice(0, 9), slice(9, 18))  # the left and the right arm's three limb vectors
 _RELAX_GRID = 8  # blends per arm and round of the relaxation
@@ -52,9 +52,15 @@ class BrainConfig:
     # decoder's continuation onto the received pose with this time constant instead of jumping
     reanchor_gap_frames: int = 3  # ... after a gap of at least this many frames (a shorter one is followed at once)
     relax: bool = True  # each tick, each arm of the command moves from the search's motion towards the unconstrained
-    # one (the operator's styles decoded without the search) as far as its points stay in the boundary (the last line
-    # keeps it off the body); False: the search's command alone
+    # one (the operator's styles decoded without the search), or its nearest safe pose, as far as its points stay in
+    # the boundary (the last line keeps it off the body); False: the search's command alone
     relax_return_s: float = 1.0  # the blend returns towards the unconstrained motion at most this fast (0 to 1, s)
+    relax_nearest: bool = True  # the relaxation's target for an arm near the boundary is the nearest pose inside it
+    # (in the decoder's standardized units) to the unconstrained one; False: the unconstrained pose itself, the blend
+    # stopping where the arm's points meet the boundary
+    relax_margin_m: float = 0.01  # relax_nearest: the nearest pose keeps the arm's points this far inside
+    relax_inertia: float = 1.5  # relax_nearest: the unconstrained pose is drawn towards the last command by this
+    # weight before its nearest safe pose is taken (that pose can change branch between ticks; the pull smooths it)
 
     def __post_init__(self) -> None:
         times = ("hold_s", "rest_s", "rest_blend_s", "resume_blend_s", "correction_decay_s", "style_smoothing_s",
@@ -69,6 +75,8 @@ class BrainConfig:
         if self.rest_s < self.hold_s:
             raise ConfigError(f"--brain.rest-s ({self.rest_s:g}) must be at least --brain.hold-s ({self.hold_s:g}): "
                               "the robot holds the last style, then recalls, then rests")
+        if not (self.relax_margin_m >= 0 and self.relax_inertia >= 0):
+            raise ConfigError("--brain.relax-margin-m and --brain.relax-inertia must be at least 0")
         if self.commit_ticks < 1 or self.reanchor_gap_frames < 1:
             raise ConfigError("--brain.commit-ticks and --brain.reanchor-gap-frames must be at least 1")
 
@@ -170,6 +178,13 @@ class Brain:
         self._smoothed: np.ndarray | None = None
         self._free_state = self.state.copy()  # relax: the decoder run on the operator's styles without the search
         self._free_smoothed: np.ndarray | None = None
+        # relax_nearest: the box the nearest pose keeps to, the distance's weights, each arm's last answer, the last
+        # relaxed command
+        g = self.cfg.relax_margin_m
+        self._near_box = Box(tuple(v + g for v in boundary.lower_m), tuple(v - g for v in boundary.upper_m))  # type: ignore[arg-type]
+        self._near_weights = 1.0 / self.dec.pose_std.std ** 2
+        self._near_start: list[np.ndarray | None] = [None, None]
+        self._last_relaxed: np.ndarray | None = None
         self.relax_weight = np.ones(2)  # relax: each arm's blend from the search's pose (0) to the unconstrained (1)
 
     def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
@@ -282,13 +297,17 @@ class Brain:
         return command
 
     def _relax(self, pose: np.ndarray, free_style: np.ndarray, tau_s: float) -> np.ndarray:
-        """The search's pose, each arm moved towards the unconstrained decoder's pose as far as its decoded points stay
-        inside the boundary: the largest blend of a grid, then of a finer one, with no point outside. The body, the
-        table and the executed motion are the last line's, which checks this command from the measured joints (a
-        second check here cost a MuJoCo query a tick and held the arms back further). A blend rises by at most
-        1 / `relax_return_s` a second, so an arm leaves the search's motion smoothly when it is no longer needed."""
+        """The search's pose, each arm moved towards a target as far as its decoded points stay inside the boundary:
+        the largest blend of a grid, then of a finer one, with no point outside. The target is the unconstrained
+        decoder's pose, or where that is near the boundary, its nearest pose inside (`relax_nearest`): then the
+        blend is whole and the command is that pose. The body, the table and the executed motion are the last
+        line's, which checks this command from the measured joints (a second check here cost a MuJoCo query a tick
+        and held the arms back further). A blend rises by at most 1 / `relax_return_s` a second, so an arm leaves
+        the search's motion smoothly when it is no longer needed."""
         free_style = self._free_smoothed = self._low_pass(self._free_smoothed, free_style, tau_s)
         free = self.dec.pose_std.invert(self.dec.step(self._free_state, free_style))
+        if self.cfg.relax_nearest:
+            free = self._nearest_inside(free)
 
         def outside(poses: np.ndarray) -> np.ndarray:  # the paper's test: decoded points outside, per pose
             return count_outside(poses, self.boundary, self.geometry)
@@ -297,6 +316,7 @@ class Brain:
         caps = np.minimum(1.0, self.relax_weight + step)
         if np.all(caps >= 1.0) and outside(free[None, None])[0] == 0:
             self.relax_weight[:] = 1.0
+            self._last_relaxed = free
             return free
         lo, hi = np.zeros(2), caps
         for _ in range(2):  # each arm on a grid (the other at the search's pose), then on a finer one
@@ -320,6 +340,28 @@ class Brain:
                 lo[:] = 0.0
                 out = pose
         self.relax_weight[:] = lo
+        self._last_relaxed = out
+        return out
+
+    def _nearest_inside(self, free: np.ndarray) -> np.ndarray:
+        """The relaxation's target: each arm whose points come within `relax_margin_m` of the boundary moved to the
+        nearest pose whose points are that far inside, found for the unconstrained pose drawn towards the last
+        command (`relax_inertia`). An arm the solver fails on keeps the unconstrained pose (the blend then stops at
+        the boundary, as without this)."""
+        out = free.copy()
+        outside = np.asarray(self._near_box.outside(arm_points(free, self.geometry)[:, 1:])).any(axis=(1, 2))
+        k = self.cfg.relax_inertia
+        for arm, cols in enumerate(_ARMS):
+            if not outside[arm]:
+                self._near_start[arm] = None
+                continue
+            last = self._last_relaxed
+            target = free[cols] if last is None else (free[cols] + k * last[cols]) / (1 + k)
+            x = nearest_inside(target, arm, self.boundary, self.geometry, self._near_weights[cols],
+                               self.cfg.relax_margin_m, start=self._near_start[arm])
+            if x is not None:
+                out[cols] = x
+            self._near_start[arm] = x  # the next tick's solve starts here: it stays on this branch
         return out
 
     def _gain(self, tau_s: float) -> float:

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import minimize
 
 from shared.boundary import Box
 from shared.errors import ConfigError, require_positive
@@ -64,6 +65,46 @@ class SearchResult:
 def count_outside(poses_raw: np.ndarray, box: Box, geometry: ArmGeometry) -> np.ndarray:
     """Collision points (eq. 32) of each candidate's projection: raw limb vectors (M, H, 18) -> (M,)."""
     return _outside(_box_points(poses_raw, geometry), box)
+
+
+def nearest_inside(arm_raw: np.ndarray, arm: int, box: Box, geometry: ArmGeometry, weights: np.ndarray,
+                   margin_m: float, start: np.ndarray | None = None, tol: float = 1e-5) -> np.ndarray | None:
+    """The arm's pose nearest `arm_raw` (its three raw unit limb vectors, (9,)) in the weighted distance
+    sum(weights * (x - arm_raw)**2) whose elbow, wrist and hand tip lie `margin_m` inside the box; None when the
+    solver fails. The points are linear in the limb vectors, so the box is 18 linear constraints; the unit lengths
+    are 3 equalities (SLSQP, to `tol` in the distance: 1e-5 moves the answer by about 1e-3). `start` warm-starts it
+    (the last tick's answer keeps it on one branch)."""
+    lengths = np.asarray(geometry.lengths_m[3 * arm: 3 * arm + 3])
+    shoulder = np.array([(arm - 0.5) * geometry.shoulder_width_m, 0.0, 0.0])
+    to_points = np.kron(np.tril(np.ones((3, 3))) * lengths[None, :], np.eye(3))  # (9 point coords, 9 vector coords)
+    lo = np.tile(np.asarray(box.lower_m) + margin_m - shoulder, 3)
+    hi = np.tile(np.asarray(box.upper_m) - margin_m - shoulder, 3)
+    v = np.asarray(arm_raw, dtype=np.float64)
+    if not np.all(np.isfinite(v)):
+        return None
+    a_ineq = np.vstack([to_points, -to_points])
+    b_ineq = np.concatenate([-lo, hi])
+
+    def unit(x: np.ndarray) -> np.ndarray:
+        return np.sum(x.reshape(3, 3) ** 2, axis=1) - 1.0
+
+    def unit_jac(x: np.ndarray) -> np.ndarray:
+        u = x.reshape(3, 3)
+        j = np.zeros((3, 9))
+        for i in range(3):
+            j[i, 3 * i: 3 * i + 3] = 2.0 * u[i]
+        return j
+
+    r = minimize(lambda x: float(np.sum(weights * (x - v) ** 2)), v if start is None else start,
+                 jac=lambda x: 2.0 * weights * (x - v), method="SLSQP",
+                 constraints=[{"type": "ineq", "fun": lambda x: a_ineq @ x + b_ineq, "jac": lambda x: a_ineq},
+                              {"type": "eq", "fun": unit, "jac": unit_jac}],
+                 options={"maxiter": 50, "ftol": tol})
+    x = r.x.reshape(3, 3)
+    x = (x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-9)).ravel()
+    if not r.success or np.any(a_ineq @ x + b_ineq < -1e-3):
+        return None
+    return x
 
 
 def _box_points(poses_raw: np.ndarray, geometry: ArmGeometry) -> np.ndarray:

@@ -6,6 +6,7 @@ from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED
 from shared.data.playback import Playback
 from shared.face_features import face_features
+from shared.features import arm_points
 from shared.metrics import collision_points
 from shared.models.bundle import Models
 from shared.search import count_outside
@@ -55,10 +56,10 @@ def test_decoupled_frames_recall_from_the_faces(setup):
 def test_rest_is_reached_smoothly(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m, hold_s=0.1, rest_s=0.2, rest_blend_s=1.0)
-    for t in range(60):
-        brain.step(StyleInput(z_g[t], z_f[t]), z_a[t])
+    live = np.array([brain.step(StyleInput(z_g[t], z_f[t]), z_a[t]).pose for t in range(60)])
     poses = np.array([brain.step(None, None).pose for _ in range(90)])
-    assert np.abs(np.diff(poses, axis=0)).max() < 0.15
+    # the blend into rest never moves an arm faster than the operator's own motion did (a jump would)
+    assert np.abs(np.diff(poses, axis=0)).max() <= np.abs(np.diff(live, axis=0)).max()
     np.testing.assert_allclose(poses[-1], rest_pose(), atol=1e-6)
 
 
@@ -146,28 +147,43 @@ def test_a_winner_is_kept_as_a_correction_the_operator_moves_under(setup):
 
 
 def test_the_relaxation_brings_the_searched_command_back_towards_the_unconstrained_motion(setup):
-    # each arm of the command moves from the search's pose towards the unconstrained decoder's as far as its points
-    # stay in the boundary: every relaxed command is inside, nearer the unconstrained motion than the search's alone,
-    # and an arm's blend rises by at most 1 / relax_return_s a second
+    # each arm of the command moves from the search's pose towards a target as far as its points stay in the
+    # boundary: the unconstrained decoder's pose (relax_nearest off; the blend then stops at the boundary) or its
+    # nearest pose inside (the default, drawn towards the last command by relax_inertia). Every relaxed command is
+    # inside; an arm's blend rises by at most 1 / relax_return_s a second; each is nearer the unconstrained motion
+    # than the search's alone, the nearest pose without inertia nearer than the blend; where the unconstrained pose
+    # is clear of the margin, it is the command
     m, _, z_g, z_f, z_a = setup
-    free, relaxed, searched = _brain(m, search=False), _brain(m, search=True), _brain(m, search=True, relax=False)
-    step = 1.0 / (relaxed.tick_hz * relaxed.cfg.relax_return_s)
-    d_relaxed = d_searched = 0.0
-    weights, blended = [], 0
+    free, searched = _brain(m, search=False), _brain(m, search=True, relax=False)
+    relaxed = {"blend": _brain(m, search=True, relax_nearest=False), "nearest": _brain(m, search=True),
+               "nearest_now": _brain(m, search=True, relax_inertia=0.0)}
+    blend = relaxed["blend"]
+    step = 1.0 / (blend.tick_hz * blend.cfg.relax_return_s)
+    d = dict.fromkeys(("searched", *relaxed), 0.0)
+    weights, blended, followed = [], 0, 0
     for t in range(len(z_g)):
         frame = StyleInput(z_g[t], z_f[t])
         target = free.step(frame, z_a[t]).pre_clamp
-        before = relaxed.relax_weight.copy()
-        r, s = relaxed.step(frame, z_a[t]).pre_clamp, searched.step(frame, z_a[t]).pre_clamp
-        assert count_outside(r[None, None], relaxed.boundary, relaxed.geometry)[0] == 0
-        assert np.all(relaxed.relax_weight <= before + step + 1e-9)
-        weights.append(relaxed.relax_weight.copy())
-        blended += int(np.any(relaxed.relax_weight < 1.0))
-        d_relaxed += float(np.sum((r - target) ** 2))
-        d_searched += float(np.sum((s - target) ** 2))
-    assert relaxed.counters.replans > 0 and blended > 0  # the clip leaves the boundary: the search and the blend ran
+        before = blend.relax_weight.copy()
+        out = {"searched": searched.step(frame, z_a[t]).pre_clamp}
+        for name, brain in relaxed.items():
+            out[name] = brain.step(frame, z_a[t]).pre_clamp
+            assert count_outside(out[name][None, None], DEFAULT_BOUNDARY, brain.geometry)[0] == 0
+        assert np.all(blend.relax_weight <= before + step + 1e-9)
+        weights.append(blend.relax_weight.copy())
+        blended += int(np.any(blend.relax_weight < 1.0))
+        nearest = relaxed["nearest"]
+        clear = not nearest._near_box.outside(arm_points(target, nearest.geometry)[:, 1:]).any()
+        if clear and nearest.rest_weight == 0.0:  # (the first ticks blend out of the rest pose)
+            np.testing.assert_allclose(out["nearest"], target, atol=1e-12)
+            followed += 1
+        for name in d:
+            d[name] += float(np.sum((out[name] - target) ** 2))
+    assert blend.counters.replans > 0 and blended > 0  # the clip leaves the boundary: the search and the blend ran
+    assert 0 < followed < len(z_g)
     assert np.all((np.asarray(weights) >= 0) & (np.asarray(weights) <= 1))
-    assert d_relaxed < 0.8 * d_searched
+    assert d["nearest_now"] < d["blend"] < 0.8 * d["searched"]
+    assert d["nearest"] < 0.8 * d["searched"]
 
 
 def test_hostile_style_values_do_not_break_the_brain(setup):

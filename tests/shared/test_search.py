@@ -79,3 +79,38 @@ def test_the_point_box_scores_at_once_what_cost_and_count_give(models):
     np.testing.assert_array_equal(cost, box.cost(poses))
     np.testing.assert_array_equal(count, box.count(poses))
     assert count.sum() > 0 and (cost > count).any()  # some candidates leave the box, more leave the shrunk box
+
+
+def test_the_nearest_safe_pose_is_inside_and_nearer_than_any_safe_pose_drawn():
+    # an arm outside the box goes to the nearest pose (weighted distance) with its points a margin inside: the
+    # answer has unit limb vectors, its points inside, no safe pose drawn at random is nearer, and an arm already
+    # inside is left where it is
+    from shared.boundary import Box
+    from shared.features import DEFAULT_GEOMETRY, arm_points, renormalize
+    from shared.search import count_outside, nearest_inside
+
+    rng = np.random.default_rng(3)
+    weights = 1.0 / rng.uniform(0.25, 0.75, 9) ** 2
+    safe = renormalize(rng.normal(size=(20000, 18)))
+    inner = Box(tuple(v + 0.01 for v in DEFAULT_BOUNDARY.lower_m), tuple(v - 0.01 for v in DEFAULT_BOUNDARY.upper_m))
+    safe = safe[count_outside(safe[:, None], inner, DEFAULT_GEOMETRY) == 0]
+    moved = 0
+    for pose in renormalize(rng.normal(size=(40, 18))):
+        for arm in (0, 1):
+            cols = slice(9 * arm, 9 * arm + 9)
+            x = nearest_inside(pose[cols], arm, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.01)
+            assert x is not None
+            np.testing.assert_allclose(np.linalg.norm(x.reshape(3, 3), axis=1), 1.0, atol=1e-9)
+            full = pose.copy()
+            full[cols] = x
+            pts = arm_points(full, DEFAULT_GEOMETRY)[arm, 1:]
+            assert np.all(pts > np.asarray(DEFAULT_BOUNDARY.lower_m) + 0.009)
+            assert np.all(pts < np.asarray(DEFAULT_BOUNDARY.upper_m) - 0.009)
+            d = float(np.sum(weights * (x - pose[cols]) ** 2))
+            assert d <= float(np.min(np.sum(weights * (safe[:, cols] - pose[cols]) ** 2, axis=1))) + 1e-6
+            moved += int(d > 1e-9)
+    assert moved > 10  # the draw has arms outside
+    inside = safe[0, :9]
+    np.testing.assert_allclose(nearest_inside(inside, 0, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.0),
+                               inside, atol=1e-6)
+    assert nearest_inside(np.full(9, np.nan), 0, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.01) is None
