@@ -349,7 +349,8 @@ class Brain:
         command (`relax_inertia`). An arm the solver fails on keeps the unconstrained pose (the blend then stops at
         the boundary, as without this)."""
         out = free.copy()
-        outside: np.ndarray = np.asarray(self._near_box.outside(arm_points(free, self.geometry)[:, 1:]).any(axis=(1, 2)))
+        pts = arm_points(free, self.geometry)[:, 1:]
+        outside: np.ndarray = np.asarray(self._near_box.outside(pts).any(axis=(1, 2)))
         k = self.cfg.relax_inertia
         for arm, cols in enumerate(_ARMS):
             if not outside[arm]:
