@@ -55,12 +55,14 @@ class BrainConfig:
     # one (the operator's styles decoded without the search), or its nearest safe pose, as far as its points stay in
     # the boundary (the last line keeps it off the body); False: the search's command alone
     relax_return_s: float = 1.0  # the blend returns towards the unconstrained motion at most this fast (0 to 1, s)
-    relax_nearest: bool = True  # the relaxation's target for an arm near the boundary is the nearest pose inside it
-    # (in the decoder's standardized units) to the unconstrained one; False: the unconstrained pose itself, the blend
-    # stopping where the arm's points meet the boundary
-    relax_margin_m: float = 0.01  # relax_nearest: the nearest pose keeps the arm's points this far inside
-    relax_inertia: float = 1.5  # relax_nearest: the unconstrained pose is drawn towards the last command by this
-    # weight before its nearest safe pose is taken (that pose can change branch between ticks; the pull smooths it)
+    relax_nearest: bool = True  # near the boundary, an arm's target is its nearest safe pose (off: the unconstrained)
+    # the nearest pose inside the boundary, in the decoder's standardized units, to the unconstrained pose; off: the
+    # unconstrained pose itself, the blend stopping where the arm's points meet the boundary. Anchored decoding's
+    # command (the received poses) gets the same
+    relax_margin_m: float = 0.01  # relax_nearest: the nearest pose keeps the arm's points this far inside [m]
+    relax_inertia: float = 1.5  # relax_nearest: weight of the last command in the pose solved for (smooths flips)
+    # the unconstrained pose is drawn towards the last command by this weight before its nearest safe pose is taken:
+    # that pose can flip between two nearly equal ones from tick to tick
 
     def __post_init__(self) -> None:
         times = ("hold_s", "rest_s", "rest_blend_s", "resume_blend_s", "correction_decay_s", "style_smoothing_s",
@@ -268,6 +270,10 @@ class Brain:
             pose = self._relax(pose, free_style, tau)
         if self.anchored:
             pose = self._reanchor(pose, frame if source == "fresh" else None)
+            if self.cfg.relax and self.cfg.search and self.cfg.relax_nearest:
+                # the command follows the received poses, which the search cannot bend: near the boundary it is
+                # their nearest safe pose instead
+                pose = self._last_relaxed = self._nearest_inside(pose)
         # the watchdog's rest: a smooth blend towards the rest pose, and back out when frames return
         step = 1.0 / (self.tick_hz * (self.cfg.rest_blend_s if source == "rest" else self.cfg.resume_blend_s))
         self.rest_weight = float(np.clip(self.rest_weight + (step if source == "rest" else -step), 0.0, 1.0))
