@@ -182,8 +182,7 @@ class Brain:
         self._free_smoothed: np.ndarray | None = None
         # relax_nearest: the box the nearest pose keeps to, the distance's weights, each arm's last answer, the last
         # relaxed command
-        g = self.cfg.relax_margin_m
-        self._near_box = Box(tuple(v + g for v in boundary.lower_m), tuple(v - g for v in boundary.upper_m))  # type: ignore[arg-type]
+        self._near_box = boundary.shrunk(self.cfg.relax_margin_m)
         self._near_weights = 1.0 / self.dec.pose_std.std ** 2
         self._near_start: list[np.ndarray | None] = [None, None]
         self._last_relaxed: np.ndarray | None = None

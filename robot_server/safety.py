@@ -154,8 +154,7 @@ class JointGuard:
     def __init__(self, body: BodyModel, boundary: Box, cfg: SafetyConfig = SafetyConfig(),
                  limits: JointLimits | None = None, step_rad: float = 4.0 / 30.0) -> None:
         self.body, self.cfg = body, cfg
-        m = cfg.guard_box_margin_m
-        self.boundary = Box(tuple(v + m for v in boundary.lower_m), tuple(v - m for v in boundary.upper_m))  # type: ignore[arg-type]
+        self.boundary = boundary.shrunk(cfg.guard_box_margin_m)
         self._lo, self._hi = np.asarray(self.boundary.lower_m), np.asarray(self.boundary.upper_m)
         self.limits = limits or JointLimits.default()
         self.step_rad = step_rad

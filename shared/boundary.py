@@ -49,6 +49,11 @@ class Box(Boundary):
         """Violations per axis (..., P, 3)."""
         return (points >= np.asarray(self.upper_m)) | (points <= np.asarray(self.lower_m))
 
+    def shrunk(self, margin_m: float) -> Box:
+        """The box `margin_m` inside this one on every face."""
+        m = margin_m
+        return Box(tuple(v + m for v in self.lower_m), tuple(v - m for v in self.upper_m))  # type: ignore[arg-type]
+
     def clamp(self, points: np.ndarray, margin_m: float = 1e-4) -> np.ndarray:
         """Clip every coordinate just inside the box."""
         return np.clip(points, np.asarray(self.lower_m) + margin_m, np.asarray(self.upper_m) - margin_m)

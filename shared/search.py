@@ -140,8 +140,7 @@ class PointBox(Constraint):
     def __init__(self, boundary: Box, geometry: ArmGeometry = DEFAULT_GEOMETRY, margin_m: float = 0.02,
                  weight: float = 1.0) -> None:
         self.boundary, self.geometry, self.weight = boundary, geometry, weight
-        m = margin_m
-        self.inner = Box(tuple(v + m for v in boundary.lower_m), tuple(v - m for v in boundary.upper_m))  # type: ignore[arg-type]
+        self.inner = boundary.shrunk(margin_m)
 
     def cost(self, poses_raw: np.ndarray) -> np.ndarray:
         """One per (point, axis, frame) outside the shrunk box."""

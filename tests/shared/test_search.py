@@ -85,14 +85,13 @@ def test_the_nearest_safe_pose_is_inside_and_nearer_than_any_safe_pose_drawn():
     # an arm outside the box goes to the nearest pose (weighted distance) with its points a margin inside: the
     # answer has unit limb vectors, its points inside, no safe pose drawn at random is nearer, and an arm already
     # inside is left where it is
-    from shared.boundary import Box
     from shared.features import DEFAULT_GEOMETRY, arm_points, renormalize
     from shared.search import count_outside, nearest_inside
 
     rng = np.random.default_rng(3)
     weights = 1.0 / rng.uniform(0.25, 0.75, 9) ** 2
     safe = renormalize(rng.normal(size=(20000, 18)))
-    inner = Box(tuple(v + 0.01 for v in DEFAULT_BOUNDARY.lower_m), tuple(v - 0.01 for v in DEFAULT_BOUNDARY.upper_m))
+    inner = DEFAULT_BOUNDARY.shrunk(0.01)
     safe = safe[count_outside(safe[:, None], inner, DEFAULT_GEOMETRY) == 0]
     moved = 0
     for pose in renormalize(rng.normal(size=(40, 18))):
