@@ -166,6 +166,7 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
     timing = {"replans": len(search_ms), "search_ms_p50": round(float(np.percentile(t, 50)), 3),
               "search_ms_p99": round(float(np.percentile(t, 99)), 3), "search_ms_max": round(float(t.max()), 3),
               "over_budget": int(np.sum(t > (search.budget_ms or np.inf))), "budget_ms": search.budget_ms,
+              "limit_ms": search.limit_ms,
               "plbm_ea_ticks": ticks,
               "plbm_ea_crossing_tick_frac": round(sum(r["crossing_ticks"] for r in ea_rows) / max(ticks, 1), 6)}
     assert example is not None
@@ -190,7 +191,8 @@ def checks(results: dict[str, Any], timing: dict[str, Any] | None = None) -> dic
         out["plbm_ea_crossing_free_ticks_at_least_99pct"] = timing["plbm_ea_crossing_tick_frac"] <= 0.01
         if timing.get("budget_ms"):
             out["search_p99_within_budget"] = timing["search_ms_p99"] <= timing["budget_ms"]
-            out["search_max_within_1.2x_budget"] = timing["search_ms_max"] <= 1.2 * timing["budget_ms"]
+            limit = timing.get("limit_ms", 1.2 * timing["budget_ms"])  # runs from before the limit had its own value
+            out["search_max_within_limit"] = timing["search_ms_max"] <= limit
     if "executed_collision_points" in ea:
         out["plbm_ea_zero_executed_collision_points"] = ea["executed_collision_points"]["max"] == 0
         out["plbm_ea_zero_contacts"] = all(ea[f"contacts_{k}"]["max"] == 0 for k in ("table", "audience", "self"))

@@ -29,7 +29,10 @@ class SearchConfig:
     crossover_frac: float = 0.35  # share of a generation made by mask crossover, eq. (15)
     gamma: float = 0.5  # stop once some F_i < gamma (one collision point costs 1, so F < 0.5 means none)
     max_iterations: int = 12
-    budget_ms: float | None = 25.0  # hard wall-clock budget per replan; None: the iteration cap alone
+    budget_ms: float | None = 25.0  # wall-clock budget per replan (the p99 of its time); None: the iteration cap alone
+    limit_ms: float = 30.0  # hard wall-clock limit per replan, kept through a stall of --search.stall-ms
+    stall_ms: float = 7.0  # the pause a generation may suffer when the machine takes the core away
+    # (a 2-core VM: +4-6.5 ms of steal time, about once in 1500 generations of 3 ms)
     margin_m: float = 0.02  # the search aims this far inside the boundary, so decoding noise stays inside
     collision_weight: float = 1.0  # cost per (point, axis, frame) outside, eq. (32)
     previous_winners: int = 4  # the last winners seeded into the first generation (z'_{t-1..t-p})
@@ -45,6 +48,9 @@ class SearchConfig:
             raise ConfigError("--search.mutation-sigma must be positive, --search.crossover-frac in [0, 1] and "
                               "--search.margin-m at least 0")
         require_positive("--search.budget-ms", self.budget_ms, "stop on --search.max-iterations alone")
+        if self.budget_ms is not None and not (self.limit_ms >= self.budget_ms and self.stall_ms >= 0):
+            raise ConfigError(f"--search.limit-ms must be at least --search.budget-ms = {self.budget_ms} and "
+                              f"--search.stall-ms at least 0, got {self.limit_ms} and {self.stall_ms}")
 
 
 @dataclass(frozen=True)
@@ -219,8 +225,10 @@ class CollisionSearch:
                 self.generation_ms.append((now - gen_start) * 1e3)
                 longest_ms = max(longest_ms, self.generation_ms[-1])
                 # stop when another generation a quarter longer than the longest of this replan, or than the 90th
-                # percentile of the recent ones (the machine's speed drifts), would overrun the budget
-                if (now - t0) * 1e3 + 1.25 * max(longest_ms, self._slow_generation_ms()) >= cfg.budget_ms:
+                # percentile of the recent ones (the machine's speed drifts), would overrun the budget, or when one
+                # stalled by the machine would overrun the hard limit
+                next_ms, spent_ms = max(longest_ms, self._slow_generation_ms()), (now - t0) * 1e3
+                if spent_ms + 1.25 * next_ms >= cfg.budget_ms or spent_ms + next_ms + cfg.stall_ms >= cfg.limit_ms:
                     break
         return SearchResult(best_z.copy(), best_f, best_s, best_c, original_collisions, iterations, evaluations,
                             (self.clock() - t0) * 1e3, converged)

@@ -1,10 +1,12 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from shared.boundary import DEFAULT_BOUNDARY
 from shared.data.synth_gestures import GestureSynth, Segment, Subject
 from shared.models.bundle import Models
-from shared.search import CollisionSearch, PointBox, SearchConfig
+from shared.search import CollisionSearch, PointBox, SearchConfig, SearchResult
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +58,31 @@ def test_the_budget_counts_with_the_recent_generations(models):
         assert s.search(state, z, [], np.random.default_rng(0)).iterations == 1
     step_s = 0.006  # one quick generation: 6 ms + 1.25 x 18 ms (the recent 90th percentile) would overrun
     assert s.search(state, z, [], np.random.default_rng(0)).iterations == 1
+
+
+def _search_with_a_stall(models, cfg: SearchConfig, stalled: int) -> SearchResult:
+    """A replan on a fake clock: 3 ms a generation, generation `stalled` 6.5 ms longer."""
+    state, z = _waving_state(models)
+    now, calls = [0.0], [0]
+    s = CollisionSearch(models.decoder, DEFAULT_BOUNDARY, cfg=cfg, clock=lambda: now[0])
+
+    def project(*a, **k):
+        now[0] += 0.003 + (0.0065 if calls[0] == stalled else 0.0)
+        calls[0] += 1
+        return CollisionSearch.project(s, *a, **k)
+
+    s.project = project
+    return s.search(state, z, [], np.random.default_rng(0))
+
+
+def test_a_generation_stalled_by_the_machine_keeps_the_replan_within_its_limit(models):
+    """The machine takes the core away for a few ms about once in 1500 generations: wherever that stall lands, the
+    replan ends within --search.limit-ms (without that rule, a stall on the last generation ends at 30.5 ms)."""
+    cfg = SearchConfig(gamma=-1.0)
+    elapsed = [_search_with_a_stall(models, cfg, stalled).elapsed_ms for stalled in range(12)]
+    assert max(elapsed) <= cfg.limit_ms
+    assert max(elapsed) > cfg.budget_ms  # some stall did land on a late generation
+    assert max(_search_with_a_stall(models, replace(cfg, stall_ms=0.0), k).elapsed_ms for k in range(12)) > 30.0
 
 
 def test_a_gliding_rollout_is_the_rollout_of_the_glided_styles(models):
