@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from shared.errors import ConfigError, require_positive
 from shared.features import DEFAULT_GEOMETRY, ArmGeometry, arm_points, renormalize, slerp
 from shared.models.decoder import Decoder
 from shared.models.encoder import Encoder
-from shared.policies import ReactiveClamp
+from shared.policies import GapPredictors, ReactiveClamp
 from shared.search import CollisionSearch, Constraint, SearchConfig, SearchResult, count_outside, nearest_inside
 
 _ARMS = (slice(0, 9), slice(9, 18))  # the left and the right arm's three limb vectors
@@ -48,9 +49,15 @@ class BrainConfig:
     style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a held style replaced by a
     # fresh one glides instead of jumping; 0 turns it off
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
-    reanchor_s: float = 0.2  # anchored decoding: when frames return after a gap, the command glides from the
-    # decoder's continuation onto the received pose with this time constant instead of jumping
+    reanchor_s: float = 0.1  # anchored decoding: when frames return after a gap, the command glides from the
+    # gap's fill onto the received pose with this time constant instead of jumping
     reanchor_gap_frames: int = 3  # ... after a gap of at least this many frames (a shorter one is followed at once)
+    gap_fill: Literal["predictors", "continuation"] = "predictors"  # anchored decoding through a gap: the decoder's
+    # continuation, a Kalman filter and the held pose, each weighted by how well it predicted the received poses;
+    # continuation: the decoder's alone (with --brain.reanchor-s 0.2, the mode before 2026-12-17)
+    gap_error_s: float = 1.5  # ... the predictors' errors averaged over this long
+    gap_process_noise: float = 1e-2  # ... the Kalman filter's (the dropout experiment's tuned baseline on Bandai)
+    gap_measurement_noise: float = 1e-5
     relax: bool = True  # each tick, each arm of the command moves from the search's motion towards the unconstrained
     # one (the operator's styles decoded without the search), or its nearest safe pose, as far as its points stay in
     # the boundary (the last line keeps it off the body); False: the search's command alone
@@ -81,6 +88,9 @@ class BrainConfig:
             raise ConfigError("--brain.relax-margin-m and --brain.relax-inertia must be at least 0")
         if self.commit_ticks < 1 or self.reanchor_gap_frames < 1:
             raise ConfigError("--brain.commit-ticks and --brain.reanchor-gap-frames must be at least 1")
+        require_positive("--brain.gap-error-s", self.gap_error_s)
+        require_positive("--brain.gap-process-noise", self.gap_process_noise)
+        require_positive("--brain.gap-measurement-noise", self.gap_measurement_noise)
 
 
 @dataclass(frozen=True)
@@ -154,6 +164,8 @@ class Brain:
         self.anchored = anchored  # re-anchor the decoder on every received pose (its decoder was trained for it)
         self._offset = np.zeros(18)  # anchored: command minus received pose, decaying after a re-anchor
         self._gap_frames = 0
+        self._gap_fill: GapPredictors | None = None  # anchored, gap_fill "predictors": what fills a gap
+        self._last_command: np.ndarray | None = None
         self.dec = decoder
         self.associator = associator
         self.boundary = boundary
@@ -197,6 +209,7 @@ class Brain:
         if style is not None:
             self.last_style = self._smoothed = self._free_smoothed = np.asarray(style, dtype=np.float64)
             self.ticks_since_frame = 0
+        self._gap_fill, self._last_command = None, None
 
     # ------------------------------------------------------------------------------------------------------------
     def _recall(self, audience_z: np.ndarray | None) -> np.ndarray | None:
@@ -288,17 +301,31 @@ class Brain:
 
     def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None) -> np.ndarray:
         """Anchored decoding: a received pose replaces the decoder's own in its context, and the command follows it
-        (gliding from the continuation when a gap ends); without one, the decoder's continuation is the command."""
+        (gliding from the last command when a gap ends). Through a gap the command is the blend of `GapPredictors`
+        (`gap_fill` "predictors") or the decoder's continuation alone."""
+        cfg = self.cfg
+        blend = cfg.gap_fill == "predictors"
+        if blend and self._gap_fill is None:
+            self._gap_fill = GapPredictors(predicted, cfg.gap_process_noise, cfg.gap_measurement_noise,
+                                           cfg.gap_error_s * self.tick_hz)
         if frame is None or frame.pose is None:
             self._gap_frames += 1
-            return predicted
-        received = renormalize(np.asarray(frame.pose, dtype=np.float64))
-        self.dec.anchor(self.state, self.dec.pose_std.apply(received))
-        if self._gap_frames >= self.cfg.reanchor_gap_frames:
-            self._offset = predicted - received
-        self._gap_frames = 0
-        command = renormalize(received + self._offset)
-        self._offset *= np.exp(-1.0 / (self.tick_hz * self.cfg.reanchor_s))
+            if self._gap_fill is None:
+                return predicted
+            base = self._gap_fill.lost(predicted)
+        else:
+            received = renormalize(np.asarray(frame.pose, dtype=np.float64))
+            self.dec.anchor(self.state, self.dec.pose_std.apply(received))
+            if self._gap_fill is not None:
+                self._gap_fill.received(received, predicted)
+            if self._gap_frames >= cfg.reanchor_gap_frames:
+                last = self._last_command if blend and self._last_command is not None else predicted
+                self._offset = last - received
+            self._gap_frames = 0
+            base = received
+        command = renormalize(base + self._offset)
+        self._offset *= np.exp(-1.0 / (self.tick_hz * cfg.reanchor_s))
+        self._last_command = command
         return command
 
     def _relax(self, pose: np.ndarray, free_style: np.ndarray, tau_s: float) -> np.ndarray:

@@ -90,6 +90,40 @@ class ConstantVelocityKalman(PosePolicy):
         return renormalize(self.x[0])
 
 
+class GapPredictors:
+    """Fills a gap in the received poses with a blend of three predictors, each weighted by how well it predicted
+    the received poses one tick ahead: the decoder's continuation (given each tick, offset by its error at the last
+    received pose), a constant-velocity Kalman filter and the held pose. Weight 1 / error^power, the errors averaged
+    over `error_frames` received frames; the weights are fixed for the length of a gap, so the blend does not jump.
+    A clean tracker makes the Kalman filter's prediction the best, a noisy one the decoder's or the hold."""
+
+    def __init__(self, initial: np.ndarray, process_noise: float, measurement_noise: float, error_frames: float,
+                 power: float = 4.0) -> None:
+        self.kalman = ConstantVelocityKalman(initial, process_noise, measurement_noise)
+        self.error = np.full(3, 1e-3)  # mean squared one-tick prediction error: decoder, Kalman, hold
+        self.rate = 1.0 - float(np.exp(-1.0 / error_frames))
+        self.power = power
+        self.bias = np.zeros(NUM_FEATURES)  # the received pose minus the decoder's, at the last fresh tick
+        self.last = np.array(initial, dtype=np.float64)
+        self.weights: np.ndarray | None = None  # this gap's, once it starts
+
+    def received(self, pose: np.ndarray, decoded: np.ndarray) -> None:
+        """A fresh tick: score each predictor on `pose`, then take it in (`decoded`: the decoder's prediction of it)."""
+        kx = self.kalman.x
+        predicted = np.stack([decoded + self.bias, renormalize(kx[0] + kx[1]), self.last])
+        self.error += self.rate * (np.sum((predicted - pose) ** 2, axis=1) - self.error)
+        self.kalman.tick(pose)
+        self.bias, self.last, self.weights = pose - decoded, np.array(pose, dtype=np.float64), None
+
+    def lost(self, decoded: np.ndarray) -> np.ndarray:
+        """A lost tick: the blend's pose (`decoded`: the decoder's continuation this tick), not renormalized."""
+        predicted = np.stack([decoded + self.bias, self.kalman.tick(None), self.last])
+        if self.weights is None:
+            inverse = np.maximum(self.error, 1e-12) ** -self.power
+            self.weights = inverse / inverse.sum()
+        return np.asarray(self.weights @ predicted)
+
+
 class OneEuroHold(PosePolicy):
     """Signal E through a One-Euro filter (Casiez et al., CHI 2012), the standard smoother of pose trackers.
 

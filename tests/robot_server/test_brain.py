@@ -209,9 +209,12 @@ def test_the_pipeline_owns_rate_and_seed(setup):
     assert draws[0] == draws[1] != draws[2]
 
 
-def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup):
+@pytest.mark.parametrize("gap_fill", ["predictors", "continuation"])
+def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill):
     """Anchored: fresh ticks follow the received pose; after a 20-frame gap the command glides back, no step larger
-    than the truth's largest frame-to-frame step."""
+    than the truth's largest frame-to-frame step (the gap filled by the predictors' blend, or by the decoder)."""
+    from dataclasses import replace
+
     from robot_server.pipeline import Pipeline, PipelineConfig
     from shared.data.synth_gestures import GestureSynth, Segment, Subject
 
@@ -222,7 +225,8 @@ def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup):
     feats = GestureSynth().clip([Segment("wave_right", 6.0)], Subject(), rng, noisy=False).features()
     z = m.gesture_encoder.encode_sequence(feats)
     assoc = Associator(AssociatorConfig(sizes=(16, 16, z.shape[1])))
-    pipe = Pipeline(m, assoc, PipelineConfig.offline(mode="anchored"), boundary=UNBOUNDED)
+    cfg = PipelineConfig.offline(mode="anchored")
+    pipe = Pipeline(m, assoc, replace(cfg, brain=replace(cfg.brain, gap_fill=gap_fill)), boundary=UNBOUNDED)
     pipe.start(feats[:5], z[4])
     gap = range(90, 110)
     out = np.array([pipe.step(None if t in gap else StyleInput(z[t], None, pose=feats[t])).brain.pose

@@ -5,6 +5,7 @@ from shared.features import renormalize
 from shared.policies import (
     POLICIES,
     ConstantVelocityKalman,
+    GapPredictors,
     HoldLastPose,
     LinearExtrapolation,
     OneEuroHold,
@@ -78,3 +79,43 @@ def test_redundant_playout_recovers_a_single_loss_one_frame_late():
     np.testing.assert_array_equal(out[31], out[30])  # frame 30 never came in time: held
     np.testing.assert_array_equal(out[33], x[32])
     np.testing.assert_array_equal(out[0], x[0])
+
+
+def _fill(x, received, decoded, noise=0.0, seed=0):
+    """GapPredictors over a stream: received frames scored and taken in, lost ones filled; (fill, weights seen)."""
+    rng = np.random.default_rng(seed)
+    seen = renormalize(x + noise * rng.normal(size=x.shape))  # what the tracker delivers
+    g = GapPredictors(seen[0], process_noise=1e-2, measurement_noise=1e-5, error_frames=45)
+    out, weights = [], []
+    for t in range(len(x)):
+        if received[t]:
+            g.received(seen[t], decoded[t])
+            out.append(seen[t])
+        else:
+            out.append(renormalize(g.lost(decoded[t])))
+            weights.append(g.weights.copy())
+    return np.array(out), np.array(weights)
+
+
+def test_the_gap_fill_weights_the_predictor_that_predicted_best():
+    """A clean tracker: the Kalman filter's prediction weighs most and the fill follows the motion through short
+    gaps better than holding. A noisy one on a still arm: the held pose and the decoder weigh most, and the fill
+    stays nearer than the Kalman filter's extrapolation of the noise. Within a gap the weights stay fixed."""
+    x = _stream(150)
+    received = np.random.default_rng(1).random(150) < 0.5
+    received[:20] = True
+    hold = HoldLastPose(x[0]).run(x, received)
+    decoded = np.roll(x, 3, axis=0)  # a decoder three frames behind
+    fill, w = _fill(x, received, decoded)
+    lost = ~received
+    assert np.mean((fill[lost] - x[lost]) ** 2) < 0.5 * np.mean((hold[lost] - x[lost]) ** 2)
+    assert np.median(w[:, 1]) > 0.9  # the Kalman filter's
+    still = np.repeat(x[:1], 150, axis=0)
+    fill, w = _fill(still, received, still, noise=0.02)
+    kalman = ConstantVelocityKalman(still[0], 1e-2, 1e-5).run(
+        renormalize(still + 0.02 * np.random.default_rng(0).normal(size=still.shape)), received)
+    assert np.mean((fill[lost] - still[lost]) ** 2) < 0.5 * np.mean((kalman[lost] - still[lost]) ** 2)
+    assert np.median(w[:, 1]) < 0.1
+    gaps = np.flatnonzero(lost[1:] & lost[:-1])  # consecutive lost ticks share their gap's weights
+    k = np.cumsum(lost)[gaps + 1] - 1
+    np.testing.assert_array_equal(w[k], w[k - 1])
