@@ -51,13 +51,20 @@ class BrainConfig:
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
     reanchor_s: float = 0.1  # anchored decoding: when frames return after a gap, the command glides from the
     # gap's fill onto the received pose with this time constant instead of jumping
-    reanchor_gap_frames: int = 3  # ... after a gap of at least this many frames (a shorter one is followed at once)
+    reanchor_from: Literal["prediction", "command"] = "prediction"  # ... starting from the gap fill's pose for
+    # this tick (the motion goes on) or from the last command (the command stands still a tick)
+    reanchor_gap_frames: int = 8  # ... after a gap of at least this many frames (a shorter one is followed at once:
+    # its fill is close, and a glide costs accuracy on every frame it lasts)
     gap_fill: Literal["predictors", "continuation"] = "predictors"  # anchored decoding through a gap: the decoder's
-    # continuation, a Kalman filter and the held pose, each weighted by how well it predicted the received poses;
-    # continuation: the decoder's alone (with --brain.reanchor-s 0.2, the mode before 2026-12-17)
+    # continuation, a bank of Kalman filters and the held pose, each weighted by how well it predicted the received
+    # poses; continuation: the decoder's alone (with --brain.reanchor-s 0.2 --brain.reanchor-gap-frames 3, the mode
+    # before 2026-12-17)
     gap_error_s: float = 1.5  # ... the predictors' errors averaged over this long
-    gap_process_noise: float = 1e-2  # ... the Kalman filter's (the dropout experiment's tuned baseline on Bandai)
-    gap_measurement_noise: float = 1e-5
+    gap_process_noise: float = 1e-2  # ... the Kalman filters' (the dropout experiment's tuned baseline on Bandai)
+    gap_measurement_noise: tuple[float, ...] = (1e-5, 1e-3, 3e-2, 1e-1)  # ... one filter per sensor noise assumed
+    fresh_pose: Literal["filtered", "received"] = "filtered"  # anchored, gap_fill "predictors": on a fresh tick the
+    # command follows the predictors' blend of estimates (a noisy sensor's pose filtered, a clean one's as it is) or
+    # the received pose itself
     relax: bool = True  # each tick, each arm of the command moves from the search's motion towards the unconstrained
     # one (the operator's styles decoded without the search), or its nearest safe pose, as far as its points stay in
     # the boundary (the last line keeps it off the body); False: the search's command alone
@@ -90,7 +97,8 @@ class BrainConfig:
             raise ConfigError("--brain.commit-ticks and --brain.reanchor-gap-frames must be at least 1")
         require_positive("--brain.gap-error-s", self.gap_error_s)
         require_positive("--brain.gap-process-noise", self.gap_process_noise)
-        require_positive("--brain.gap-measurement-noise", self.gap_measurement_noise)
+        if not self.gap_measurement_noise or min(self.gap_measurement_noise) <= 0:
+            raise ConfigError(f"--brain.gap-measurement-noise needs positive values, got {self.gap_measurement_noise}")
 
 
 @dataclass(frozen=True)
@@ -210,6 +218,10 @@ class Brain:
             self.last_style = self._smoothed = self._free_smoothed = np.asarray(style, dtype=np.float64)
             self.ticks_since_frame = 0
         self._gap_fill, self._last_command = None, None
+        if self.anchored and self.cfg.gap_fill == "predictors":  # the filter starts from the context, not from rest
+            context = renormalize(np.asarray(context_raw, dtype=np.float64))
+            self._gap_fill = self._new_gap_fill(context[0])
+            self._gap_fill.seed(context)
 
     # ------------------------------------------------------------------------------------------------------------
     def _recall(self, audience_z: np.ndarray | None) -> np.ndarray | None:
@@ -299,15 +311,19 @@ class Brain:
         self.counters.clamped += int(out.clamped)
         return out
 
+    def _new_gap_fill(self, initial: np.ndarray) -> GapPredictors:
+        cfg = self.cfg
+        return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise, cfg.gap_error_s * self.tick_hz)
+
     def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None) -> np.ndarray:
         """Anchored decoding: a received pose replaces the decoder's own in its context, and the command follows it
-        (gliding from the last command when a gap ends). Through a gap the command is the blend of `GapPredictors`
-        (`gap_fill` "predictors") or the decoder's continuation alone."""
+        (filtered as `GapPredictors` has it, with `fresh_pose` "filtered"; gliding from the gap's fill when a long
+        gap ends). Through a gap the command is the blend of `GapPredictors` (`gap_fill` "predictors") or the
+        decoder's continuation alone."""
         cfg = self.cfg
         blend = cfg.gap_fill == "predictors"
         if blend and self._gap_fill is None:
-            self._gap_fill = GapPredictors(predicted, cfg.gap_process_noise, cfg.gap_measurement_noise,
-                                           cfg.gap_error_s * self.tick_hz)
+            self._gap_fill = self._new_gap_fill(predicted)
         if frame is None or frame.pose is None:
             self._gap_frames += 1
             if self._gap_fill is None:
@@ -316,13 +332,20 @@ class Brain:
         else:
             received = renormalize(np.asarray(frame.pose, dtype=np.float64))
             self.dec.anchor(self.state, self.dec.pose_std.apply(received))
-            if self._gap_fill is not None:
-                self._gap_fill.received(received, predicted)
+            start: np.ndarray | None = None  # where the command glides from after a gap
             if self._gap_frames >= cfg.reanchor_gap_frames:
-                last = self._last_command if blend and self._last_command is not None else predicted
-                self._offset = last - received
-            self._gap_frames = 0
+                if cfg.reanchor_from == "command" and self._last_command is not None:
+                    start = self._last_command
+                else:
+                    start = renormalize(self._gap_fill.predict(predicted)) if self._gap_fill is not None else predicted
             base = received
+            if self._gap_fill is not None:
+                estimate = self._gap_fill.received(received, predicted)
+                if cfg.fresh_pose == "filtered":
+                    base = renormalize(estimate)
+            if start is not None:
+                self._offset = start - base
+            self._gap_frames = 0
         command = renormalize(base + self._offset)
         self._offset *= np.exp(-1.0 / (self.tick_hz * cfg.reanchor_s))
         self._last_command = command

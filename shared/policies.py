@@ -91,36 +91,69 @@ class ConstantVelocityKalman(PosePolicy):
 
 
 class GapPredictors:
-    """Fills a gap in the received poses with a blend of three predictors, each weighted by how well it predicted
-    the received poses one tick ahead: the decoder's continuation (given each tick, offset by its error at the last
-    received pose), a constant-velocity Kalman filter and the held pose. Weight 1 / error^power, the errors averaged
-    over `error_frames` received frames; the weights are fixed for the length of a gap, so the blend does not jump.
-    A clean tracker makes the Kalman filter's prediction the best, a noisy one the decoder's or the hold."""
+    """Fills a gap in the received poses with a blend of predictors, each weighted by how well it predicted the
+    received poses one tick ahead: the decoder's continuation (given each tick, offset by its error at the last
+    received pose), a bank of constant-velocity Kalman filters that differ in the sensor noise they assume, and the
+    held pose. Weight 1 / error^power, the errors averaged over the frames received so far, at most the last
+    `error_frames` (an exponential mean); the weights are fixed for the length of a gap, so the blend does not jump.
+    A clean tracker makes the prediction of the filter that trusts it the best, a noisy one that of a filter that
+    smooths it (or the decoder's, or the hold). `received` gives the same blend of what each predictor makes of the
+    received pose (the multiple-model filter of tracking): a filter's estimate; for the decoder, which predicts the
+    motion, the pose itself; for the hold, the estimate of the filter that smooths most (a sensor whose next pose is
+    best guessed by holding the last is a noisy one)."""
 
-    def __init__(self, initial: np.ndarray, process_noise: float, measurement_noise: float, error_frames: float,
-                 power: float = 4.0) -> None:
-        self.kalman = ConstantVelocityKalman(initial, process_noise, measurement_noise)
-        self.error = np.full(3, 1e-3)  # mean squared one-tick prediction error: decoder, Kalman, hold
+    def __init__(self, initial: np.ndarray, process_noise: float, measurement_noise: tuple[float, ...],
+                 error_frames: float, power: float = 4.0) -> None:
+        assert len(measurement_noise) >= 1, "at least one Kalman filter"
+        self.kalmans = [ConstantVelocityKalman(initial, process_noise, r) for r in measurement_noise]
+        self.error = np.full(len(self.kalmans) + 2, 1e-3)  # mean squared one-tick prediction error, as `_predictions`
         self.rate = 1.0 - float(np.exp(-1.0 / error_frames))
+        self.scored = 0  # received frames scored: the mean is over these until there are `error_frames` of them
         self.power = power
         self.bias = np.zeros(NUM_FEATURES)  # the received pose minus the decoder's, at the last fresh tick
         self.last = np.array(initial, dtype=np.float64)
         self.weights: np.ndarray | None = None  # this gap's, once it starts
 
-    def received(self, pose: np.ndarray, decoded: np.ndarray) -> None:
-        """A fresh tick: score each predictor on `pose`, then take it in (`decoded`: the decoder's prediction of it)."""
-        kx = self.kalman.x
-        predicted = np.stack([decoded + self.bias, renormalize(kx[0] + kx[1]), self.last])
-        self.error += self.rate * (np.sum((predicted - pose) ** 2, axis=1) - self.error)
-        self.kalman.tick(pose)
+    def _predictions(self, decoded: np.ndarray) -> np.ndarray:
+        """Each predictor's pose for this tick (decoder, the filters, hold), without taking a tick."""
+        filters = [renormalize(k.x[0] + k.x[1]) for k in self.kalmans]
+        return np.stack([decoded + self.bias, *filters, self.last])
+
+    def _weights(self) -> np.ndarray:
+        inverse = np.maximum(self.error, 1e-12) ** -self.power
+        return np.asarray(inverse / inverse.sum())
+
+    def received(self, pose: np.ndarray, decoded: np.ndarray) -> np.ndarray:
+        """A fresh tick: score each predictor on `pose`, take it in (`decoded`: the decoder's prediction of it), and
+        return the blend of the estimates (not renormalized)."""
+        self.scored += 1
+        miss = np.sum((self._predictions(decoded) - pose) ** 2, axis=1)
+        self.error += max(self.rate, 1.0 / self.scored) * (miss - self.error)
+        filtered = [k.tick(pose) for k in self.kalmans]
+        smoothest = filtered[int(np.argmax([k.r for k in self.kalmans]))]
+        estimates = np.stack([pose, *filtered, smoothest])
         self.bias, self.last, self.weights = pose - decoded, np.array(pose, dtype=np.float64), None
+        return np.asarray(self._weights() @ estimates)
+
+    def seed(self, poses: np.ndarray) -> None:
+        """Take in poses already known (a decoder's context): the filters' states and the held pose."""
+        for pose in np.asarray(poses, dtype=np.float64):
+            for k in self.kalmans:
+                k.tick(pose)
+        self.last = np.array(poses[-1], dtype=np.float64)
 
     def lost(self, decoded: np.ndarray) -> np.ndarray:
         """A lost tick: the blend's pose (`decoded`: the decoder's continuation this tick), not renormalized."""
-        predicted = np.stack([decoded + self.bias, self.kalman.tick(None), self.last])
+        predicted = np.stack([decoded + self.bias, *[k.tick(None) for k in self.kalmans], self.last])
+        return self._gap_blend(predicted)
+
+    def predict(self, decoded: np.ndarray) -> np.ndarray:
+        """The blend's pose for this tick without taking a tick (the pose a returning frame glides from)."""
+        return self._gap_blend(self._predictions(decoded))
+
+    def _gap_blend(self, predicted: np.ndarray) -> np.ndarray:
         if self.weights is None:
-            inverse = np.maximum(self.error, 1e-12) ** -self.power
-            self.weights = inverse / inverse.sum()
+            self.weights = self._weights()
         return np.asarray(self.weights @ predicted)
 
 

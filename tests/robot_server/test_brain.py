@@ -232,7 +232,8 @@ def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill)
     out = np.array([pipe.step(None if t in gap else StyleInput(z[t], None, pose=feats[t])).brain.pose
                     for t in range(5, 150)])
     truth = feats[5:150]
-    np.testing.assert_allclose(out[:80], truth[:80], atol=1e-6)  # fresh ticks follow the received pose
+    # fresh ticks follow the received pose (the predictors' blend of estimates, on a clean tracker, within 0.01)
+    np.testing.assert_allclose(out[:80], truth[:80], atol=1e-6 if gap_fill == "continuation" else 0.01)
     step = np.linalg.norm(np.diff(out, axis=0), axis=1)
     truth_step = np.linalg.norm(np.diff(truth, axis=0), axis=1).max()
     assert step[80:130].max() <= truth_step, (step[80:130].max(), truth_step)

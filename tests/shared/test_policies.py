@@ -85,37 +85,39 @@ def _fill(x, received, decoded, noise=0.0, seed=0):
     """GapPredictors over a stream: received frames scored and taken in, lost ones filled; (fill, weights seen)."""
     rng = np.random.default_rng(seed)
     seen = renormalize(x + noise * rng.normal(size=x.shape))  # what the tracker delivers
-    g = GapPredictors(seen[0], process_noise=1e-2, measurement_noise=1e-5, error_frames=45)
+    g = GapPredictors(seen[0], process_noise=1e-2, measurement_noise=(1e-5, 1e-1), error_frames=45)
     out, weights = [], []
     for t in range(len(x)):
         if received[t]:
-            g.received(seen[t], decoded[t])
-            out.append(seen[t])
+            out.append(renormalize(g.received(seen[t], decoded[t])))
         else:
             out.append(renormalize(g.lost(decoded[t])))
             weights.append(g.weights.copy())
-    return np.array(out), np.array(weights)
+    return np.array(out), np.array(weights), seen
 
 
 def test_the_gap_fill_weights_the_predictor_that_predicted_best():
-    """A clean tracker: the Kalman filter's prediction weighs most and the fill follows the motion through short
-    gaps better than holding. A noisy one on a still arm: the held pose and the decoder weigh most, and the fill
-    stays nearer than the Kalman filter's extrapolation of the noise. Within a gap the weights stay fixed."""
+    """A clean tracker: the prediction of the Kalman filter that trusts it weighs most, the fill follows the motion
+    through short gaps better than holding, and a received pose is followed as it is. A noisy one on a still arm:
+    that filter weighs little, the fill stays nearer than its extrapolation of the noise, and received poses are
+    smoothed. Within a gap the weights stay fixed."""
     x = _stream(150)
     received = np.random.default_rng(1).random(150) < 0.5
     received[:20] = True
     hold = HoldLastPose(x[0]).run(x, received)
     decoded = np.roll(x, 3, axis=0)  # a decoder three frames behind
-    fill, w = _fill(x, received, decoded)
+    fill, w, _ = _fill(x, received, decoded)
     lost = ~received
     assert np.mean((fill[lost] - x[lost]) ** 2) < 0.5 * np.mean((hold[lost] - x[lost]) ** 2)
-    assert np.median(w[:, 1]) > 0.9  # the Kalman filter's
+    assert np.median(w[:, 1]) > 0.9  # the filter that trusts the tracker
+    assert np.abs(fill[received][20:] - x[received][20:]).max() < 0.01  # a clean pose followed as it is
     still = np.repeat(x[:1], 150, axis=0)
-    fill, w = _fill(still, received, still, noise=0.02)
-    kalman = ConstantVelocityKalman(still[0], 1e-2, 1e-5).run(
-        renormalize(still + 0.02 * np.random.default_rng(0).normal(size=still.shape)), received)
+    fill, w, seen = _fill(still, received, still, noise=0.02)
+    kalman = ConstantVelocityKalman(still[0], 1e-2, 1e-5).run(seen, received)
     assert np.mean((fill[lost] - still[lost]) ** 2) < 0.5 * np.mean((kalman[lost] - still[lost]) ** 2)
     assert np.median(w[:, 1]) < 0.1
+    late = received & (np.arange(150) >= 40)  # a noisy pose smoothed: nearer the still arm than the tracker's
+    assert np.mean((fill[late] - still[late]) ** 2) < 0.7 * np.mean((seen[late] - still[late]) ** 2)
     gaps = np.flatnonzero(lost[1:] & lost[:-1])  # consecutive lost ticks share their gap's weights
     k = np.cumsum(lost)[gaps + 1] - 1
     np.testing.assert_array_equal(w[k], w[k - 1])
