@@ -171,6 +171,8 @@ class Brain:
         self.tick_hz = tick_hz
         self.anchored = anchored  # re-anchor the decoder on every received pose (its decoder was trained for it)
         self._offset = np.zeros(18)  # anchored: command minus received pose, decaying after a re-anchor
+        self._offset_tau_s = 0.0  # ... its decay's time constant (reanchor_s; recall_smoothing_s after a hand-over)
+        self._handed_over = False  # anchored: past hold_s or decoupled, the decoder's own motion has the command
         self._gap_frames = 0
         self._gap_fill: GapPredictors | None = None  # anchored, gap_fill "predictors": what fills a gap
         self._last_command: np.ndarray | None = None
@@ -217,7 +219,7 @@ class Brain:
         if style is not None:
             self.last_style = self._smoothed = self._free_smoothed = np.asarray(style, dtype=np.float64)
             self.ticks_since_frame = 0
-        self._gap_fill, self._last_command = None, None
+        self._gap_fill, self._last_command, self._handed_over = None, None, False
         if self.anchored and self.cfg.gap_fill == "predictors":  # the filter starts from the context, not from rest
             context = renormalize(np.asarray(context_raw, dtype=np.float64))
             self._gap_fill = self._new_gap_fill(context[0])
@@ -293,7 +295,9 @@ class Brain:
         if self.cfg.relax and self.cfg.search and not self.anchored:
             pose = self._relax(pose, free_style, tau)
         if self.anchored:
-            pose = self._reanchor(pose, frame if source == "fresh" else None)
+            trusted = source == "fresh" or (source == "last" and frame is None and self.ticks_since_frame is not None
+                                            and self.ticks_since_frame <= self.cfg.hold_s * self.tick_hz)
+            pose = self._reanchor(pose, frame if source == "fresh" else None, fill=trusted)
             if self.cfg.relax and self.cfg.search and self.cfg.relax_nearest:
                 # the command follows the received poses, which the search cannot bend: near the boundary it is
                 # their nearest safe pose instead
@@ -315,11 +319,12 @@ class Brain:
         cfg = self.cfg
         return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise, cfg.gap_error_s * self.tick_hz)
 
-    def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None) -> np.ndarray:
+    def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None, fill: bool = True) -> np.ndarray:
         """Anchored decoding: a received pose replaces the decoder's own in its context, and the command follows it
         (filtered as `GapPredictors` has it, with `fresh_pose` "filtered"; gliding from the gap's fill when a long
         gap ends). Through a gap the command is the blend of `GapPredictors` (`gap_fill` "predictors") or the
-        decoder's continuation alone."""
+        decoder's continuation alone. Without `fill` (past hold_s, decoupled, recalling or resting) the decoder's own
+        motion takes the command over from the fill, gliding like a recalled style, as in `style` decoding."""
         cfg = self.cfg
         blend = cfg.gap_fill == "predictors"
         if blend and self._gap_fill is None:
@@ -328,12 +333,23 @@ class Brain:
             self._gap_frames += 1
             if self._gap_fill is None:
                 return predicted
-            base = self._gap_fill.lost(predicted)
+            if fill and not self._handed_over:
+                base = self._gap_fill.lost(predicted)
+            else:  # a fill is a guess for a short loss: a long one, or a decoupled operator, is the decoder's
+                if not self._handed_over and self._last_command is not None:
+                    self._offset, self._offset_tau_s = self._last_command - predicted, cfg.recall_smoothing_s
+                self._handed_over, base = True, predicted
         else:
             received = renormalize(np.asarray(frame.pose, dtype=np.float64))
             self.dec.anchor(self.state, self.dec.pose_std.apply(received))
             start: np.ndarray | None = None  # where the command glides from after a gap
-            if self._gap_frames >= cfg.reanchor_gap_frames:
+            tau_s = cfg.reanchor_s
+            if self._handed_over:  # the fill stood still meanwhile: it starts again from this pose; the command
+                # may be far from it, so it glides back as slowly as it left
+                start, tau_s = self._last_command, cfg.recall_smoothing_s
+                self._gap_fill = self._new_gap_fill(received) if blend else None
+                self._handed_over = False
+            elif self._gap_frames >= cfg.reanchor_gap_frames:
                 if cfg.reanchor_from == "command" and self._last_command is not None:
                     start = self._last_command
                 else:
@@ -344,10 +360,10 @@ class Brain:
                 if cfg.fresh_pose == "filtered":
                     base = renormalize(estimate)
             if start is not None:
-                self._offset = start - base
+                self._offset, self._offset_tau_s = start - base, tau_s
             self._gap_frames = 0
         command = renormalize(base + self._offset)
-        self._offset *= np.exp(-1.0 / (self.tick_hz * cfg.reanchor_s))
+        self._offset *= np.exp(-1.0 / (self.tick_hz * max(self._offset_tau_s, 1e-9)))
         self._last_command = command
         return command
 

@@ -240,6 +240,41 @@ def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill)
     np.testing.assert_allclose(out[-1], truth[-1], atol=0.02)  # re-anchored
 
 
+def test_a_loss_past_hold_s_hands_the_anchored_command_to_the_decoder_and_back_without_a_jump(setup):
+    """Anchored: a fill is a guess for a short loss. Past hold_s the decoder's own motion from the last style takes
+    the command over (gliding, as a recalled style does), so the fill does not run on for seconds; when frames
+    return the command glides back onto them. No step larger than the truth's largest (give or take the 0.01 the
+    filtered command follows a clean pose within), before, during or after."""
+    from dataclasses import replace
+
+    from robot_server.pipeline import Pipeline, PipelineConfig
+    from shared.data.synth_gestures import GestureSynth, Segment, Subject
+
+    m = setup[0]
+    if m.anchored is None:
+        pytest.skip("no anchored decoder ships beside the default pair")
+    feats = GestureSynth().clip([Segment("wave_right", 9.0)], Subject(), np.random.default_rng(3),
+                                noisy=False).features()
+    z = m.gesture_encoder.encode_sequence(feats)
+    cfg = PipelineConfig.offline(mode="anchored")
+    cfg = replace(cfg, brain=replace(cfg.brain, hold_s=1.0))
+    pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z.shape[1]))), cfg, boundary=UNBOUNDED)
+    pipe.start(feats[:5], z[4])
+    loss = range(100, 190)  # 3 s
+    out, handed = [], []
+    for t in range(5, 260):
+        out.append(pipe.step(None if t in loss else StyleInput(z[t], None, pose=feats[t])).brain.pose)
+        handed.append(pipe.brain._handed_over)
+    out_a, truth = np.array(out), feats[5:260]
+    assert not any(handed[: 100 - 5 + 30]) and all(handed[100 - 5 + 31 : 190 - 5])  # handed over after 1 s
+    assert not handed[-1]
+    step = np.linalg.norm(np.diff(out_a, axis=0), axis=1)
+    truth_step = np.linalg.norm(np.diff(truth, axis=0), axis=1).max()
+    assert step.max() <= truth_step + 0.01, (int(step.argmax()), step.max(), truth_step)
+    assert step[100 - 5 + 31 : 190 - 5].max() < 0.5 * truth_step  # the fill does not run on
+    np.testing.assert_allclose(out_a[-1], truth[-1], atol=0.02)  # back on the received poses
+
+
 def test_the_neck_follows_the_operators_head_within_its_limits_and_rests(setup):
     """The head's yaw and pitch drive the neck at most at the velocity limit and within the joint limits; the
     watchdog holds them through a loss and rests them after rest_s, like the arms; decoupled, the head faces ahead."""
