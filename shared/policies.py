@@ -106,6 +106,7 @@ class GapPredictors:
                  error_frames: float, power: float = 4.0) -> None:
         assert len(measurement_noise) >= 1, "at least one Kalman filter"
         self.kalmans = [ConstantVelocityKalman(initial, process_noise, r) for r in measurement_noise]
+        self.smoothest = int(np.argmax(measurement_noise))  # the filter that trusts the sensor least
         self.error = np.full(len(self.kalmans) + 2, 1e-3)  # mean squared one-tick prediction error, as `_predictions`
         self.rate = 1.0 - float(np.exp(-1.0 / error_frames))
         self.scored = 0  # received frames scored: the mean is over these until there are `error_frames` of them
@@ -130,8 +131,7 @@ class GapPredictors:
         miss = np.sum((self._predictions(decoded) - pose) ** 2, axis=1)
         self.error += max(self.rate, 1.0 / self.scored) * (miss - self.error)
         filtered = [k.tick(pose) for k in self.kalmans]
-        smoothest = filtered[int(np.argmax([k.r for k in self.kalmans]))]
-        estimates = np.stack([pose, *filtered, smoothest])
+        estimates = np.stack([pose, *filtered, filtered[self.smoothest]])
         self.bias, self.last, self.weights = pose - decoded, np.array(pose, dtype=np.float64), None
         return np.asarray(self._weights() @ estimates)
 
