@@ -191,8 +191,7 @@ def checks(results: dict[str, Any], timing: dict[str, Any] | None = None) -> dic
         out["plbm_ea_crossing_free_ticks_at_least_99pct"] = timing["plbm_ea_crossing_tick_frac"] <= 0.01
         if timing.get("budget_ms"):
             out["search_p99_within_budget"] = timing["search_ms_p99"] <= timing["budget_ms"]
-            limit = timing.get("limit_ms", 1.2 * timing["budget_ms"])  # runs from before the limit had its own value
-            out["search_max_within_limit"] = timing["search_ms_max"] <= limit
+            out["search_max_within_limit"] = timing["search_ms_max"] <= timing["limit_ms"]
     if "executed_collision_points" in ea:
         out["plbm_ea_zero_executed_collision_points"] = ea["executed_collision_points"]["max"] == 0
         out["plbm_ea_zero_contacts"] = all(ea[f"contacts_{k}"]["max"] == 0 for k in ("table", "audience", "self"))

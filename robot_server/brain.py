@@ -258,13 +258,17 @@ class Brain:
         if self.ticks_since_frame is None or self.last_style is None:
             return self.rest_z, "rest"
         self.ticks_since_frame += 1
-        age_s = self.ticks_since_frame / self.tick_hz
+        age_s = self._frame_age_s()
         if age_s <= cfg.hold_s:
             return self.last_style, "last"
         if age_s <= cfg.rest_s:
             recalled = self._recall(audience_z)
             return (recalled, "recalled") if recalled is not None else (self.last_style, "last")
         return self.rest_z, "rest"
+
+    def _frame_age_s(self) -> float:
+        """Seconds since the last frame (infinite before the first)."""
+        return np.inf if self.ticks_since_frame is None else self.ticks_since_frame / self.tick_hz
 
     def step(self, frame: StyleInput | None, audience_z: np.ndarray | None = None) -> TickOutput:
         """`tick`, then `plan`: one whole tick, for callers with no command to send in between."""
@@ -295,8 +299,9 @@ class Brain:
         if self.cfg.relax and self.cfg.search and not self.anchored:
             pose = self._relax(pose, free_style, tau)
         if self.anchored:
-            trusted = source == "fresh" or (source == "last" and frame is None and self.ticks_since_frame is not None
-                                            and self.ticks_since_frame <= self.cfg.hold_s * self.tick_hz)
+            # the fill carries a loss only while the watchdog still holds the last style
+            trusted = source == "fresh" or (source == "last" and frame is None
+                                            and self._frame_age_s() <= self.cfg.hold_s)
             pose = self._reanchor(pose, frame if source == "fresh" else None, fill=trusted)
             if self.cfg.relax and self.cfg.search and self.cfg.relax_nearest:
                 # the command follows the received poses, which the search cannot bend: near the boundary it is
