@@ -112,6 +112,12 @@ class BodyModel:
         self._geometry = self._geometry_table()
         self.tips = [self._site(f"hand_tip_{s}") for s in "lr"]
         self._elbow_wrist = [[self.body_names.index(f"{part}_{s}") for part in ("forearm", "hand")] for s in "lr"]
+        # arm_points' table: the bodies of each arm's elbow, wrist and tip, the tip sites, the shoulders, the frame
+        tip_bodies = [self.tips[arm][1] for arm in range(2)]
+        point_bodies = [b for arm in range(2) for b in (*self._elbow_wrist[arm], tip_bodies[arm])]
+        self._point_table: tuple[np.ndarray, np.ndarray, np.ndarray, int, int, np.ndarray] = (
+            np.array(point_bodies), np.array(tip_bodies), np.array([self.tips[arm][2] for arm in range(2)]),
+            self.shoulders[0], self.shoulders[1], np.ascontiguousarray(WORLD_TO_TORSO))
         # MuJoCo's side: its data, the geoms of every pair, the tip sites
         self._data = mujoco.MjData(model)
         self._qpos_adr = model.jnt_qposadr[model.actuator_trnid[:, 0]].copy()
@@ -264,32 +270,28 @@ class BodyModel:
         return np.minimum(self.clearance(q, frames=frames), self.reach_m), self.arm_points(q, frames)
 
     def _exact(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """MuJoCo's distance for every pair the compiled bound puts within `reach_m`; the rest are past it. The bound
+        never exceeds a non-negative distance and is negative at every contact (tests), so this equals asking MuJoCo
+        for every pair, at a fraction of the cost (most pairs are far apart)."""
         m, d = self.model, self._data
-        out = np.empty((len(q), len(self.pairs)))
-        world = np.empty((len(q), 2, 3, 3))
-        centre = np.empty((len(q), 3))
+        frames = self.fk(q)
+        near = self.clearance(q, frames=frames) < self.reach_m
+        out = np.full(near.shape, self.reach_m)
         fromto = np.zeros(6)
-        for i, qi in enumerate(q):
-            d.qpos[self._qpos_adr] = qi
-            mujoco.mj_kinematics(m, d)
-            for k, (a, b) in enumerate(self._pair_geoms):
-                out[i, k] = mujoco.mj_geomDistance(m, d, a, b, self.reach_m, fromto)
-            centre[i] = 0.5 * (d.xpos[self.shoulders[0]] + d.xpos[self.shoulders[1]])
-            for arm in range(2):
-                world[i, arm, :2] = d.xpos[self._elbow_wrist[arm]]
-                world[i, arm, 2] = d.site_xpos[self.tips[arm][0]]
-        return np.minimum(out, self.reach_m), (world - centre[:, None, None]) @ WORLD_TO_TORSO.T
+        posed = -1
+        for i, k in zip(*np.nonzero(near), strict=True):  # row by row
+            if i != posed:
+                d.qpos[self._qpos_adr] = q[i]
+                mujoco.mj_kinematics(m, d)
+                posed = i
+            a, b = self._pair_geoms[k]
+            out[i, k] = min(mujoco.mj_geomDistance(m, d, a, b, self.reach_m, fromto), self.reach_m)
+        return out, self.arm_points(q, frames)
 
     def arm_points(self, q: np.ndarray, frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """Elbows, wrists and hand tips (N, 2, 3, 3) in the torso frame (shoulder-centred), as eq. (32) takes them."""
         pos, rot = frames if frames is not None else self.fk(q)
-        out = np.empty((len(pos), 2, 3, 3))
-        centre = 0.5 * (pos[:, self.shoulders[0]] + pos[:, self.shoulders[1]])
-        for arm in range(2):
-            _, body, site = self.tips[arm]
-            out[:, arm, :2] = pos[:, self._elbow_wrist[arm]]
-            out[:, arm, 2] = pos[:, body] + rot[:, body] @ site
-        return (out - centre[:, None, None]) @ WORLD_TO_TORSO.T
+        return kernels.arm_points(pos, rot, *self._point_table).reshape(len(pos), 2, 3, 3)
 
     def clearance(self, q: np.ndarray, frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """The bound: lower bounds on the signed distance [m] of every pair in `pairs` (N, n_pairs) for joint

@@ -57,6 +57,29 @@ def fk(q: np.ndarray, order: np.ndarray, parent: np.ndarray, body_pos: np.ndarra
 
 
 @compiled
+def arm_points(pos: np.ndarray, rot: np.ndarray, bodies: np.ndarray, tips: np.ndarray, sites: np.ndarray,
+               shoulder_l: int, shoulder_r: int, to_torso: np.ndarray) -> np.ndarray:
+    """Each arm's elbow, wrist and hand tip (N, 6, 3) in the torso frame, centred between the shoulders, from the
+    bodies' world frames (`fk`): point j is the origin of body bodies[j], and every third (a tip) adds its site, the
+    position sites[arm] in body tips[arm]."""
+    n = pos.shape[0]
+    out = np.empty((n, 6, 3))
+    p = np.empty(3)
+    for i in range(n):
+        for j in range(6):
+            for u in range(3):
+                p[u] = pos[i, bodies[j], u] - 0.5 * (pos[i, shoulder_l, u] + pos[i, shoulder_r, u])
+            if j % 3 == 2:
+                arm = j // 3
+                for u in range(3):
+                    for v in range(3):
+                        p[u] += rot[i, tips[arm], u, v] * sites[arm, v]
+            for u in range(3):
+                out[i, j, u] = to_torso[u, 0] * p[0] + to_torso[u, 1] * p[1] + to_torso[u, 2] * p[2]
+    return out
+
+
+@compiled
 def _compose(pos: np.ndarray, rot: np.ndarray, local_pos: np.ndarray, local_rot: np.ndarray, out_pos: np.ndarray,
              out_rot: np.ndarray) -> None:
     """A frame given in another's (pos (3,), rot (3, 3)) in the world: pos + rot local_pos, rot local_rot."""

@@ -48,8 +48,8 @@ def test_the_batched_bound_never_overstates_mujocos_distance(robot, body):
 
 def test_the_exact_path_is_mujocos_distance(robot, body):
     m, d = robot.model, robot.data
-    q = np.random.default_rng(1).uniform(robot.limits().lower, robot.limits().upper, (10, 12))
-    got = body.evaluate(q)[0]  # ten configurations: the exact path
+    q = np.random.default_rng(1).uniform(robot.limits().lower, robot.limits().upper, (60, 12))
+    got = np.vstack([body.evaluate(q[i : i + 10])[0] for i in range(0, 60, 10)])  # ten at a time: the exact path
     fromto = np.zeros(6)
     for i, qi in enumerate(q):
         d.qpos[robot.qpos_adr] = qi
@@ -57,6 +57,8 @@ def test_the_exact_path_is_mujocos_distance(robot, body):
         for k, (g1, g2) in enumerate(body.pair_names):
             ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in (g1, g2)]
             assert got[i, k] == pytest.approx(min(mujoco.mj_geomDistance(m, d, *ids, 1.0, fromto), body.reach_m))
+    # the path asks MuJoCo only for the pairs the bound puts within reach: both kinds, and contacts, were met here
+    assert (got < 0).sum() > 5 and (got == body.reach_m).mean() > 0.5
 
 
 def test_the_pairs_follow_the_model(body):
