@@ -62,6 +62,9 @@ class BrainConfig:
     gap_error_s: float = 1.5  # ... the predictors' errors averaged over this long
     gap_process_noise: float = 1e-2  # ... the Kalman filters' (the dropout experiment's tuned baseline on Bandai)
     gap_measurement_noise: tuple[float, ...] = (1e-5, 1e-3, 3e-2, 1e-1)  # ... one filter per sensor noise assumed
+    gap_horizons: int = 4  # ... the predictors scored at each gap length up to this many ticks, and weighted by their
+    # errors at the gap's length so far (1: one error for every length, the weights fixed for a gap)
+    gap_weight_rate: float = 0.3  # ... how far the weights move each lost tick towards the gap length's (1: at once)
     fresh_pose: Literal["filtered", "received"] = "filtered"  # anchored, gap_fill "predictors": on a fresh tick the
     # command follows the predictors' blend of estimates (a noisy sensor's pose filtered, a clean one's as it is) or
     # the received pose itself
@@ -93,9 +96,12 @@ class BrainConfig:
                               "the robot holds the last style, then recalls, then rests")
         if not (self.relax_margin_m >= 0 and self.relax_inertia >= 0):
             raise ConfigError("--brain.relax-margin-m and --brain.relax-inertia must be at least 0")
-        if self.commit_ticks < 1 or self.reanchor_gap_frames < 1:
-            raise ConfigError("--brain.commit-ticks and --brain.reanchor-gap-frames must be at least 1")
+        if self.commit_ticks < 1 or self.reanchor_gap_frames < 1 or self.gap_horizons < 1:
+            raise ConfigError("--brain.commit-ticks, --brain.reanchor-gap-frames and --brain.gap-horizons must be at "
+                              "least 1")
         require_positive("--brain.gap-error-s", self.gap_error_s)
+        if not 0.0 < self.gap_weight_rate <= 1.0:
+            raise ConfigError(f"--brain.gap-weight-rate must be in (0, 1], got {self.gap_weight_rate}")
         require_positive("--brain.gap-process-noise", self.gap_process_noise)
         if not self.gap_measurement_noise or min(self.gap_measurement_noise) <= 0:
             raise ConfigError(f"--brain.gap-measurement-noise needs positive values, got {self.gap_measurement_noise}")
@@ -322,7 +328,8 @@ class Brain:
 
     def _new_gap_fill(self, initial: np.ndarray) -> GapPredictors:
         cfg = self.cfg
-        return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise, cfg.gap_error_s * self.tick_hz)
+        return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise, cfg.gap_error_s * self.tick_hz,
+                             horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate)
 
     def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None, fill: bool = True) -> np.ndarray:
         """Anchored decoding: a received pose replaces the decoder's own in its context, and the command follows it

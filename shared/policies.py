@@ -92,10 +92,14 @@ class ConstantVelocityKalman(PosePolicy):
 
 class GapPredictors:
     """Fills a gap in the received poses with a blend of predictors, each weighted by how well it predicted the
-    received poses one tick ahead: the decoder's continuation (given each tick, offset by its error at the last
-    received pose), a bank of constant-velocity Kalman filters that differ in the sensor noise they assume, and the
-    held pose. Weight 1 / error^power, the errors averaged over the frames received so far, at most the last
-    `error_frames` (an exponential mean); the weights are fixed for the length of a gap, so the blend does not jump.
+    received poses: the decoder's continuation (given each tick, offset by its error at the last received pose), a
+    bank of constant-velocity Kalman filters that differ in the sensor noise they assume, and the held pose. Weight
+    1 / error^power, the errors averaged over the frames received so far, at most the last `error_frames` (an
+    exponential mean), one error per gap length up to `horizons` ticks (a received pose scores every predictor at
+    the length of the gap before it). Through a gap the weights start from the one-tick ones and move
+    `weight_rate` of the way towards those of the gap's length each tick, so the blend does not jump as the
+    predictor that fits the gap changes (a filter's extrapolation for a short gap, the hold or the decoder's for a
+    long one).
     A clean tracker makes the prediction of the filter that trusts it the best, a noisy one that of a filter that
     smooths it (or the decoder's, or the hold). `received` gives the same blend of what each predictor makes of the
     received pose (the multiple-model filter of tracking): a filter's estimate; for the decoder, which predicts the
@@ -103,36 +107,48 @@ class GapPredictors:
     best guessed by holding the last is a noisy one)."""
 
     def __init__(self, initial: np.ndarray, process_noise: float, measurement_noise: tuple[float, ...],
-                 error_frames: float, power: float = 4.0) -> None:
+                 error_frames: float, power: float = 4.0, horizons: int = 1, weight_rate: float = 1.0) -> None:
         assert len(measurement_noise) >= 1, "at least one Kalman filter"
+        assert horizons >= 1, "at least one horizon"
         self.kalmans = [ConstantVelocityKalman(initial, process_noise, r) for r in measurement_noise]
         self.smoothest = int(np.argmax(measurement_noise))  # the filter that trusts the sensor least
-        self.error = np.full(len(self.kalmans) + 2, 1e-3)  # mean squared one-tick prediction error, as `_predictions`
+        # mean squared prediction error of each predictor (as `_predictions`) h ticks after the last received pose,
+        # h = 1 ... horizons (the last also for every longer gap), scored on the received poses at that horizon
+        self.error = np.full((horizons, len(self.kalmans) + 2), 1e-3)
         self.rate = 1.0 - float(np.exp(-1.0 / error_frames))
-        self.scored = 0  # received frames scored: the mean is over these until there are `error_frames` of them
+        self.scored = np.zeros(horizons, dtype=np.int64)  # poses scored per horizon: the mean is over these until
+        # there are `error_frames` of them
+        self.since = 0  # ticks since the last received pose
         self.power = power
         self.bias = np.zeros(NUM_FEATURES)  # the received pose minus the decoder's, at the last fresh tick
         self.last = np.array(initial, dtype=np.float64)
-        self.weights: np.ndarray | None = None  # this gap's, once it starts
+        self.weight_rate = weight_rate  # how far a gap's weights move each tick towards its horizon's (1: at once)
+        self.weights: np.ndarray | None = None  # the gap's weights at its last tick, once it starts
 
     def _predictions(self, decoded: np.ndarray) -> np.ndarray:
         """Each predictor's pose for this tick (decoder, the filters, hold), without taking a tick."""
         filters = [renormalize(k.x[0] + k.x[1]) for k in self.kalmans]
         return np.stack([decoded + self.bias, *filters, self.last])
 
-    def _weights(self) -> np.ndarray:
-        inverse = np.maximum(self.error, 1e-12) ** -self.power
+    def _weights(self, h: int = 1) -> np.ndarray:
+        """The predictors' weights h ticks after the last received pose: by their errors at that horizon, or at the
+        longest shorter one scored so far."""
+        b = min(h, len(self.error)) - 1
+        while b > 0 and self.scored[b] == 0:
+            b -= 1
+        inverse = np.maximum(self.error[b], 1e-12) ** -self.power
         return np.asarray(inverse / inverse.sum())
 
     def received(self, pose: np.ndarray, decoded: np.ndarray) -> np.ndarray:
         """A fresh tick: score each predictor on `pose`, take it in (`decoded`: the decoder's prediction of it), and
         return the blend of the estimates (not renormalized)."""
-        self.scored += 1
+        b = min(self.since + 1, len(self.error)) - 1
+        self.scored[b] += 1
         miss = np.sum((self._predictions(decoded) - pose) ** 2, axis=1)
-        self.error += max(self.rate, 1.0 / self.scored) * (miss - self.error)
+        self.error[b] += max(self.rate, 1.0 / self.scored[b]) * (miss - self.error[b])
         filtered = [k.tick(pose) for k in self.kalmans]
         estimates = np.stack([pose, *filtered, filtered[self.smoothest]])
-        self.bias, self.last, self.weights = pose - decoded, np.array(pose, dtype=np.float64), None
+        self.bias, self.last, self.weights, self.since = pose - decoded, np.array(pose, dtype=np.float64), None, 0
         return np.asarray(self._weights() @ estimates)
 
     def seed(self, poses: np.ndarray) -> None:
@@ -145,16 +161,20 @@ class GapPredictors:
     def lost(self, decoded: np.ndarray) -> np.ndarray:
         """A lost tick: the blend's pose (`decoded`: the decoder's continuation this tick), not renormalized."""
         predicted = np.stack([decoded + self.bias, *[k.tick(None) for k in self.kalmans], self.last])
-        return self._gap_blend(predicted)
+        self.since += 1
+        self.weights = self._gap_weights(self.since)
+        return np.asarray(self.weights @ predicted)
 
     def predict(self, decoded: np.ndarray) -> np.ndarray:
         """The blend's pose for this tick without taking a tick (the pose a returning frame glides from)."""
-        return self._gap_blend(self._predictions(decoded))
+        return np.asarray(self._gap_weights(self.since + 1) @ self._predictions(decoded))
 
-    def _gap_blend(self, predicted: np.ndarray) -> np.ndarray:
+    def _gap_weights(self, h: int) -> np.ndarray:
+        """The weights h ticks into a gap: from the one-tick weights at its start, `weight_rate` of the way towards
+        the horizon's each tick, so the blend changes predictor smoothly as the gap grows."""
         if self.weights is None:
-            self.weights = self._weights()
-        return np.asarray(self.weights @ predicted)
+            return self._weights(1)
+        return np.asarray(self.weights + self.weight_rate * (self._weights(h) - self.weights))
 
 
 class OneEuroHold(PosePolicy):
