@@ -91,7 +91,9 @@ def run_dropout(models: Models, seqs: list[Sequence], validation: list[Sequence]
     return write_outputs(out, "dropout", {"results": results, "p_connect": list(p_values), "replicas": replicas,
                                           "sequences": [s.name for s in seqs], "splits": splits,
                                           "tuned": tuned.as_dict(), "frontier": frontier, "files": files,
-                                          "checks": checks(results)}, rows)
+                                          "checks": checks(results, frontier),
+                                          **({"anchored_targets": anchored_targets(results, frontier)}
+                                             if "anchored" in results else {})}, rows)
 
 
 def frontier_points(results: dict[str, Any], sweep_rows: list[dict[str, Any]], p: str) -> dict[str, Any]:
@@ -109,7 +111,7 @@ def frontier_points(results: dict[str, Any], sweep_rows: list[dict[str, Any]], p
             "dominated_by": {a: [b for b in bs if b != "A"] for a, bs in dominated.items()}}
 
 
-def checks(results: dict[str, Any]) -> dict[str, bool]:
+def checks(results: dict[str, Any], frontier: dict[str, Any] | None = None) -> dict[str, bool]:
     """The paper's orderings on medians (DTW-MSE, as the paper scores), and the raw-accuracy facts beside them."""
     def med(sig: str, p: str, m: str) -> float:
         return results[sig][p][m]["median"]
@@ -126,6 +128,50 @@ def checks(results: dict[str, Any]) -> dict[str, bool]:
     if "C" in results:
         out["D_at_least_as_accurate_as_C_dtw_most_p"] = (
             sum(med("D", p, "mse_dtw") <= med("C", p, "mse_dtw") for p in ps) > len(ps) / 2)
+    if "anchored" in results:
+        targets = anchored_targets(results, frontier)
+        names = dict.fromkeys(k for per in targets.values() for k, v in per.items() if isinstance(v, bool))
+        out |= {f"anchored_{k}": all(per[k] for per in targets.values() if k in per) for k in names}
+    return out
+
+
+POSE_BASELINES = ("E", "extrapolate", "kalman")  # the accuracy target's: the best of these at each P
+
+
+def anchored_targets(results: dict[str, Any], frontier: dict[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """The anchored mode's targets at each P (medians): its raw MSE against the best pose baseline's, its jerk against
+    max(0.5 x the Kalman filter's, 1.5 x the truth's) and against half E's, the signals both more accurate and
+    smoother (with the One-Euro sweep's cut-offs at the frontier's P), its lag, and with a noise-free motion known
+    its MSE against that motion next to every other signal's. Which target applies to which data (clean mocap, a
+    noisy tracker, synthetic) is the reader's: every one is reported."""
+    def med(sig: str, p: str, m: str) -> float:
+        return float(results[sig][p][m]["median"])
+
+    out: dict[str, dict[str, Any]] = {}
+    for p in results["anchored"]:
+        mse, jerk = med("anchored", p, "mse"), med("anchored", p, "jerk")
+        best = min(med(b, p, "mse") for b in POSE_BASELINES)
+        jerk_target = max(0.5 * med("kalman", p, "jerk"), 1.5 * med("A", p, "jerk"))
+        rivals = [s for s in results if s not in ("A", "B", "anchored")]
+        dominated = [s for s in rivals if med(s, p, "mse") <= mse and med(s, p, "jerk") <= jerk]
+        if frontier is not None and f"{frontier['p_connect']:g}" == p:
+            dominated += [f"E_1euro@{c['min_cutoff_hz']:g}Hz" for c in frontier["E_1euro_sweep"]
+                          if c["mse"] <= mse and c["jerk"] <= jerk]
+        row: dict[str, Any] = {
+            "mse_over_best_pose_baseline": round(mse / best, 3), "jerk_over_target": round(jerk / jerk_target, 3),
+            "jerk_over_E": round(jerk / med("E", p, "jerk"), 3), "dominated_by": dominated,
+            "lag_frames": med("anchored", p, "lag_frames"),
+            "mse_at_most_best_pose_baseline": mse <= best, "jerk_within_target": jerk <= jerk_target,
+            "not_dominated": not dominated, "jerk_at_most_half_E": jerk <= 0.5 * med("E", p, "jerk"),
+        }
+        if float(p) >= 0.5:
+            row["lag_at_most_1_for_p_ge_0.5"] = row["lag_frames"] <= 1
+        if "mse_clean" in results["anchored"][p]:
+            clean = med("anchored", p, "mse_clean")
+            nearest = min(med(s, p, "mse_clean") for s in rivals if "mse_clean" in results[s][p])
+            row["mse_clean_over_nearest_other"] = round(clean / nearest, 3)
+            row["mse_clean_at_most_every_other"] = clean <= nearest
+        out[p] = row
     return out
 
 

@@ -163,6 +163,19 @@ def verdict(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def anchored_table(targets: dict[str, dict[str, Any]]) -> str:
+    """The anchored mode's targets per P: each ratio at most 1 meets its target (`plbm-lab dropout` computes them)."""
+    clean = any("mse_clean_over_nearest_other" in t for t in targets.values())
+    lines = ["| P | raw MSE / best of E, extrapolate, kalman | jerk / max(0.5 kalman, 1.5 truth) | jerk / (0.5 E) | "
+             "lag [frames] | more accurate and smoother |" + (" mse_clean / nearest other signal |" if clean else ""),
+             "|---|---|---|---|---|---|" + ("---|" if clean else "")]
+    for p, t in targets.items():
+        lines.append(f"| {p} | {t['mse_over_best_pose_baseline']:.3g} | {t['jerk_over_target']:.3g} | "
+                     f"{2 * t['jerk_over_E']:.3g} | {t['lag_frames']:g} | {', '.join(t['dominated_by']) or '-'} |"
+                     + (f" {t.get('mse_clean_over_nearest_other', float('nan')):.3g} |" if clean else ""))
+    return "\n".join(lines)
+
+
 def frontier_figure(fr: dict[str, Any], path: Path, title: str) -> Path:
     """The frontier figure, drawn from the JSON."""
     from experiments.dropout import frontier_figure as draw
@@ -191,6 +204,9 @@ def section(kind: str, name: str, r: dict[str, Any], dataset: str, figs_dir: Pat
         t = r.get("tuned", {})
         body += (f"Baselines tuned on {len(t.get('validation', []))} validation clips (objective {t.get('objective')}):"
                  f" Kalman {t.get('kalman')}, One-Euro {t.get('one_euro')}.\n\n{verdict(r)}\n\n{dropout_table(r)}\n")
+        if "anchored_targets" in r:
+            body += ("\nThe anchored mode's targets (medians; a ratio at most 1 meets its target):\n\n"
+                     + anchored_table(r["anchored_targets"]) + "\n")
         if "frontier" in r:
             fig = f"frontier_{name}.png"
             if figs_dir is not None:

@@ -55,6 +55,18 @@ def test_dropout_reduced(models, seqs, tmp_path):
     for key in ("json", "csv", "fig14", "fig15", "frontier"):
         assert (tmp_path / r["files"][key].split("/")[-1]).exists()
     assert json.loads((tmp_path / "dropout.json").read_text())["results"]["A"]["0.5"]["mse"]["max"] == 0.0
+    if "anchored" in r["results"]:  # the anchored mode's targets, each from the medians
+        t = r["anchored_targets"]["0.5"]
+        best = min(med[b]["mse"] for b in ("E", "extrapolate", "kalman"))
+        assert t["mse_over_best_pose_baseline"] == round(med["anchored"]["mse"] / best, 3)
+        assert r["checks"]["anchored_mse_at_most_best_pose_baseline"] == (med["anchored"]["mse"] <= best)
+        target = max(0.5 * med["kalman"]["jerk"], 1.5 * med["A"]["jerk"])
+        assert r["checks"]["anchored_jerk_within_target"] == (med["anchored"]["jerk"] <= target)
+        rivals = [s for s in SIGNALS if s not in ("A", "B", "anchored")]
+        assert set(t["dominated_by"]) >= {s for s in rivals if med[s]["mse"] <= med["anchored"]["mse"]
+                                          and med[s]["jerk"] <= med["anchored"]["jerk"]}
+        assert r["checks"]["anchored_lag_at_most_1_for_p_ge_0.5"] == (med["anchored"]["lag_frames"] <= 1)
+        assert "mse_clean_at_most_every_other" in t  # a synthetic truth knows its noise-free motion
 
 
 def test_a_test_clip_cannot_be_tuned_on(models, seqs):

@@ -100,7 +100,7 @@ def test_the_gap_fill_weights_the_predictor_that_predicted_best():
     """A clean tracker: the prediction of the Kalman filter that trusts it weighs most, the fill follows the motion
     through short gaps better than holding, and a received pose is followed as it is. A noisy one on a still arm:
     that filter weighs little, the fill stays nearer than its extrapolation of the noise, and received poses are
-    smoothed. Within a gap the weights stay fixed."""
+    smoothed. With one error for every gap length the weights stay fixed within a gap."""
     x = _stream(150)
     received = np.random.default_rng(1).random(150) < 0.5
     received[:20] = True
@@ -121,3 +121,31 @@ def test_the_gap_fill_weights_the_predictor_that_predicted_best():
     gaps = np.flatnonzero(lost[1:] & lost[:-1])  # consecutive lost ticks share their gap's weights
     k = np.cumsum(lost)[gaps + 1] - 1
     np.testing.assert_array_equal(w[k], w[k - 1])
+
+
+def test_the_gap_fill_weights_each_gap_length_by_the_predictor_that_predicted_it_best():
+    """A fast oscillation, received with gaps of six frames: one tick ahead the filter that trusts the tracker
+    predicts best, six ahead its extrapolation overshoots and holding the last pose is nearer. Each gap length keeps
+    its own errors, and through a gap the weights move from the one-tick ones towards the long gap's, a step a tick."""
+    t = np.arange(400)
+    x = np.tile([0.0, -1.0, 0.0], 6)[None].repeat(400, 0)
+    x[:, 0] += 0.6 * np.sin(2 * np.pi * t / 14)
+    x[:, 3] += 0.6 * np.cos(2 * np.pi * t / 14)
+    x = renormalize(x)
+    received = np.ones(400, dtype=bool)
+    for start in range(30, 390, 12):
+        received[start : start + 6] = False
+    g = GapPredictors(x[0], process_noise=1e-2, measurement_noise=(1e-5, 1e-1), error_frames=45, horizons=4,
+                      weight_rate=0.3)
+    decoded = np.roll(x, 3, axis=0)  # a decoder three frames behind
+    hold_weight = []
+    for k in range(400):
+        if received[k]:
+            g.received(x[k], decoded[k])
+        else:
+            g.lost(decoded[k])
+            hold_weight.append(g.weights[-1])
+    assert np.argmax(g._weights(1)) == 1 and np.argmax(g._weights(4)) == 3  # the filter; the hold
+    last_gap = np.array(hold_weight[-6:])
+    np.testing.assert_allclose(last_gap[:3], last_gap[0])  # lengths 2 and 3 never scored: the one-tick weights
+    assert np.all(np.diff(last_gap[2:]) > 0) and last_gap[-1] < g._weights(4)[-1]  # gliding towards the hold
