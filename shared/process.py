@@ -3,6 +3,7 @@ the rerun web server child of the live pages."""
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import socket
@@ -98,6 +99,57 @@ SWITCH_INTERVAL_S = 2e-4  # how long a thread may hold the GIL while another wai
 # Zenoh callback that arrives while the 30 Hz loop computes waits at most this long
 
 
+SCHED_SLICE_S = 1e-4  # the CPU slice each thread asks the kernel's scheduler for (Linux's default: 0.7-3 ms): a
+# thread woken by a frame (Zenoh's, the router's, the robot's tick) runs within about this long while a neighbour
+# computes, instead of waiting out the neighbour's slice. `plbm-lab scale`, 2 sessions on 2 cores: transport p99
+# 1.7-3.6 ms and tick lateness p99 0.3 ms, against 5.4-6.6 and 2.5-3.2 with the default slice
+
+
+class _SchedAttr(ctypes.Structure):
+    """Linux's `struct sched_attr` (the first version, 56 bytes)."""
+
+    _fields_ = [("size", ctypes.c_uint32), ("sched_policy", ctypes.c_uint32), ("sched_flags", ctypes.c_uint64),
+                ("sched_nice", ctypes.c_int32), ("sched_priority", ctypes.c_uint32), ("sched_runtime", ctypes.c_uint64),
+                ("sched_deadline", ctypes.c_uint64), ("sched_period", ctypes.c_uint64),
+                ("sched_util_min", ctypes.c_uint32), ("sched_util_max", ctypes.c_uint32)]
+
+
+_SCHED_SYSCALLS = {"x86_64": (314, 315), "aarch64": (274, 275)}  # sched_setattr, sched_getattr
+
+
+def _sched_syscalls() -> tuple[int, int] | None:
+    """sched_setattr's and sched_getattr's numbers here, or None where the request does not apply."""
+    if sys.platform != "linux" or os.sched_getscheduler(0) != os.SCHED_OTHER:
+        return None
+    return _SCHED_SYSCALLS.get(os.uname().machine)
+
+
+def sched_slice() -> float | None:
+    """The calling thread's scheduler slice [s] (Linux), or None where it cannot be read."""
+    numbers = _sched_syscalls()
+    if numbers is None:
+        return None
+    got = _SchedAttr()
+    if ctypes.CDLL(None).syscall(numbers[1], 0, ctypes.byref(got), ctypes.sizeof(_SchedAttr), 0) != 0:
+        return None
+    return float(got.sched_runtime) / 1e9
+
+
+def request_sched_slice(seconds: float = SCHED_SLICE_S) -> float | None:
+    """Ask the scheduler for a slice of `seconds` for the calling thread and the threads it starts from now on (the
+    normal policy and nice value kept; 0 returns to the kernel's default). The slice the thread has then [s], or None
+    where this cannot be asked (not Linux, another policy, an unknown architecture): the process runs on as it was.
+    Kernels from 6.12 schedule by it (EEVDF's custom slices); older ones keep their own."""
+    numbers = _sched_syscalls()
+    if numbers is None:
+        return None
+    attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.SCHED_OTHER,
+                      sched_nice=os.getpriority(os.PRIO_PROCESS, 0), sched_runtime=int(seconds * 1e9))
+    if ctypes.CDLL(None).syscall(numbers[0], 0, ctypes.byref(attr), 0) != 0:
+        return None
+    return sched_slice()
+
+
 def freeze_heap() -> None:
     """Move every object alive now (the libraries, the models) out of the garbage collector's reach, once a process is
     set up and before its timed work. A full collection walks every tracked object: with torch and the models loaded
@@ -122,6 +174,7 @@ def cli_main(prog: str, body: Callable[[], object], blas_threads: int | None = B
         if blas_threads is not None:
             limit_blas_threads(blas_threads)
         sys.setswitchinterval(SWITCH_INTERVAL_S)
+        request_sched_slice()  # before any thread starts: Zenoh's and the others take it too
         body()
     except PlbmError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
