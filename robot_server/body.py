@@ -262,31 +262,28 @@ class BodyModel:
 
     def evaluate(self, q: np.ndarray, exact: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The clearance of every pair (N, n_pairs), at most `reach_m`, and the arm points (N, 2, 3, 3) of joint
-        angles (N, 12): MuJoCo's distance query for a few configurations (or `exact`), the compiled bound for many."""
+        angles (N, 12): the compiled bound, and for a few configurations (or `exact`) MuJoCo's distance query on
+        every pair the bound puts within `reach_m`. The bound never exceeds a non-negative distance and is negative
+        at every contact (tests), so the exact clearances equal MuJoCo's for all pairs, at a fraction of the cost."""
         q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        frames = self.fk(q)
+        out = np.minimum(self.clearance(q, frames=frames), self.reach_m)
         if exact if exact is not None else len(q) <= self.exact_max:
-            return self._exact(q)
-        frames = self.fk(q)
-        return np.minimum(self.clearance(q, frames=frames), self.reach_m), self.arm_points(q, frames)
+            self._exact(q, out)
+        return out, self.arm_points(q, frames)
 
-    def _exact(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """MuJoCo's distance for every pair the compiled bound puts within `reach_m`; the rest are past it. The bound
-        never exceeds a non-negative distance and is negative at every contact (tests), so this equals asking MuJoCo
-        for every pair, at a fraction of the cost (most pairs are far apart)."""
+    def _exact(self, q: np.ndarray, out: np.ndarray) -> None:
+        """Replace the bound by MuJoCo's distance in `out` wherever it is within `reach_m`, in place."""
         m, d = self.model, self._data
-        frames = self.fk(q)
-        near = self.clearance(q, frames=frames) < self.reach_m
-        out = np.full(near.shape, self.reach_m)
         fromto = np.zeros(6)
         posed = -1
-        for i, k in zip(*np.nonzero(near), strict=True):  # row by row
+        for i, k in zip(*np.nonzero(out < self.reach_m), strict=True):  # row by row
             if i != posed:
                 d.qpos[self._qpos_adr] = q[i]
                 mujoco.mj_kinematics(m, d)
                 posed = i
             a, b = self._pair_geoms[k]
             out[i, k] = min(mujoco.mj_geomDistance(m, d, a, b, self.reach_m, fromto), self.reach_m)
-        return out, self.arm_points(q, frames)
 
     def arm_points(self, q: np.ndarray, frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """Elbows, wrists and hand tips (N, 2, 3, 3) in the torso frame (shoulder-centred), as eq. (32) takes them."""
