@@ -19,9 +19,9 @@ from shared.zenoh_config import EPHEMERAL_LOOPBACK, ZenohArgs, build_config
 ECHO = """
 import sys, time, zenoh
 sys.path.insert(0, {root!r})
-from shared.process import request_sched_slice
+from shared.process import tune_process
 from shared.zenoh_config import ZenohArgs, build_config
-request_sched_slice()  # as every process of the project runs
+tune_process()  # as every process of the project runs
 conf = build_config(ZenohArgs(), default_listen=[{endpoint!r}], default_connect=[])
 with zenoh.open(conf) as s:
     pub = s.declare_publisher("bench/pong", congestion_control=zenoh.CongestionControl.DROP, express=True)
@@ -33,10 +33,9 @@ with zenoh.open(conf) as s:
 ONEWAY = """
 import sys, time, zenoh
 sys.path.insert(0, {root!r})
-from shared.process import SWITCH_INTERVAL_S, request_sched_slice
+from shared.process import tune_process
 from shared.zenoh_config import ZenohArgs, build_config
-sys.setswitchinterval(SWITCH_INTERVAL_S)  # as every process of the project runs
-request_sched_slice()
+tune_process()  # as every process of the project runs
 conf = build_config(ZenohArgs(), default_listen=[{endpoint!r}], default_connect=[])
 got = []
 def on_frame(sample):

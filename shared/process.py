@@ -150,6 +150,15 @@ def request_sched_slice(seconds: float = SCHED_SLICE_S) -> float | None:
     return sched_slice()
 
 
+def tune_process(blas_threads: int | None = BLAS_THREADS) -> None:
+    """The settings every process of the project runs with, at its edge and before any thread starts: the BLAS
+    threads, the GIL's switch interval and the scheduler slice (Zenoh's threads, started later, take it too)."""
+    if blas_threads is not None:
+        limit_blas_threads(blas_threads)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    request_sched_slice()
+
+
 def freeze_heap() -> None:
     """Move every object alive now (the libraries, the models) out of the garbage collector's reach, once a process is
     set up and before its timed work. A full collection walks every tracked object: with torch and the models loaded
@@ -171,10 +180,7 @@ def cli_main(prog: str, body: Callable[[], object], blas_threads: int | None = B
     from shared.errors import PlbmError
 
     try:
-        if blas_threads is not None:
-            limit_blas_threads(blas_threads)
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        request_sched_slice()  # before any thread starts: Zenoh's and the others take it too
+        tune_process(blas_threads)
         body()
     except PlbmError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
