@@ -148,7 +148,6 @@ class Decoder:
         f32 = np.float32
         m, n, hdim = x.shape[0], c.n_pose, c.hidden
         t = np.empty((m, 4 * hdim), dtype=f32)  # (M, 4H): [context | g] @ W / 2
-        g, y = np.empty((m, hdim), dtype=f32), np.empty(n, dtype=f32)  # the step's scratch
         out = np.empty((m, horizon, n), dtype=f32)
         # the style's half gate term a frame is z_a + w z_b: constant (w = 0), per frame, or the glide from z0
         z_a = z_b = 0.5 * self.style_term(z if z.ndim == 2 else z[:, 0])
@@ -156,18 +155,22 @@ class Decoder:
             z_a = 0.5 * self.style_term(np.asarray(glide[0], dtype=f32).reshape(1, -1))
             z_b = z_b - z_a
         in_scale, alpha_out = f32(0.25 * c.alpha_in), f32(c.alpha_out)
+        now, then = x, np.empty_like(x)  # a frame reads one buffer and writes the next frame's input to the other
         for k in range(horizon):
             if k == 0 and same_start:
-                t[:] = x[:1] @ self._w_xh_half  # every candidate starts from the one state: one row of the GEMM
+                t[:] = now[:1] @ self._w_xh_half  # every candidate starts from the one state: one row of the GEMM
             else:
-                np.matmul(x, self._w_xh_half, out=t)
+                np.matmul(now, self._w_xh_half, out=t)
             w = f32(0.0)
             if z.ndim == 3 and k > 0:
                 z_a = z_b = 0.5 * self.style_term(z[:, k])
             elif glide is not None and z.ndim == 2:
                 w = f32(1.0 - (1.0 - glide[1]) ** (k + 1))
-            rollout_step(t, z_a, z_b, w, s_half, x, g, y, self._w_out_half_t, self._b_out_half, in_scale, alpha_out,
+            rollout_step(t, z_a, z_b, w, s_half, now, then, self._w_out_half_t, self._b_out_half, in_scale, alpha_out,
                          c.residual, self._mean, self._std, self._inv_std, out, k)
+            now, then = then, now
+        if now is not x:
+            x[:] = now
         return out
 
     def decode(self, styles: np.ndarray, context: np.ndarray) -> np.ndarray:

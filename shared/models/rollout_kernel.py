@@ -42,23 +42,25 @@ def tanh32_array(x: np.ndarray) -> None:
 
 @compiled_vector
 def rollout_step(t: np.ndarray, z_a: np.ndarray, z_b: np.ndarray, w: np.float32, s_half: np.ndarray, x: np.ndarray,
-                 g: np.ndarray, y: np.ndarray, w_out_t: np.ndarray, b_out_half: np.ndarray, in_scale: np.float32,
+                 x_next: np.ndarray, w_out_t: np.ndarray, b_out_half: np.ndarray, in_scale: np.float32,
                  alpha_out: np.float32, residual: bool, mean: np.ndarray, std: np.ndarray, inv_std: np.ndarray,
                  out: np.ndarray, k: int) -> None:
-    """One frame of the rollout for M candidates, in place.
+    """One frame of the rollout for M candidates.
 
     t (M, 4H): [context | g] @ W / 2 for this frame, without the style; the style's half gate term is
-    z_a + w z_b (z_a (1 or M, 4H), z_b (M, 4H)). s_half (M, H): s / 2; x (M, p*18 + H): the context poses, then
-    g = 2 h / alpha_cell, both advanced; g (M, H) and y (18,): scratch. w_out_t (18, H) and b_out_half (18,): eq. (10)'s
-    layer with its halves folded in; mean, std, inv_std (18,): the pose standardization. The new standardized poses go
-    to out[:, k] (M, horizon, 18)."""
+    z_a + w z_b (z_a (1 or M, 4H), z_b (M, 4H)). s_half (M, H): s / 2, advanced in place. x (M, p*18 + H): this
+    frame's input, the context poses, then g = 2 h / alpha_cell; the next frame's goes to x_next (a second buffer:
+    the shifted context is a copy that does not overlap, and g is written where it will be read). w_out_t (18, H)
+    and b_out_half (18,): eq. (10)'s layer with its halves folded in; mean, std, inv_std (18,): the pose
+    standardization. The new standardized poses go to out[:, k] (M, horizon, 18)."""
     m, h4 = t.shape
     hd = h4 // 4
-    n = y.shape[0]
+    n = w_out_t.shape[0]
     p18 = x.shape[1] - hd
     shared_a = z_a.shape[0] == 1
     for i in range(m):
-        ti, zai, zbi, si, gi, xi = t[i], z_a[0 if shared_a else i], z_b[i], s_half[i], g[i], x[i]
+        ti, zai, zbi, si, xi, xo = t[i], z_a[0 if shared_a else i], z_b[i], s_half[i], x[i], x_next[i]
+        gi = xo[p18:]
         for j in range(hd):
             # eq. (6)-(8), halved: s/2 = a_in tanh(a/2) (1 + tanh(a_i/2)) / 4 + (1 + tanh(a_f/2)) / 2 * s/2
             a_in = tanh32(ti[j] + zai[j] + w * zbi[j])
@@ -68,27 +70,27 @@ def rollout_step(t: np.ndarray, z_a: np.ndarray, z_b: np.ndarray, w: np.float32,
             s = si[j] * ((a_gf + _ONE) * _HALF) + (a_gi + _ONE) * a_in * in_scale
             si[j] = s
             gi[j] = tanh32(s) * (a_go + _ONE)  # eq. (9): g = tanh(s/2) (1 + tanh(a_o/2)) = 2 h / a_cell
-        for o in range(n):  # eq. (10): a_out tanh(./2)
-            acc = b_out_half[o]
-            wo = w_out_t[o]
-            for j in range(hd):
-                acc += gi[j] * wo[j]
-            v = tanh32(acc) * alpha_out
-            if residual:
-                v += np.float32(2.0) * xi[p18 - n + o] - xi[p18 - 2 * n + o]
-            y[o] = v * std[o] + mean[o]
-        for limb in range(n // 3):  # eq. (11)-(12): each limb vector back on the unit sphere, then (27)
-            a, b, c = y[3 * limb], y[3 * limb + 1], y[3 * limb + 2]
-            r = _ONE / max(np.sqrt(a * a + b * b + c * c), np.float32(1e-9))
-            y[3 * limb], y[3 * limb + 1], y[3 * limb + 2] = a * r, b * r, c * r
         for j in range(p18 - n):  # the context shifts by one pose
-            xi[j] = xi[j + n]
-        for o in range(n):
-            v = (y[o] - mean[o]) * inv_std[o]
-            xi[p18 - n + o] = v
-            out[i, k, o] = v
-        for j in range(hd):
-            xi[p18 + j] = gi[j]
+            xo[j] = xi[j + n]
+        for o in range(0, n, 3):  # a limb at a time: eq. (10) a_out tanh(./2), then (11)-(12) and (27)
+            w0, w1, w2 = w_out_t[o], w_out_t[o + 1], w_out_t[o + 2]
+            a0, a1, a2 = b_out_half[o], b_out_half[o + 1], b_out_half[o + 2]
+            for j in range(hd):  # three dot products in one pass over g
+                a0 += gi[j] * w0[j]
+                a1 += gi[j] * w1[j]
+                a2 += gi[j] * w2[j]
+            v0, v1, v2 = tanh32(a0) * alpha_out, tanh32(a1) * alpha_out, tanh32(a2) * alpha_out
+            if residual:
+                last, before = p18 - n + o, p18 - 2 * n + o
+                v0 += np.float32(2.0) * xi[last] - xi[before]
+                v1 += np.float32(2.0) * xi[last + 1] - xi[before + 1]
+                v2 += np.float32(2.0) * xi[last + 2] - xi[before + 2]
+            v0, v1, v2 = v0 * std[o] + mean[o], v1 * std[o + 1] + mean[o + 1], v2 * std[o + 2] + mean[o + 2]
+            r = _ONE / max(np.sqrt(v0 * v0 + v1 * v1 + v2 * v2), np.float32(1e-9))  # back on the unit sphere
+            v0, v1, v2 = (v0 * r - mean[o]) * inv_std[o], (v1 * r - mean[o + 1]) * inv_std[o + 1], \
+                (v2 * r - mean[o + 2]) * inv_std[o + 2]
+            xo[p18 - n + o], xo[p18 - n + o + 1], xo[p18 - n + o + 2] = v0, v1, v2
+            out[i, k, o], out[i, k, o + 1], out[i, k, o + 2] = v0, v1, v2
 
 
 def compile_rollout() -> None:
@@ -99,5 +101,5 @@ def compile_rollout() -> None:
     t, z = np.zeros((m, 4 * hd), f32), np.zeros((m, 4 * hd), f32)
     x, out = np.zeros((m, p * n + hd), f32), np.zeros((m, 1, n), f32)
     ones = np.ones(n, f32)
-    rollout_step(t, z[:1], z, f32(0.0), np.zeros((m, hd), f32), x, np.zeros((m, hd), f32), np.zeros(n, f32),
-                 np.zeros((n, hd), f32), np.zeros(n, f32), f32(0.25), f32(4.0), False, ones * 0, ones, ones, out, 0)
+    rollout_step(t, z[:1], z, f32(0.0), np.zeros((m, hd), f32), x, x.copy(), np.zeros((n, hd), f32),
+                 np.zeros(n, f32), f32(0.25), f32(4.0), False, ones * 0, ones, ones, out, 0)
