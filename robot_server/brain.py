@@ -51,6 +51,8 @@ class BrainConfig:
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
     reanchor_s: float = 0.1  # anchored decoding: when frames return after a gap, the command glides from the
     # gap's fill onto the received pose with this time constant instead of jumping
+    reanchor_profile: Literal["exponential", "min_jerk"] = "min_jerk"  # ... the glide's shape: an exponential
+    # approach with time constant reanchor_s, or a minimum-jerk ramp (10x^3 - 15x^4 + 6x^5) over reanchor_s
     reanchor_from: Literal["prediction", "command"] = "prediction"  # ... starting from the gap fill's pose for
     # this tick (the motion goes on) or from the last command (the command stands still a tick)
     reanchor_gap_frames: int = 8  # ... after a gap of at least this many frames (a shorter one is followed at once:
@@ -140,6 +142,13 @@ def _blend(pose: np.ndarray, free: np.ndarray, weights: np.ndarray) -> np.ndarra
     return renormalize(out)
 
 
+def _min_jerk_rest(k: int, ticks: float) -> float:
+    """What is left of an offset k ticks into a minimum-jerk glide that lasts `ticks` (1 - 10x^3 + 15x^4 - 6x^5,
+    x = k / (ticks + 1)); 0 from the end on."""
+    x = min(k / (max(ticks, 0.0) + 1.0), 1.0)
+    return 1.0 - x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+
+
 def rest_pose(seed: int = 0) -> np.ndarray:
     """The robot's rest pose as raw limb vectors (18,): arms hanging relaxed."""
     clip = GestureSynth().clip([Segment("rest", 1.0)], Subject(), np.random.default_rng(seed), noisy=False)
@@ -178,6 +187,8 @@ class Brain:
         self.anchored = anchored  # re-anchor the decoder on every received pose (its decoder was trained for it)
         self._offset = np.zeros(18)  # anchored: command minus received pose, decaying after a re-anchor
         self._offset_tau_s = 0.0  # ... its decay's time constant (reanchor_s; recall_smoothing_s after a hand-over)
+        self._ramp: tuple[np.ndarray, int] | None = None  # ... or the offset a min-jerk glide started from, and the
+        # ticks since
         self._handed_over = False  # anchored: past hold_s or decoupled, the decoder's own motion has the command
         self._gap_frames = 0
         self._gap_fill: GapPredictors | None = None  # anchored, gap_fill "predictors": what fills a gap
@@ -350,15 +361,17 @@ class Brain:
             else:  # a fill is a guess for a short loss: a long one, or a decoupled operator, is the decoder's
                 if not self._handed_over and self._last_command is not None:
                     self._offset, self._offset_tau_s = self._last_command - predicted, cfg.recall_smoothing_s
+                    self._ramp = None
                 self._handed_over, base = True, predicted
         else:
             received = renormalize(np.asarray(frame.pose, dtype=np.float64))
             self.dec.anchor(self.state, self.dec.pose_std.apply(received))
             start: np.ndarray | None = None  # where the command glides from after a gap
-            tau_s = cfg.reanchor_s
+            tau_s, ramp = cfg.reanchor_s, cfg.reanchor_profile == "min_jerk"
             if self._handed_over:  # the fill stood still meanwhile: it starts again from this pose; the command
                 # may be far from it, so it glides back as slowly as it left
                 start, tau_s = self._last_command, cfg.recall_smoothing_s
+                ramp = False
                 self._gap_fill = self._new_gap_fill(received) if blend else None
                 self._handed_over = False
             elif self._gap_frames >= cfg.reanchor_gap_frames:
@@ -373,9 +386,17 @@ class Brain:
                     base = renormalize(estimate)
             if start is not None:
                 self._offset, self._offset_tau_s = start - base, tau_s
+                self._ramp = (self._offset, 0) if ramp else None
+                if ramp:
+                    self._offset = self._offset * _min_jerk_rest(1, self.tick_hz * tau_s)
             self._gap_frames = 0
         command = renormalize(base + self._offset)
-        self._offset *= np.exp(-1.0 / (self.tick_hz * max(self._offset_tau_s, 1e-9)))
+        if self._ramp is not None:
+            o0, k = self._ramp
+            self._ramp = (o0, k + 1)
+            self._offset = o0 * _min_jerk_rest(k + 2, self.tick_hz * self._offset_tau_s)
+        else:
+            self._offset *= np.exp(-1.0 / (self.tick_hz * max(self._offset_tau_s, 1e-9)))
         self._last_command = command
         return command
 

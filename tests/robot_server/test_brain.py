@@ -209,10 +209,12 @@ def test_the_pipeline_owns_rate_and_seed(setup):
     assert draws[0] == draws[1] != draws[2]
 
 
-@pytest.mark.parametrize("gap_fill", ["predictors", "continuation"])
-def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill):
+@pytest.mark.parametrize(("gap_fill", "profile"), [("predictors", "min_jerk"), ("predictors", "exponential"),
+                                                  ("continuation", "min_jerk")])
+def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill, profile):
     """Anchored: fresh ticks follow the received pose; after a 20-frame gap the command glides back, no step larger
-    than the truth's largest frame-to-frame step (the gap filled by the predictors' blend, or by the decoder)."""
+    than the truth's largest frame-to-frame step (the gap filled by the predictors' blend, or by the decoder; the
+    glide a minimum-jerk ramp, which ends within reanchor_s, or an exponential approach)."""
     from dataclasses import replace
 
     from robot_server.pipeline import Pipeline, PipelineConfig
@@ -226,11 +228,19 @@ def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill)
     z = m.gesture_encoder.encode_sequence(feats)
     assoc = Associator(AssociatorConfig(sizes=(16, 16, z.shape[1])))
     cfg = PipelineConfig.offline(mode="anchored")
-    pipe = Pipeline(m, assoc, replace(cfg, brain=replace(cfg.brain, gap_fill=gap_fill)), boundary=UNBOUNDED)
+    brain_cfg = replace(cfg.brain, gap_fill=gap_fill, reanchor_profile=profile)
+    pipe = Pipeline(m, assoc, replace(cfg, brain=brain_cfg), boundary=UNBOUNDED)
     pipe.start(feats[:5], z[4])
     gap = range(90, 110)
-    out = np.array([pipe.step(None if t in gap else StyleInput(z[t], None, pose=feats[t])).brain.pose
-                    for t in range(5, 150)])
+    out, offset = [], []
+    for t in range(5, 150):
+        out.append(pipe.step(None if t in gap else StyleInput(z[t], None, pose=feats[t])).brain.pose)
+        offset.append(float(np.abs(pipe.brain._offset).max()))  # what the next tick's command carries
+    out = np.array(out)
+    ramp = round(brain_cfg.reanchor_s * cfg.tick_hz)  # the glide's ticks
+    assert offset[110 - 5] > 0.0  # the command glides ...
+    if profile == "min_jerk":  # ... for `ramp` ticks from the return (t = 110 ... 112), then is on the received poses
+        assert offset[110 - 5 + ramp - 2] > 0.0 and max(offset[110 - 5 + ramp - 1 :]) == 0.0
     truth = feats[5:150]
     # fresh ticks follow the received pose (the predictors' blend of estimates, on a clean tracker, within 0.01)
     np.testing.assert_allclose(out[:80], truth[:80], atol=1e-6 if gap_fill == "continuation" else 0.01)
@@ -297,3 +307,15 @@ def test_the_neck_follows_the_operators_head_within_its_limits_and_rests(setup):
     for t in range(41, 60):
         q = pipe.step(StyleInput(None, z_f[t], decoupled=True, head=(-0.4, 0.0)), z_a[t]).q
     np.testing.assert_allclose(q[:2], [0.0, 0.0], atol=1e-9)
+
+
+def test_the_minimum_jerk_glide_leaves_less_of_the_offset_each_tick_and_none_at_its_end():
+    from itertools import pairwise
+
+    from robot_server.brain import _min_jerk_rest
+
+    rest = [_min_jerk_rest(k, 3.0) for k in range(7)]
+    assert rest[0] == 1.0 and rest[4:] == [0.0, 0.0, 0.0]
+    assert all(a > b for a, b in pairwise(rest[:5]))
+    np.testing.assert_allclose(rest[2], 0.5)  # symmetric: half way at the middle of the ramp
+    np.testing.assert_allclose(rest[1] + rest[3], 1.0)
