@@ -50,7 +50,7 @@ class BrainConfig:
     # fresh one glides instead of jumping; 0 turns it off
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
     reanchor_s: float = 0.1  # anchored decoding: when frames return after a gap, the command glides from the
-    # gap's fill onto the received pose with this time constant instead of jumping
+    # gap's fill onto the received pose over this long (or with this time constant, exponential) instead of jumping
     reanchor_profile: Literal["exponential", "min_jerk"] = "min_jerk"  # ... the glide's shape: an exponential
     # approach with time constant reanchor_s, or a minimum-jerk ramp (10x^3 - 15x^4 + 6x^5) over reanchor_s
     reanchor_from: Literal["prediction", "command"] = "prediction"  # ... starting from the gap fill's pose for
