@@ -83,6 +83,7 @@ def run_dropout(models: Models, seqs: list[Sequence], validation: list[Sequence]
             results[name] = {f"{p:g}": {m: five_numbers([r[m] for r in mine if r["p_connect"] == p])
                                         for m in METRICS if m in mine[0]} for p in p_values}
     frontier = frontier_points(results, sweep_rows, f"{frontier_p:g}")
+    targets = anchored_targets(results, frontier) if "anchored" in results else None
     out.mkdir(parents=True, exist_ok=True)
     files = {"fig15": str(fig15(results, p_values, out / "fig15_dropout.png")),
              "frontier": str(frontier_figure(frontier, out / "frontier.png"))}
@@ -91,9 +92,8 @@ def run_dropout(models: Models, seqs: list[Sequence], validation: list[Sequence]
     return write_outputs(out, "dropout", {"results": results, "p_connect": list(p_values), "replicas": replicas,
                                           "sequences": [s.name for s in seqs], "splits": splits,
                                           "tuned": tuned.as_dict(), "frontier": frontier, "files": files,
-                                          "checks": checks(results, frontier),
-                                          **({"anchored_targets": anchored_targets(results, frontier)}
-                                             if "anchored" in results else {})}, rows)
+                                          "checks": checks(results, targets),
+                                          **({"anchored_targets": targets} if targets is not None else {})}, rows)
 
 
 def frontier_points(results: dict[str, Any], sweep_rows: list[dict[str, Any]], p: str) -> dict[str, Any]:
@@ -111,10 +111,16 @@ def frontier_points(results: dict[str, Any], sweep_rows: list[dict[str, Any]], p
             "dominated_by": {a: [b for b in bs if b != "A"] for a, bs in dominated.items()}}
 
 
-def checks(results: dict[str, Any], frontier: dict[str, Any] | None = None) -> dict[str, bool]:
-    """The paper's orderings on medians (DTW-MSE, as the paper scores), and the raw-accuracy facts beside them."""
+def _median(results: dict[str, Any], sig: str, p: str, metric: str) -> float:
+    """A signal's median of a metric at P(connect) p."""
+    return float(results[sig][p][metric]["median"])
+
+
+def checks(results: dict[str, Any], targets: dict[str, dict[str, Any]] | None = None) -> dict[str, bool]:
+    """The paper's orderings on medians (DTW-MSE, as the paper scores), and the raw-accuracy facts beside them; with
+    `anchored_targets`, whether each holds at every P."""
     def med(sig: str, p: str, m: str) -> float:
-        return results[sig][p][m]["median"]
+        return _median(results, sig, p, m)
 
     ps = list(results["D"])
     high = [p for p in ps if float(p) >= 0.5]
@@ -128,8 +134,7 @@ def checks(results: dict[str, Any], frontier: dict[str, Any] | None = None) -> d
     if "C" in results:
         out["D_at_least_as_accurate_as_C_dtw_most_p"] = (
             sum(med("D", p, "mse_dtw") <= med("C", p, "mse_dtw") for p in ps) > len(ps) / 2)
-    if "anchored" in results:
-        targets = anchored_targets(results, frontier)
+    if targets is not None:
         names = dict.fromkeys(k for per in targets.values() for k, v in per.items() if isinstance(v, bool))
         out |= {f"anchored_{k}": all(per[k] for per in targets.values() if k in per) for k in names}
     return out
@@ -145,7 +150,7 @@ def anchored_targets(results: dict[str, Any], frontier: dict[str, Any] | None = 
     its MSE against that motion next to every other signal's. Which target applies to which data (clean mocap, a
     noisy tracker, synthetic) is the reader's: every one is reported."""
     def med(sig: str, p: str, m: str) -> float:
-        return float(results[sig][p][m]["median"])
+        return _median(results, sig, p, m)
 
     out: dict[str, dict[str, Any]] = {}
     for p in results["anchored"]:
