@@ -24,7 +24,7 @@ from robot_server.safety import JointGuard, SafetyConfig
 from robot_server.sim import Execution
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED, Box
 from shared.features import DEFAULT_GEOMETRY, arm_points
-from shared.metrics import collision_points
+from shared.metrics import collision_points, jerk_index, mse
 from shared.models.bundle import Models
 from shared.policies import ReactiveClamp
 from shared.process import freeze_heap
@@ -35,8 +35,8 @@ from shared.search import SearchConfig
 # paper's clamp on the operator's poses, with the last line
 SIGNALS = ("plbm", "plbm_ea", "plbm_ea_points", "reactive", "anchored_ea")
 METRICS = ("jerk", "mse", "mse_dtw", "lag_frames", "crossings_pre_clamp", "crossing_ticks", "clamp_ticks",
-           "guard_ticks", "executed_collision_points", "contacts_table", "contacts_audience", "contacts_self", "ldlj",
-           "sparc")
+           "guard_ticks", "executed_mse", "executed_jerk", "executed_collision_points", "contacts_table",
+           "contacts_audience", "contacts_self", "ldlj", "sparc")
 
 
 @dataclass
@@ -81,9 +81,11 @@ def joint_targets(poses: np.ndarray, cfg: PipelineConfig | None = None, boundary
     return np.stack(q), guard.cut, run
 
 
-def safety_figures(c: Commanded, boundary: Box, mujoco: bool = True) -> dict[str, float]:
+def safety_figures(c: Commanded, boundary: Box, mujoco: bool = True, truth: np.ndarray | None = None,
+                   models: Models | None = None) -> dict[str, float]:
     """Crossings of the command before the clamp, clamp ticks, last-line ticks, and collisions of the executed motion
-    (eq. 32), from the signal's first decided tick."""
+    (eq. 32), from the signal's first decided tick; with the truth, the executed motion's raw MSE and jerk (what the
+    operator sees the robot do: the joint limits, the velocity limit, the last line and the servo's lag included)."""
     per_tick = [collision_points(p[None], boundary) for p in c.pre_clamp[c.start :]]
     out: dict[str, float] = {"crossings_pre_clamp": float(sum(per_tick)),
                              "crossing_ticks": float(np.count_nonzero(per_tick)),
@@ -93,6 +95,11 @@ def safety_figures(c: Commanded, boundary: Box, mujoco: bool = True) -> dict[str
         executed, kinds = ((c.execution.executed, c.execution.robot.contacts.as_dict()) if c.execution is not None
                            else execute(c.q))
         out["executed_collision_points"] = float(collision_points(executed[c.start :], boundary))
+        if truth is not None and models is not None:
+            std = models.decoder.pose_std
+            ex = std.apply(executed[c.start :])
+            out["executed_mse"] = mse(ex, std.apply(truth[c.start :]))
+            out["executed_jerk"] = jerk_index(ex)
         out.update({f"contacts_{k}": float(v) for k, v in kinds.items()})
     return out
 
@@ -154,7 +161,7 @@ def run_collision(models: Models, seqs: list[Sequence], replicas: int = 5, seed:
             for name, sig in signals.items():
                 if name not in fixed or name.endswith("_ea"):
                     fixed[name] = {**score(sig.poses, seq.features, models, seq.clean),
-                                   **safety_figures(sig, boundary, mujoco)}
+                                   **safety_figures(sig, boundary, mujoco, seq.features, models)}
                 rows.append({"sequence": seq.name, "replica": r, "signal": name, **fixed[name]})
             bar.update(1)
     bar.close()

@@ -215,9 +215,9 @@ def section(kind: str, name: str, r: dict[str, Any], dataset: str, figs_dir: Pat
             figs.insert(0, f"![frontier]({rel}/{dataset}/{fig})")
     elif kind == "collision":
         body += flat_table(r["results"], ("jerk", "mse", "mse_dtw", "lag_frames", "crossings_pre_clamp",
-                                          "crossing_ticks", "clamp_ticks", "guard_ticks",
-                                          "executed_collision_points", "contacts_table", "contacts_audience",
-                                          "contacts_self"))
+                                          "crossing_ticks", "clamp_ticks", "guard_ticks", "executed_mse",
+                                          "executed_jerk", "executed_collision_points", "contacts_table",
+                                          "contacts_audience", "contacts_self"))
         s = r["search"]
         body += (f"\n\nSearch per replan: {s['replans']} replans, p50 {s['search_ms_p50']} ms, p99 {s['search_ms_p99']}"
                  f" ms, max {s['search_ms_max']} ms, {s.get('over_budget', '-')} over the {s.get('budget_ms')} ms "

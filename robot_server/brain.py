@@ -78,7 +78,9 @@ class BrainConfig:
     # the nearest pose inside the boundary, in the decoder's standardized units, to the unconstrained pose; off: the
     # unconstrained pose itself, the blend stopping where the arm's points meet the boundary. Anchored decoding's
     # command (the received poses) gets the same
-    relax_margin_m: float = 0.01  # relax_nearest: the nearest pose keeps the arm's points this far inside [m]
+    relax_margin_m: float = 0.03  # relax_nearest: the nearest pose keeps the arm's points this far inside [m]: more
+    # than the last line's 2 cm (`--safety.guard-box-margin-m`), so the command leaves the last line room (Bandai
+    # validation, executed motion: 0.01 had it act on 63% of the ticks, 0.03 on 14%)
     relax_inertia: float = 1.5  # relax_nearest: weight of the last command in the pose solved for (smooths flips)
     # the unconstrained pose is drawn towards the last command by this weight before its nearest safe pose is taken:
     # that pose can flip between two nearly equal ones from tick to tick

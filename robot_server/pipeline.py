@@ -158,7 +158,7 @@ class Pipeline:
     def _project_from_here(self) -> None:
         if self.constraint is not None:  # the search projects from the joint state the robot is in
             self.constraint.q_now = self.joints.safety.last
-            self.constraint.yaw = self.joints.retarget.yaw
+            self.constraint.arms = self.joints.retarget.arms
 
     def tick(self, frame: StyleInput | None, audience_z: np.ndarray | None = None,
              measured: np.ndarray | None = None) -> PipelineOutput:

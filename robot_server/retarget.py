@@ -18,7 +18,10 @@ ARM_JOINTS: tuple[str, ...] = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw"
 JOINT_NAMES: tuple[str, ...] = ("neck_yaw", "neck_pitch", *(f"{j}_l" for j in ARM_JOINTS),
                                 *(f"{j}_r" for j in ARM_JOINTS))
 DOWN = np.array([0.0, 0.0, -1.0])
-TIE_RAD = 1e-9  # shoulder solutions whose limit excess differs by less are equal: the first is taken
+TIE_RAD = 1e-9  # shoulder solutions whose costs differ by less are equal: the first is taken
+CONTINUITY = 0.01  # weight of a shoulder solution's squared joint distance [rad^2] from the last one, against its
+# squared direction error: 0.01 holds a branch until the other reaches the pose better by about 0.1 (15-20 degrees)
+SINGULAR_REACH = 0.1  # below this |upper arm x world (x, z)| the shoulder's pitch glides to the last one
 
 
 def _rx(a: float) -> np.ndarray:
@@ -82,40 +85,80 @@ def _to_shoulder(cp: float, sp: float, cr: float, sr: float, v: np.ndarray) -> t
 
 
 @compiled
-def _excess(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
-    """How far joint angles (5,) lie outside their limits, summed."""
-    e = 0.0
-    for j in range(q.shape[0]):
-        e += max(lower[j] - q[j], 0.0) + max(q[j] - upper[j], 0.0)
-    return e
+def _pose_error(q: np.ndarray, u: np.ndarray, f: np.ndarray, h: np.ndarray) -> float:
+    """Squared distance of the upper-arm, forearm and hand directions of arm angles q (5,) from u, f and h (world,
+    unit): each link's direction is -(its rotation's third column), the rotations composed as `arm_directions`."""
+    cp, sp, cr, sr = np.cos(q[0]), np.sin(q[0]), np.cos(q[1]), np.sin(q[1])
+    r = np.empty((3, 3))  # Ry(p) Rx(r)
+    r[0, 0], r[0, 1], r[0, 2] = cp, sp * sr, sp * cr
+    r[1, 0], r[1, 1], r[1, 2] = 0.0, cr, -sr
+    r[2, 0], r[2, 1], r[2, 2] = -sp, cp * sr, cp * cr
+    err = 0.0
+    for i in range(3):
+        err += (r[i, 2] + u[i]) ** 2
+    for joint in range(2, 5):  # then Rz(yaw), Ry(-elbow), Ry(-wrist), each on the right
+        a = q[joint] if joint == 2 else -q[joint]
+        c, s = np.cos(a), np.sin(a)
+        for i in range(3):
+            x, y, z = r[i, 0], r[i, 1], r[i, 2]
+            if joint == 2:
+                r[i, 0], r[i, 1] = c * x + s * y, -s * x + c * y
+            else:
+                r[i, 0], r[i, 2] = c * x - s * z, s * x + c * z
+        if joint >= 3:
+            for i in range(3):
+                err += (r[i, 2] + (f[i] if joint == 3 else h[i])) ** 2
+    return err
 
 
 @compiled
-def arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev_yaw: float, lower: np.ndarray, upper: np.ndarray
-               ) -> np.ndarray:
-    """Joint angles (5,) of one arm from unit upper-arm, forearm and hand directions in the world frame.
-
-    The shoulder's (pitch, roll) that point the upper arm along u are (p, r) and (p + pi, +-pi - r); of the three,
-    the one whose whole arm breaks the joint limits (lower, upper (5,)) least is taken, the first of equals."""
-    out = np.empty(5)
-    _arm_angles(u, f, h, prev_yaw, lower, upper, np.empty((3, 5)), out)
-    return out
+def arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+               out: np.ndarray) -> bool:
+    """Joint angles of one arm into out (5,), within its limits (lower, upper (5,)), from unit upper-arm, forearm and
+    hand directions in the world frame and the arm's previous angles `prev` (5,) (see `_arm_angles`); whether the
+    limits cut the solution taken."""
+    return _arm_angles(u, f, h, prev, lower, upper, np.empty((3, 5)), out)
 
 
 @compiled
-def _arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev_yaw: float, lower: np.ndarray, upper: np.ndarray,
-                cands: np.ndarray, out: np.ndarray) -> None:
-    """`arm_angles` into out (5,), with scratch space for the three solutions (3, 5)."""
-    roll = np.arcsin(min(max(u[1], -1.0), 1.0))
-    pitch = np.arctan2(-u[0], -u[2]) if np.hypot(u[0], u[2]) > 1e-6 else 0.0
-    flipped = (pitch + 2.0 * np.pi) % (2.0 * np.pi) - np.pi
-    _arm_from_shoulder(pitch, roll, f, h, prev_yaw, cands[0])
-    _arm_from_shoulder(flipped, np.pi - roll, f, h, prev_yaw, cands[1])
-    _arm_from_shoulder(flipped, -np.pi - roll, f, h, prev_yaw, cands[2])
-    e0, e1, e2 = _excess(cands[0], lower, upper), _excess(cands[1], lower, upper), _excess(cands[2], lower, upper)
-    least = min(e0, e1, e2)
-    best = 0 if e0 <= least + TIE_RAD else (1 if e1 <= least + TIE_RAD else 2)
+def _arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                cands: np.ndarray, out: np.ndarray) -> bool:
+    """`arm_angles` into out (5,), with scratch space for the three solutions (3, 5); whether the limits cut it.
+
+    The shoulder's (pitch, roll) that point the upper arm along u are (p, r) and (p + pi, +-pi - r). Of the three,
+    clipped to the limits, the one taken is the nearest to the directions asked for, plus `CONTINUITY` x its squared
+    joint distance from `prev`: a pose the limits let two solutions reach nearly alike keeps the arm on the branch it
+    is on, instead of a flip of the whole shoulder (2-4 rad) the velocity limit would turn into a swing of a second.
+    Near the shoulder's singularity (the upper arm along the pitch axis, where the pitch is free and a small change of
+    u turns it fast) the pitch glides to the previous one, and the roll is the one that points the arm best."""
+    reach = np.hypot(u[0], u[2])
+    pitch = np.arctan2(-u[0], -u[2]) if reach > 1e-12 else prev[0]
+    w = min(reach / SINGULAR_REACH, 1.0)
+    best, best_cost, cut = 0, np.inf, False
+    for i in range(3):
+        p = pitch if i == 0 else _wrap(pitch + np.pi)
+        p = prev[0] + w * _wrap(p - prev[0])  # the exact pitch, away from the singularity
+        roll = np.arctan2(u[1], -(u[0] * np.sin(p) + u[2] * np.cos(p)))
+        if i == 2:
+            roll = roll - 2.0 * np.pi if roll > 0 else roll + 2.0 * np.pi  # the same rotation, the other limit side
+        _arm_from_shoulder(p, roll, f, h, prev[2], cands[i])
+        dist, clipped = 0.0, False
+        for j in range(5):
+            within = min(max(cands[i, j], lower[j]), upper[j])
+            clipped |= within != cands[i, j]
+            cands[i, j] = within
+            dist += (within - prev[j]) ** 2
+        cost = _pose_error(cands[i], u, f, h) + CONTINUITY * dist
+        if cost < best_cost - TIE_RAD:
+            best, best_cost, cut = i, cost, clipped
     out[:] = cands[best]
+    return cut
+
+
+@compiled
+def _wrap(a: float) -> float:
+    """An angle in [-pi, pi)."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def arm_directions(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -128,31 +171,31 @@ def arm_directions(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 class Retargeter:
-    """Limb vectors (18, torso frame) -> joint targets (12,) within limits; keeps the yaw continuous."""
+    """Limb vectors (18, torso frame) -> joint targets (12,) within limits, each pose's solution near the last."""
 
     def __init__(self, limits: JointLimits | None = None) -> None:
         self.limits = limits or JointLimits.default()
-        self._yaw = [0.0, 0.0]
+        self._prev = np.zeros(10)  # both arms' last angles: each pose's shoulder solution is chosen near them
         self.clipped = False  # whether the last call had to clip a joint to its limits (an unreachable pose)
 
     @property
-    def yaw(self) -> tuple[float, float]:
-        """The arms' last shoulder yaw (used where a straight elbow leaves the yaw free)."""
-        return self._yaw[0], self._yaw[1]
+    def arms(self) -> np.ndarray:
+        """Both arms' last angles (10,), left first: each shoulder solution is chosen near them."""
+        return self._prev.copy()
 
     def __call__(self, features: np.ndarray, head: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
         """Joint targets for the 18 limb-vector values (left arm first) and a (yaw, pitch) for the neck."""
         v = np.asarray(features, dtype=np.float64).reshape(2, 3, 3) @ TORSO_TO_WORLD.T  # (arm, limb, xyz) world
         q = np.zeros(len(JOINT_NAMES))
         q[:2] = head
+        clipped = False
         for arm in range(2):
             sl = slice(2 + 5 * arm, 7 + 5 * arm)
-            angles = arm_angles(v[arm, 0], v[arm, 1], v[arm, 2], self._yaw[arm], self.limits.lower[sl],
-                                self.limits.upper[sl])
-            self._yaw[arm] = float(angles[2])
-            q[sl] = angles
+            clipped |= arm_angles(v[arm, 0], v[arm, 1], v[arm, 2], self._prev[5 * arm : 5 * arm + 5],
+                                  self.limits.lower[sl], self.limits.upper[sl], q[sl])
+        self._prev = q[2:].copy()
         out = np.clip(q, self.limits.lower, self.limits.upper)
-        self.clipped = bool(np.any(out != q))
+        self.clipped = bool(clipped or np.any(out != q))
         return out
 
 
@@ -166,17 +209,18 @@ def forward(q: np.ndarray) -> np.ndarray:
 
 
 
-def retarget_batch(features: np.ndarray, limits: JointLimits, prev_yaw: tuple[float, float] = (0.0, 0.0),
+def retarget_batch(features: np.ndarray, limits: JointLimits, prev: np.ndarray | None = None,
                    head: np.ndarray | None = None) -> np.ndarray:
     """`Retargeter` for many poses at once: limb vectors (N, 18) -> joint targets (N, 12) within limits, every pose
-    from the same previous yaw (the search's candidates; a live stream keeps its yaw with `Retargeter`)."""
+    from the same previous arm angles `prev` (10,; None: hanging) (the search's candidates; a live stream keeps its
+    own with `Retargeter`)."""
     return _retarget_all(np.ascontiguousarray(features, dtype=np.float64).reshape(-1, 18), limits.lower,
-                         limits.upper, np.asarray(prev_yaw, dtype=np.float64),
+                         limits.upper, np.zeros(10) if prev is None else np.ascontiguousarray(prev, dtype=np.float64),
                          np.zeros(2) if head is None else np.asarray(head, dtype=np.float64), TORSO_TO_WORLD)
 
 
 @compiled
-def _retarget_all(features: np.ndarray, lower: np.ndarray, upper: np.ndarray, prev_yaw: np.ndarray,
+def _retarget_all(features: np.ndarray, lower: np.ndarray, upper: np.ndarray, prev: np.ndarray,
                   head: np.ndarray, to_world: np.ndarray) -> np.ndarray:
     n = features.shape[0]
     q = np.empty((n, lower.shape[0]))
@@ -192,7 +236,8 @@ def _retarget_all(features: np.ndarray, lower: np.ndarray, upper: np.ndarray, pr
                         acc += to_world[r, c] * features[i, 9 * arm + 3 * limb + c]
                     v[limb, r] = acc
             j = 2 + 5 * arm
-            _arm_angles(v[0], v[1], v[2], prev_yaw[arm], lower[j : j + 5], upper[j : j + 5], cands, q[i, j : j + 5])
+            _arm_angles(v[0], v[1], v[2], prev[5 * arm : 5 * arm + 5], lower[j : j + 5], upper[j : j + 5], cands,
+                        q[i, j : j + 5])
         for j in range(lower.shape[0]):
             q[i, j] = min(max(q[i, j], lower[j]), upper[j])
     return q

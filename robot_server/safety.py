@@ -36,6 +36,12 @@ class SafetyConfig:
     guard_margin_m: float = 0.01  # the last line keeps the arms this far from the body and the table
     guard_box_margin_m: float = 0.02  # ... and the joint targets this far inside the boundary (fast arms overshoot)
     guard_steps: int = 4  # the last line checks this many points along each path and cuts a step into as many parts
+    guard_mode: Literal["slide", "cut"] = "slide"  # a step the last line stops: slide, each arm's step loses only its
+    # part into the limit it meets (the arm glides along the body, the table or the boundary; an arm that meets none
+    # moves on); cut, the whole step of both arms is shortened (until 2026-12-18)
+
+
+SLIDE_BUFFER_M = 0.002  # a sliding arm aims this far beyond the last line's margin (its linearization errs)
 
 
 class JointSafety:
@@ -105,12 +111,12 @@ class BodyConstraint(Constraint):
         self.body, self.boundary, self.limits, self.step_rad, self.cfg = body, boundary, limits, step_rad, cfg
         self.points = points or PointBox(boundary, margin_m=cfg.margin_m)
         self.q_now = np.zeros(len(limits.lower))  # the joint state the projection starts from (set every tick)
-        self.yaw: tuple[float, float] = (0.0, 0.0)
+        self.arms = np.zeros(len(limits.lower) - 2)  # the retargeter's last arm angles (set every tick)
 
     def executed(self, poses_raw: np.ndarray) -> np.ndarray:
         """The checked frames' joint targets (M, H', 12) of projections (M, H, 18), as the robot would run them."""
         m, h = poses_raw.shape[:2]
-        q = retarget_batch(poses_raw.reshape(-1, 18), self.limits, self.yaw, head=self.q_now[:2]).reshape(m, h, -1)
+        q = retarget_batch(poses_raw.reshape(-1, 18), self.limits, self.arms, head=self.q_now[:2]).reshape(m, h, -1)
         q = velocity_limited(q, self.q_now, self.step_rad)
         frames = np.unique(np.r_[np.arange(self.cfg.check_every - 1, h, self.cfg.check_every), h - 1])
         return q[:, frames]
@@ -144,12 +150,15 @@ class BodyConstraint(Constraint):
 class JointGuard:
     """The last line on the executed command. The arm runs from where it is (the measured joints, which lag the
     targets: the servo's damping holds them about 0.1 s behind a fast target) towards this tick's target, so the
-    path checked for each candidate target is the straight joint-space segment from the measured joints to it. The
-    candidates are points of the step from the last target to this tick's, the whole step first; the first whose
-    path keeps the arms the margin from the body and the table, and their points the margin inside the boundary, is
-    the command. From a configuration already nearer than the margin (a recording that starts with an arm against the
-    body, a push, a lagging arm), a step is taken only if it gains clearance; otherwise the arms back out along the
-    clearance's gradient. Every command stays within the joint limits and one velocity-limited step of the last."""
+    path checked for each candidate target is the straight joint-space segment from the measured joints to it; a
+    path is clear when it keeps the arms the margin from the body and the table, and their points the margin inside
+    the boundary. This tick's target is the command when its path is clear. Otherwise (`guard_mode` "slide") each
+    arm's step loses its part along the gradient of the limit it meets, as far as the linearized limit needs, and an
+    arm whose step meets no limit keeps it; failing that, or in "cut", the candidates are points of the step from the
+    last target to this tick's, both arms alike, the first clear one the command. From a configuration already
+    nearer than the margin (a recording that starts with an arm against the body, a push, a lagging arm), a step is
+    taken only if it gains clearance; otherwise the arms back out along the clearance's gradient. Every command stays
+    within the joint limits and one velocity-limited step of the last."""
 
     def __init__(self, body: BodyModel, boundary: Box, cfg: SafetyConfig = SafetyConfig(),
                  limits: JointLimits | None = None, step_rad: float = 4.0 / 30.0) -> None:
@@ -160,9 +169,17 @@ class JointGuard:
         self.step_rad = step_rad
         self.shares = np.linspace(1.0, 0.0, cfg.guard_steps + 1)  # candidate targets: shares of the step
         self.along = np.linspace(0.0, 1.0, cfg.guard_steps + 1)[1:]  # points checked along each candidate's path
-        self.cut = 0  # ticks on which the guard shortened a step
-        self.escapes = 0  # ticks on which it backed an arm out instead
+        self.cut = 0  # ticks on which the guard changed a step
+        self.slid = 0  # ... of them, ticks on which the arms slid along their limits
+        self.escapes = 0  # ... ticks on which it backed an arm out instead
         self.min_clearance_m = np.inf
+        # which arm each pair's clearance belongs to (an arm-arm pair to both), and each arm's joints
+        self._pair_arm = np.zeros((len(body.pairs), 2), dtype=bool)
+        for k, (c, o) in enumerate(body.pairs):
+            self._pair_arm[k, body.capsules[c].arm] = True
+            if o < 0:
+                self._pair_arm[k, body.capsules[-1 - o].arm] = True
+        self._arm_joints = [np.arange(2, 7), np.arange(7, 12)]
 
     def slack(self, d: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Per configuration, how far [m] it is from the nearest of the guard's limits (negative: past it): the
@@ -170,6 +187,14 @@ class JointGuard:
         p = points.reshape(len(points), -1, 3)
         depth = np.minimum(p - self._lo, self._hi - p).min(axis=(1, 2))
         return np.minimum(d.min(axis=1) - self.cfg.guard_margin_m, depth)
+
+    def arm_slack(self, d: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """`slack` per arm (N, 2): its pairs' clearance beyond the margin (an arm-arm pair counts for both) and the
+        depth of its points inside the shrunk box."""
+        p = points.reshape(len(points), 2, -1, 3)
+        depth = np.minimum(p - self._lo, self._hi - p).min(axis=(2, 3))  # (N, 2)
+        body = np.where(self._pair_arm[None], (d - self.cfg.guard_margin_m)[:, :, None], np.inf).min(axis=1)
+        return np.minimum(body, depth)
 
     def __call__(self, last: np.ndarray, target: np.ndarray, measured: np.ndarray | None = None
                  ) -> tuple[np.ndarray, bool]:
@@ -187,11 +212,44 @@ class JointGuard:
         if self._clear(start, cands[:1], s0)[0]:  # the whole step first: most checked ticks end here
             return target, False
         self.cut += 1
+        if self.cfg.guard_mode == "slide" and s0 >= 0.0:
+            slid = self._slide(start, last, target, d0, p0)
+            if slid is not None:
+                self.slid += 1
+                return slid, True
         ok = self._clear(start, cands[1:], s0)
         if ok.any():
             return cands[1 + int(np.argmax(ok))].copy(), True
         self.escapes += 1  # no share of the step is clear from here: back out, within one step of the last target
         return np.clip(self._escape(start, s0), last - self.step_rad, last + self.step_rad), True
+
+    def _slide(self, start: np.ndarray, last: np.ndarray, target: np.ndarray, d0: np.ndarray, p0: np.ndarray,
+               h: float = 0.02, rounds: int = 2) -> np.ndarray | None:
+        """This tick's target with each arm's step, from `start` (clear), corrected along the gradient of its slack
+        so that the linearized slack at the path's end is `SLIDE_BUFFER_M`; an arm predicted clear keeps its step.
+        The correction is made again from the checked end slack of a path that is not clear (`rounds` in all). The
+        target whose path is clear, or None."""
+        probes = np.repeat(start[None], 10, axis=0)
+        probes[np.arange(10), np.arange(2, 12)] += h
+        s_start = self.arm_slack(d0, p0)[0]
+        d, pts = self.body.evaluate(probes, exact=True)
+        s_probe = self.arm_slack(d, pts)
+        grads = [(s_probe[5 * a : 5 * a + 5, a] - s_start[a]) / h for a in range(2)]
+        q = target.copy()
+        predicted = [s_start[a] + grads[a] @ (target[j] - start[j]) for a, j in enumerate(self._arm_joints)]
+        for _ in range(rounds):
+            for a, j in enumerate(self._arm_joints):
+                g2 = float(grads[a] @ grads[a])
+                if predicted[a] < SLIDE_BUFFER_M and g2 > 1e-12:
+                    q[j] += (SLIDE_BUFFER_M - predicted[a]) / g2 * grads[a]
+            q = np.clip(np.clip(q, last - self.step_rad, last + self.step_rad), self.limits.lower, self.limits.upper)
+            paths = start + self.along[:, None] * (q - start)  # (S, 12)
+            d, pts = self.body.evaluate(paths, exact=True)
+            s = self.arm_slack(d, pts)  # (S, 2)
+            if s.min() >= 0.0:
+                return q
+            predicted = [float(s[-1, a]) if s[:, a].min() < 0.0 else SLIDE_BUFFER_M for a in range(2)]
+        return None
 
     def _clear(self, start: np.ndarray, cands: np.ndarray, s0: float) -> np.ndarray:
         """Per candidate target (C, 12), whether its path from `start` (slack s0) is clear, or from a start already

@@ -8,7 +8,7 @@ import pytest
 from robot_server.body import BodyModel
 from robot_server.brain import rest_pose
 from robot_server.pipeline import JointCommand
-from robot_server.retarget import JointLimits, Retargeter, retarget_batch
+from robot_server.retarget import JointLimits, Retargeter, forward, retarget_batch
 from robot_server.safety import BodyConstraint, JointGuard, SafetyConfig, velocity_limited
 from robot_server.sim import SimRobot
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED
@@ -109,6 +109,7 @@ def _drive(target, guard):
         q = joints(renormalize(start + w * (target - start)))
         sim.step_tick(q)
         worst = min(worst, float(body.clearance(sim.qpos[None]).min()))
+    _drive.last_q = q
     return sim.contacts, worst
 
 
@@ -241,3 +242,26 @@ def test_the_last_line_checks_the_path_from_where_the_lagging_arm_is(body):
         if found == 4:
             break
     assert found == 4
+
+
+def _left_arm(upper, fore, hand, base):
+    pose = base.copy()
+    pose[:9] = np.concatenate([_unit(upper), _unit(fore), _unit(hand)])
+    return pose
+
+
+@pytest.mark.parametrize("mode", ["slide", "cut"])
+def test_the_last_line_stops_only_the_arm_that_meets_a_limit(body, mode):
+    """The right forearm swings into the torso while the left arm rises out to the side, clear of everything: both
+    ways keep the executed arms out of contact; sliding lets the left arm arrive (the whole step, both arms, was cut
+    before, so the free arm stood still with the blocked one)."""
+    target = _left_arm([-0.7, -0.7, 0.0], [-0.7, -0.7, 0.0], [-0.7, -0.7, 0.0], INTO_TORSO)
+    guard = JointGuard(body, UNBOUNDED, SafetyConfig(guard_mode=mode))
+    contacts, worst = _drive(target, guard)
+    assert contacts.as_dict() == {"table": 0, "audience": 0, "self": 0} and worst > -0.01
+    assert guard.cut > 0
+    left = np.abs(forward(_drive.last_q)[:9] - target[:9]).max()  # the left arm's directions
+    if mode == "slide":
+        assert guard.slid > 0 and left < 0.02
+    else:
+        assert left > 0.2

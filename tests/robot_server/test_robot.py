@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from robot_server.brain import rest_pose
-from robot_server.retarget import JOINT_NAMES, JointLimits, Retargeter, forward
+from robot_server.retarget import JOINT_NAMES, JointLimits, Retargeter, forward, retarget_batch
 from robot_server.safety import JointSafety
 from robot_server.sim import ASSETS, SimRobot, scene_path
 from shared.data.synth_gestures import STYLES, GestureSynth, Segment, Subject
@@ -158,3 +158,47 @@ def test_the_robot_never_overwrites_an_associator_file_it_cannot_use(tmp_path):
     assert fresh.n == 0 and not path.exists()  # afresh, and the robot's next save writes a new file there
     kept = tmp_path / "assoc.sizes-8-8-20.npz"
     assert Associator.load(kept).n == 1 and str(kept) in log[-1]
+
+
+def _sweep(n=90):
+    """The right arm lifted sideways from hanging, through horizontal (the shoulder's singularity: the upper arm
+    along the pitch axis) to 30 degrees above it, the forearm bent forward and turning: limb directions (n, 18)."""
+    base = rest_pose()
+    out = []
+    for t in np.linspace(0.0, 1.0, n):
+        a = np.radians(-90.0 + 120.0 * t)  # the upper arm's elevation, torso frame (x right, y up, z forward)
+        upper = np.array([np.cos(a), np.sin(a), 0.05])
+        b = np.radians(40.0 * t)
+        fore = np.array([np.cos(a) * np.cos(b), np.sin(a) * np.cos(b), 1.0]) + np.array([0.0, np.sin(b), 0.0])
+        pose = base.copy()
+        pose[9:] = np.concatenate([v / np.linalg.norm(v) for v in (upper, fore, fore)])
+        out.append(pose)
+    return np.asarray(out)
+
+
+def test_retargeting_keeps_the_arm_on_its_branch_through_the_singularity():
+    """A slow, smooth arm motion through the shoulder's singularity gives joint targets without a jump (a branch
+    flip would be a step of 2-4 rad), reaching the directions asked for wherever the limits allow."""
+    poses = _sweep()
+    rt = Retargeter()
+    q = np.stack([rt(p) for p in poses])
+    turn = np.arccos(np.clip(np.sum(poses[1:, 9:12] * poses[:-1, 9:12], axis=1), -1.0, 1.0)).max()
+    assert turn < 0.03  # the motion is slow: 1.4 degrees a frame at most
+    steps = np.abs(np.diff(q, axis=0)).max()
+    assert steps < 0.5, steps  # the joints too: a branch flip was 3.1 rad here; near the singularity the pitch and
+    # the yaw turn together (0.43 rad a frame), the rotation of the forearm about the upper arm the pose asks for
+    errors = [_angles(forward(qi).reshape(2, 3, 3)[1, :2], p.reshape(2, 3, 3)[1, :2]).max()
+              for qi, p in zip(q, poses, strict=True)]
+    assert np.median(errors) < 0.5 and max(errors) < 4.0  # degrees: exact away from it, near it a glide
+
+
+def test_the_batched_retargeting_starts_from_the_given_angles():
+    """The search's candidates are retargeted from the robot's current arm angles: the same branch as the live
+    retargeter's, frame by frame, for a pose both branches reach."""
+    poses = _sweep()
+    rt = Retargeter()
+    for p in poses[:60]:
+        expected = rt.arms
+        q_live = rt(p)
+        q_batch = retarget_batch(p[None], JointLimits.default(), expected)[0]
+        np.testing.assert_allclose(q_batch, q_live, atol=1e-9)
