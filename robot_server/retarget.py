@@ -89,25 +89,21 @@ def _pose_error(q: np.ndarray, u: np.ndarray, f: np.ndarray, h: np.ndarray) -> f
     """Squared distance of the upper-arm, forearm and hand directions of arm angles q (5,) from u, f and h (world,
     unit): each link's direction is -(its rotation's third column), the rotations composed as `arm_directions`."""
     cp, sp, cr, sr = np.cos(q[0]), np.sin(q[0]), np.cos(q[1]), np.sin(q[1])
-    r = np.empty((3, 3))  # Ry(p) Rx(r)
-    r[0, 0], r[0, 1], r[0, 2] = cp, sp * sr, sp * cr
-    r[1, 0], r[1, 1], r[1, 2] = 0.0, cr, -sr
-    r[2, 0], r[2, 1], r[2, 2] = -sp, cp * sr, cp * cr
-    err = 0.0
-    for i in range(3):
-        err += (r[i, 2] + u[i]) ** 2
-    for joint in range(2, 5):  # then Rz(yaw), Ry(-elbow), Ry(-wrist), each on the right
-        a = q[joint] if joint == 2 else -q[joint]
-        c, s = np.cos(a), np.sin(a)
-        for i in range(3):
-            x, y, z = r[i, 0], r[i, 1], r[i, 2]
-            if joint == 2:
-                r[i, 0], r[i, 1] = c * x + s * y, -s * x + c * y
-            else:
-                r[i, 0], r[i, 2] = c * x - s * z, s * x + c * z
-        if joint >= 3:
-            for i in range(3):
-                err += (r[i, 2] + (f[i] if joint == 3 else h[i])) ** 2
+    # the columns of Ry(p) Rx(r): x = (a0, a1, a2), y = (b0, b1, b2), z = (c0, c1, c2)
+    a0, a1, a2 = cp, 0.0, -sp
+    b0, b1, b2 = sp * sr, cr, cp * sr
+    c0, c1, c2 = sp * cr, -sr, cp * cr
+    err = (c0 + u[0]) ** 2 + (c1 + u[1]) ** 2 + (c2 + u[2]) ** 2
+    cy, sy = np.cos(q[2]), np.sin(q[2])  # x Rz(yaw): x and y turn, z stays
+    a0, a1, a2, b0, b1, b2 = (cy * a0 + sy * b0, cy * a1 + sy * b1, cy * a2 + sy * b2,
+                              -sy * a0 + cy * b0, -sy * a1 + cy * b1, -sy * a2 + cy * b2)
+    ce, se = np.cos(-q[3]), np.sin(-q[3])  # x Ry(-elbow): x and z turn
+    a0, a1, a2, c0, c1, c2 = (ce * a0 - se * c0, ce * a1 - se * c1, ce * a2 - se * c2,
+                              se * a0 + ce * c0, se * a1 + ce * c1, se * a2 + ce * c2)
+    err += (c0 + f[0]) ** 2 + (c1 + f[1]) ** 2 + (c2 + f[2]) ** 2
+    cw, sw = np.cos(-q[4]), np.sin(-q[4])  # x Ry(-wrist)
+    c0, c1, c2 = sw * a0 + cw * c0, sw * a1 + cw * c1, sw * a2 + cw * c2
+    err += (c0 + h[0]) ** 2 + (c1 + h[1]) ** 2 + (c2 + h[2]) ** 2
     return err
 
 
@@ -117,13 +113,13 @@ def arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev: np.ndarray, lo
     """Joint angles of one arm into out (5,), within its limits (lower, upper (5,)), from unit upper-arm, forearm and
     hand directions in the world frame and the arm's previous angles `prev` (5,) (see `_arm_angles`); whether the
     limits cut the solution taken."""
-    return _arm_angles(u, f, h, prev, lower, upper, np.empty((3, 5)), out)
+    return _arm_angles(u, f, h, prev, lower, upper, np.empty((3, 7)), out)
 
 
 @compiled
 def _arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                 cands: np.ndarray, out: np.ndarray) -> bool:
-    """`arm_angles` into out (5,), with scratch space for the three solutions (3, 5); whether the limits cut it.
+    """`arm_angles` into out (5,), with scratch space for the three solutions (3, 7); whether the limits cut it.
 
     The shoulder's (pitch, roll) that point the upper arm along u are (p, r) and (p + pi, +-pi - r). Of the three,
     clipped to the limits, the one taken is the nearest to the directions asked for, plus `CONTINUITY` x its squared
@@ -134,25 +130,50 @@ def _arm_angles(u: np.ndarray, f: np.ndarray, h: np.ndarray, prev: np.ndarray, l
     reach = np.hypot(u[0], u[2])
     pitch = np.arctan2(-u[0], -u[2]) if reach > 1e-12 else prev[0]
     w = min(reach / SINGULAR_REACH, 1.0)
-    best, best_cost, cut = 0, np.inf, False
+    roll0 = np.arctan2(u[1], reach)  # the exact pitch's roll
+    dist = cands[:, 5]  # the scratch's last two columns: each solution's squared distance from prev, and whether
+    clipped = cands[:, 6]  # the limits cut it (1.0)
     for i in range(3):
+        dist[i], clipped[i] = 0.0, 0.0
         p = pitch if i == 0 else _wrap(pitch + np.pi)
-        p = prev[0] + w * _wrap(p - prev[0])  # the exact pitch, away from the singularity
-        roll = np.arctan2(u[1], -(u[0] * np.sin(p) + u[2] * np.cos(p)))
+        if w < 1.0:  # near the singularity: the pitch glides to the last one, the roll points the arm best for it
+            p = prev[0] + w * _wrap(p - prev[0])
+            roll = np.arctan2(u[1], -(u[0] * np.sin(p) + u[2] * np.cos(p)))
+        else:
+            p = prev[0] + _wrap(p - prev[0])  # the same angle, written nearest the last one
+            roll = roll0 if i == 0 else (np.pi - roll0 if roll0 >= 0 else -np.pi - roll0)
         if i == 2:
             roll = roll - 2.0 * np.pi if roll > 0 else roll + 2.0 * np.pi  # the same rotation, the other limit side
         _arm_from_shoulder(p, roll, f, h, prev[2], cands[i])
-        dist, clipped = 0.0, False
         for j in range(5):
             within = min(max(cands[i, j], lower[j]), upper[j])
-            clipped |= within != cands[i, j]
+            if within != cands[i, j]:
+                clipped[i] = 1.0
             cands[i, j] = within
-            dist += (within - prev[j]) ** 2
-        cost = _pose_error(cands[i], u, f, h) + CONTINUITY * dist
+            dist[i] += (within - prev[j]) ** 2
+    # an exact solution (none clipped, away from the singularity) reaches the directions as well as any: of those,
+    # the nearest. A clipped one is scored only if it is nearer still (its direction error is then needed)
+    exact = -1
+    for i in range(3):
+        if clipped[i] == 0.0 and w >= 1.0 and (exact < 0 or dist[i] < dist[exact] - TIE_RAD):
+            exact = i
+    best, best_cost = exact, np.inf
+    if exact >= 0:
+        nearer_clipped = False
+        for i in range(3):
+            nearer_clipped |= clipped[i] > 0.0 and dist[i] < dist[exact] - TIE_RAD
+        if not nearer_clipped:
+            out[:] = cands[exact, :5]
+            return False
+        best_cost = _pose_error(cands[exact], u, f, h) + CONTINUITY * dist[exact]
+    for i in range(3):
+        if i == exact or (exact >= 0 and dist[i] >= dist[exact] - TIE_RAD):
+            continue
+        cost = _pose_error(cands[i], u, f, h) + CONTINUITY * dist[i]
         if cost < best_cost - TIE_RAD:
-            best, best_cost, cut = i, cost, clipped
-    out[:] = cands[best]
-    return cut
+            best, best_cost = i, cost
+    out[:] = cands[best, :5]
+    return bool(clipped[best] > 0.0)
 
 
 @compiled
@@ -225,7 +246,7 @@ def _retarget_all(features: np.ndarray, lower: np.ndarray, upper: np.ndarray, pr
     n = features.shape[0]
     q = np.empty((n, lower.shape[0]))
     v = np.empty((3, 3))  # one arm's upper arm, forearm and hand in the world
-    cands = np.empty((3, 5))
+    cands = np.empty((3, 7))
     for i in range(n):
         q[i, 0], q[i, 1] = head[0], head[1]
         for arm in range(2):
