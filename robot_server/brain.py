@@ -78,9 +78,10 @@ class BrainConfig:
     # the nearest pose inside the boundary, in the decoder's standardized units, to the unconstrained pose; off: the
     # unconstrained pose itself, the blend stopping where the arm's points meet the boundary. Anchored decoding's
     # command (the received poses) gets the same
-    relax_margin_m: float = 0.03  # relax_nearest: the nearest pose keeps the arm's points this far inside [m]: more
-    # than the last line's 2 cm (`--safety.guard-box-margin-m`), so the command leaves the last line room (Bandai
-    # validation, executed motion: 0.01 had it act on 63% of the ticks, 0.03 on 14%)
+    relax_margin_m: float = 0.03  # the relaxed command (its nearest pose and its blend) keeps the arms' points this
+    # far inside the boundary [m]: more than the last line's 2 cm (`--safety.guard-box-margin-m`), so the command
+    # leaves the last line room (Bandai validation, anchored: the last line acted on 63% of the ticks at 0.01, 14% at
+    # 0.03)
     relax_inertia: float = 1.5  # relax_nearest: weight of the last command in the pose solved for (smooths flips)
     # the unconstrained pose is drawn towards the last command by this weight before its nearest safe pose is taken:
     # that pose can flip between two nearly equal ones from tick to tick
@@ -403,10 +404,10 @@ class Brain:
         return command
 
     def _relax(self, pose: np.ndarray, free_style: np.ndarray, tau_s: float) -> np.ndarray:
-        """The search's pose, each arm moved towards a target as far as its decoded points stay inside the boundary:
-        the largest blend of a grid, then of a finer one, with no point outside. The target is the unconstrained
-        decoder's pose, or where that is near the boundary, its nearest pose inside (`relax_nearest`): then the
-        blend is whole and the command is that pose. The body, the table and the executed motion are the last
+        """The search's pose, each arm moved towards a target as far as its decoded points stay `relax_margin_m` inside
+        the boundary: the largest blend of a grid, then of a finer one, with no point outside. The target is the
+        unconstrained decoder's pose, or where that is near the boundary, its nearest pose inside (`relax_nearest`):
+        then the blend is whole and the command is that pose. The body, the table and the executed motion are the last
         line's, which checks this command from the measured joints (a second check here cost a MuJoCo query a tick
         and held the arms back further). A blend rises by at most 1 / `relax_return_s` a second, so an arm leaves
         the search's motion smoothly when it is no longer needed."""
@@ -415,8 +416,8 @@ class Brain:
         if self.cfg.relax_nearest:
             free = self._nearest_inside(free)
 
-        def outside(poses: np.ndarray) -> np.ndarray:  # the paper's test: decoded points outside, per pose
-            return count_outside(poses, self.boundary, self.geometry)
+        def outside(poses: np.ndarray) -> np.ndarray:  # the paper's test, with the margin: decoded points outside
+            return count_outside(poses, self._near_box, self.geometry)
 
         step = 1.0 / (self.tick_hz * self.cfg.relax_return_s)
         caps = np.minimum(1.0, self.relax_weight + step)
