@@ -20,7 +20,7 @@ JOINT_NAMES: tuple[str, ...] = ("neck_yaw", "neck_pitch", *(f"{j}_l" for j in AR
 DOWN = np.array([0.0, 0.0, -1.0])
 TIE_RAD = 1e-9  # shoulder solutions whose costs differ by less are equal: the first is taken
 CONTINUITY = 0.01  # weight of a shoulder solution's squared joint distance [rad^2] from the last one, against its
-# squared direction error: 0.01 holds a branch until the other reaches the pose better by about 0.1 (15-20 degrees)
+# squared direction error: a flip of 3 rad in three joints (27 rad^2) costs 0.27, one link about 30 degrees off
 SINGULAR_REACH = 0.1  # below this |upper arm x world (x, z)| the shoulder's pitch glides to the last one
 
 
