@@ -184,9 +184,7 @@ class JointGuard:
     def slack(self, d: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Per configuration, how far [m] it is from the nearest of the guard's limits (negative: past it): the
         clearance to the body and the table beyond the margin, and the depth of its points inside the shrunk box."""
-        p = points.reshape(len(points), -1, 3)
-        depth = np.minimum(p - self._lo, self._hi - p).min(axis=(1, 2))
-        return np.minimum(d.min(axis=1) - self.cfg.guard_margin_m, depth)
+        return self.arm_slack(d, points).min(axis=1)
 
     def arm_slack(self, d: np.ndarray, points: np.ndarray) -> np.ndarray:
         """`slack` per arm (N, 2): its pairs' clearance beyond the margin (an arm-arm pair counts for both) and the
@@ -229,12 +227,14 @@ class JointGuard:
         so that the linearized slack at the path's end is `SLIDE_BUFFER_M`; an arm predicted clear keeps its step.
         The correction is made again from the checked end slack of a path that is not clear (`rounds` in all). The
         target whose path is clear, or None."""
-        probes = np.repeat(start[None], 10, axis=0)
-        probes[np.arange(10), np.arange(2, 12)] += h
+        joints = np.concatenate(self._arm_joints)  # one probe per arm joint, each arm's in turn
+        probes = np.repeat(start[None], len(joints), axis=0)
+        probes[np.arange(len(joints)), joints] += h
         s_start = self.arm_slack(d0, p0)[0]
         d, pts = self.body.evaluate(probes, exact=True)
         s_probe = self.arm_slack(d, pts)
-        grads = [(s_probe[5 * a : 5 * a + 5, a] - s_start[a]) / h for a in range(2)]
+        n = len(self._arm_joints[0])
+        grads = [(s_probe[n * a : n * a + n, a] - s_start[a]) / h for a in range(2)]
         q = target.copy()
         predicted = [s_start[a] + grads[a] @ (target[j] - start[j]) for a, j in enumerate(self._arm_joints)]
         for _ in range(rounds):
