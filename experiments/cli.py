@@ -128,7 +128,7 @@ def demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = No
         face: the operator's face source (auto: the skeleton's camera or video, else synthetic).
         view: web serves the robot's live page (rerun's web viewer) and prints its URL.
         view_port: the page's port (its data stream takes the next one).
-        decoder_mode: the robot's --decoder.mode (default: the robot's own, style).
+        decoder_mode: the robot's --decoder.mode (default: the robot's own, anchored).
         json_out: print the summary as JSON.
     """
     from experiments.demo import print_summary, run_demo
@@ -243,6 +243,37 @@ def collision(data: tuple[Path, ...] = (), replicas: int = 5, seed: int = 0, out
     result = run_collision(m, seqs, replicas, seed, out=out, progress=not json_out)
     _emit(result, json_out, ("jerk", "mse", "crossings_pre_clamp", "executed_collision_points", "contacts_self"),
           extra=(json.dumps(result["search"]),))
+
+
+def follow(data: tuple[Path, ...] = (), validation: tuple[Path, ...] = (),
+           p_connect: tuple[float, ...] = (1.0, 0.7, 0.5, 0.3), replicas: int = 1, seed: int = 0,
+           out: Path = Path("runs/follow"), max_sequences: int | None = None, seconds: float | None = None,
+           models: str = "default", json_out: JsonFlag = False) -> None:
+    """What the robot executes, by decoding mode and P(connect): the live pipeline and the MuJoCo robot beside it,
+    the executed motion scored against the operator's, collisions and contacts counted on it; the mode that wins.
+
+    Args:
+        data: test clips instead of the built-in test sequences; every one is used unless --max-sequences.
+        validation: clips the Kalman baseline is tuned on (never a test clip); the synthetic validation sets by
+            default.
+        p_connect: the connection probabilities.
+        replicas: seeded Bernoulli masks (and search seeds) per sequence and P.
+        seed: seed of the masks, the search and the synthetic sequences.
+        out: folder for JSON and CSV.
+        max_sequences: use only the first N test sequences.
+        seconds: trim each sequence (reduced runs).
+        models: checkpoint name or path prefix.
+        json_out: print the result as JSON.
+    """
+    from experiments.follow import run_follow
+    from experiments.paper import validation_sequences
+
+    _check_run(replicas, max_sequences, seconds, tuple(p_connect))
+    m, seqs = _sequences(data, max_sequences, seconds, seed, models)
+    val = validation_sequences(m, list(validation) or None, seed, seconds=seconds)
+    result = run_follow(m, seqs, val, tuple(p_connect), replicas, seed, out, progress=not json_out)
+    _emit(result, json_out, ("executed_mse", "executed_lag_frames", "executed_jerk", "executed_collision_points"),
+          key="P", extra=(f"winner: {result['winner']}", json.dumps(result["per_p"])))
 
 
 def associator(replicas: int = 5, seed: int = 0, out: Path = Path("runs/associator"), sequences: int = 15,
@@ -373,7 +404,7 @@ def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-lab`."""
     np.seterr(all="ignore")
-    commands: dict[str, Any] = {"demo": demo, "dropout": dropout, "collision": collision,
+    commands: dict[str, Any] = {"demo": demo, "dropout": dropout, "collision": collision, "follow": follow,
                                 "associator": associator,
                                 "datastats": datastats, "reconstruct": reconstruct, "bench": bench,
                                 "report": report, "faults": faults, "soak": soak, "scale": scale}

@@ -91,7 +91,8 @@ def print_summary(s: dict[str, Any]) -> None:
           f"{s['clamp_ticks']}, replans {s['replans']}; executed collision points {s['executed_collision_points']}, "
           f"contacts table {s['contacts_table']} audience {s['contacts_audience']} self {s['contacts_self']}; "
           f"last-line cuts {s.get('guard_ticks', 0)}")
-    print(f"  motion: jerk index {s['jerk']:.3f}")
+    print(f"  motion: {s['decoder_mode']} decoding, jerk index of the command {s['jerk']:.3f}, of the executed motion "
+          f"{s['executed_jerk']:.4f}")
     print(f"  timing: latency p50 {s['latency_ms']['p50']:.2f} ms p99 {s['latency_ms']['p99']:.2f} ms; tick p50 "
           f"{s['tick_ms']['p50']:.2f} ms p99 {s['tick_ms']['p99']:.2f} ms")
     stages = s.get("stages_ms", {})

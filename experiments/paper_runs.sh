@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The full runs behind experiments/RESULTS.md (about two hours on 2 cores), then the report.
+# The full runs behind experiments/RESULTS.md (about two and a half hours on 2 cores), then the report.
 # Usage: experiments/paper_runs.sh [DATA_DIR]   (DATA_DIR defaults to ../shared/data: bandai/ and kinect/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -36,6 +36,13 @@ real() {
     $LAB dropout --data "${TEST[@]}" --validation "${VAL[@]}" $m --out $RUNS/bandai/dropout$sfx --json > /dev/null
     $LAB collision --data "${TEST[@]}" $m --out $RUNS/bandai/collision$sfx --json > /dev/null
   done
+  # what the live robot executes, by decoding mode and loss (the default pair): the mode is chosen on half the
+  # validation takes (the Kalman baseline tuned on the other half), then scored on the test takes and the captures
+  n=$(( ${#VAL[@]} / 2 ))
+  $LAB follow --data "${VAL[@]:0:$n}" --validation "${VAL[@]:$n}" --out $RUNS/bandai/follow_validation --json > /dev/null
+  $LAB follow --data "${TEST[@]}" --validation "${VAL[@]}" --out $RUNS/bandai/follow --json > /dev/null
+  $LAB follow --data "$K/drawlines.csv" --validation "$K/wavehand.csv" --out $RUNS/kinect/follow_drawlines --json > /dev/null
+  $LAB follow --data "$K/wavehand.csv" --validation "$K/drawlines.csv" --out $RUNS/kinect/follow_wavehand --json > /dev/null
 }
 PART=${PART:-all}  # all | synthetic | real
 if [ "$PART" != real ]; then synthetic & s=$!; fi

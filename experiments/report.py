@@ -26,7 +26,7 @@ PAPER = {
 DATASETS = {"synthetic": "the built-in synthetic test sequences (Kinect-like sensor noise; the noise-free truth known)",
             "mocap": "the Bandai test takes (held-out styles, clean optical mocap)",
             "kinect": "the two real Kinect v2 captures (noisy; each scored with the baselines tuned on the other)"}
-EXPERIMENTS = ("reconstruct", "associator", "dropout", "collision")
+EXPERIMENTS = ("reconstruct", "associator", "dropout", "collision", "follow")
 FIGURES_OF = "synthetic"  # figures that show motion are copied from this data set only (never of licensed data)
 
 
@@ -163,6 +163,13 @@ def verdict(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def follow_verdict(r: dict[str, Any]) -> str:
+    """Per P, the mode whose executed motion is nearer the operator's and the smoother one; the mode that wins."""
+    lines = ["| P | more accurate (executed raw MSE) | smoother (executed jerk) |", "|---|---|---|"]
+    lines += [f"| {p} | {v['more_accurate']} | {v['smoother']} |" for p, v in r["per_p"].items()]
+    return "\n".join(lines) + f"\n\nThe mode that wins (the more accurate at most P): **{r['winner']}**."
+
+
 def anchored_table(targets: dict[str, dict[str, Any]]) -> str:
     """The anchored mode's targets per P: each ratio at most 1 meets its target (`plbm-lab dropout` computes them)."""
     clean = any("mse_clean_over_nearest_other" in t for t in targets.values())
@@ -213,6 +220,14 @@ def section(kind: str, name: str, r: dict[str, Any], dataset: str, figs_dir: Pat
                 frontier_figure(r["frontier"], figs_dir / dataset / fig,
                                 f"{dataset} ({name}): raw MSE against jerk at P = {r['frontier']['p_connect']:g}")
             figs.insert(0, f"![frontier]({rel}/{dataset}/{fig})")
+    elif kind == "follow":
+        t = r.get("tuned", {})
+        body += (f"The executed motion (the live pipeline, the MuJoCo robot beside it); the Kalman baseline tuned on "
+                 f"{len(t.get('validation', []))} validation clips: {t.get('kalman')}."
+                 f"\n\n{follow_verdict(r)}\n\n"
+                 + dropout_table(r, ("executed_mse", "executed_lag_frames", "executed_jerk", "truth_jerk",
+                                     "command_mse", "command_jerk", "guard_ticks", "executed_collision_points",
+                                     "contacts_self", "contacts_table")) + "\n")
     elif kind == "collision":
         body += flat_table(r["results"], ("jerk", "mse", "mse_dtw", "lag_frames", "crossings_pre_clamp",
                                           "crossing_ticks", "clamp_ticks", "guard_ticks", "executed_mse",

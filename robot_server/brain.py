@@ -172,6 +172,7 @@ class BrainCounters:
     replans: int = 0
     clamped: int = 0
     learned: int = 0
+    poseless: int = 0  # anchored decoding: fresh frames without the operator's pose, decoded from their style
 
 
 class Brain:
@@ -319,9 +320,12 @@ class Brain:
         if self.cfg.relax and self.cfg.search and not self.anchored:
             pose = self._relax(pose, free_style, tau)
         if self.anchored:
-            # the fill carries a loss only while the watchdog still holds the last style
-            trusted = source == "fresh" or (source == "last" and frame is None
-                                            and self._frame_age_s() <= self.cfg.hold_s)
+            # the fill carries a loss only while the watchdog still holds the last style; a fresh frame without
+            # the operator's pose (an operator run with --no-publish-pose) is decoded from its style, as in `style`
+            posed = frame is not None and frame.pose is not None
+            self.counters.poseless += int(source == "fresh" and not posed)
+            trusted = (source == "fresh" and posed) or (source == "last" and frame is None
+                                                        and self._frame_age_s() <= self.cfg.hold_s)
             pose = self._reanchor(pose, frame if source == "fresh" else None, fill=trusted)
             if self.cfg.relax and self.cfg.search and self.cfg.relax_nearest:
                 # the command follows the received poses, which the search cannot bend: near the boundary it is

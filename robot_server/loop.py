@@ -37,6 +37,7 @@ class TickLog:
     phase_locked_ticks: int = 0  # ticks whose phase followed the frames' arrivals (`PhaseLock`)
     segments: list[list[Any]] = field(default_factory=list)  # the last MAX_SEGMENTS runs of one source
     jerk: RunningJerk = field(default_factory=RunningJerk)  # of the commanded, standardized poses
+    executed_jerk: RunningJerk = field(default_factory=RunningJerk)  # of the motion the robot executed: what is seen
     shadow_jerk: RunningJerk = field(default_factory=RunningJerk)  # imitation + reactive clamp on the same frames
     collision_points: int = 0  # eq. (32) points of the command after the reactive clamp
     crossings_pre_clamp: int = 0  # eq. (32) points of the command before the clamp: the figure that can fail
@@ -192,7 +193,9 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                                  if result.clamped or result.pre_clamp is None else before)
         out.crossings_pre_clamp += before
         out.crossing_ticks += int(before > 0)
-        out.executed_collision_points += collision_points(forward(qpos)[None], brain.boundary, brain.geometry)
+        executed = forward(qpos)
+        out.executed_jerk.add(std.apply(executed))
+        out.executed_collision_points += collision_points(executed[None], brain.boundary, brain.geometry)
         if result.search is not None:
             out.search_ms.add(result.search.elapsed_ms)
         recorder.tick(tick, pose=result.pose, operator_pose=None if frame is None else frame.pose,
@@ -250,6 +253,8 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "shim_dropped": receiver.shim_dropped,
         "overwritten": receiver.overwritten,
         "ticks": dict(brain.counters.ticks),
+        "decoder_mode": pipeline.cfg.decoder.mode,
+        "poseless_frames": brain.counters.poseless,  # anchored: fresh frames without a pose, decoded from the style
         "replans": brain.counters.replans,
         "crossings_pre_clamp": ticks.crossings_pre_clamp,
         "crossing_ticks": ticks.crossing_ticks,
@@ -261,6 +266,7 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "min_clearance_m": (None if pipeline.guard is None or not np.isfinite(pipeline.guard.min_clearance_m)
                             else round(pipeline.guard.min_clearance_m, 4)),
         "jerk": round(ticks.jerk.value, 5),
+        "executed_jerk": round(ticks.executed_jerk.value, 5),
         "jerk_reactive_shadow": round(ticks.shadow_jerk.value, 5),
         "max_joint_speed_rad_s": round(ticks.max_joint_speed_rad_s, 3),
         "joint_limit_violations": ticks.joint_limit_violations,

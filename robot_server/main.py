@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import tyro
 
 from robot_server.audience import AUDIENCE_SOURCES, make_audience
-from robot_server.loop import LoopTiming, robot_loop, summarize
+from robot_server.loop import LoopTiming, TickLog, robot_loop, summarize
 from robot_server.pipeline import Pipeline, PipelineConfig
 from robot_server.receiver import Receiver
 from robot_server.recording import ViewConfig, make_recorder, render_video
@@ -122,7 +122,26 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
     def save() -> None:
         if path is not None:
             associator.save(path)
+
+    def finish(ticks: TickLog) -> dict[str, Any]:
+        """The session's end while Zenoh is still open: the associator saved and the summary written first, so a
+        teardown that hangs (Zenoh's, once in a test run) loses nothing already learned or recorded."""
+        recorder.close()
+        save()
+        seconds = time.monotonic() - t_start
+        log(f"robot: stopped after {seconds:.1f} s")
+        summary = {
+            **summarize(receiver, pipeline, robot, ticks, seconds),
+            **({"accepted_seqs": [[f"{r:016x}", q] for r, q in receiver.accepted_ids]} if cfg.log_seqs else {}),
+            "artifacts": {"rrd": str(rrd) if cfg.rerun == "file" else None, "video": None,
+                          "summary": str(summary_path)},
+        }
+        write_json(summary_path, summary)  # before the video: a session stopped while it renders keeps its summary
+        return summary
+
+    summary_path = cfg.summary or out_dir / "summary.json"
     t_start = time.monotonic()
+    finished = False
     try:
         with zenoh.open(conf) as session:
             sub = session.declare_subscriber(key, receiver.on_sample)
@@ -134,23 +153,19 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
                 ticks = robot_loop(pipeline, receiver, robot, audience, models.face_encoder.stream(), recorder, stop,
                                    timing, cfg.video is not None, lambda st: state_pub.put(encode_state(st)), save,
                                    log)
+                sub.undeclare()  # no frame arrives after the figures are taken
+                summary = finish(ticks)
+                finished = True
             finally:
-                sub.undeclare()
+                if not finished:
+                    sub.undeclare()
                 state_pub.undeclare()
+                log("robot: closing the Zenoh session")
     finally:
-        recorder.close()
-        if cfg.associator is not None:
-            associator.save(cfg.associator)
-    seconds = time.monotonic() - t_start
-    log(f"robot: stopped after {seconds:.1f} s")
-    summary_path = cfg.summary or out_dir / "summary.json"
-    summary = {
-        **summarize(receiver, pipeline, robot, ticks, seconds),
-        **({"accepted_seqs": [[f"{r:016x}", q] for r, q in receiver.accepted_ids]} if cfg.log_seqs else {}),
-        "artifacts": {"rrd": str(rrd) if cfg.rerun == "file" else None, "video": None,
-                      "summary": str(summary_path)},
-    }
-    write_json(summary_path, summary)  # before the video: a session stopped while it renders keeps its summary
+        if not finished:  # the loop or Zenoh failed: what was learned is kept
+            recorder.close()
+            save()
+    log("robot: disconnected")
     video = None
     if cfg.video is not None and ticks.qpos:
         log(f"robot: rendering the video {cfg.video} ({len(ticks.qpos) // 2} frames) ...")

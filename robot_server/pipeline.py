@@ -35,8 +35,10 @@ FOREVER_S = 1e9  # a watchdog time that never fires (offline experiments decide 
 class DecodingConfig:
     """How the decoder turns styles into motion."""
 
-    mode: Literal["style", "anchored"] = "style"  # style: the paper, motion from the style alone; anchored: every
-    # received pose re-anchors the decoder, which continues the motion from the last style while frames are lost
+    mode: Literal["style", "anchored"] = "anchored"  # anchored: every received pose re-anchors the decoder, which
+    # continues the motion from the last style while frames are lost; style: the paper, motion from the style alone.
+    # Anchored is the default because the robot executes the operator's motion more closely with it at every loss
+    # rate (`plbm-lab follow`, held-out Bandai takes: raw MSE 2-3x lower, half the lag; README "Decoding modes")
 
 
 @dataclass(frozen=True)
@@ -116,8 +118,9 @@ class Pipeline:
         self.models = models
         anchored = cfg.decoder.mode == "anchored"
         if anchored and models.anchored is None:
-            raise ConfigError("--decoder.mode anchored needs an anchored decoder beside the gesture checkpoint "
-                              "(<name>.anchored.decoder.npz, from plbm-train --decoder.mode anchored); none was found")
+            raise ConfigError("--decoder.mode anchored (the default) needs an anchored decoder beside the gesture "
+                              "checkpoint (<name>.anchored.decoder.npz, from plbm-train --decoder.mode anchored); "
+                              "none was found: train one, or run with --decoder.mode style")
         decoder = models.anchored if anchored and models.anchored is not None else models.decoder
         self.limits = limits or JointLimits.default()
         self.boundary = boundary

@@ -41,7 +41,10 @@ class SafetyConfig:
     # moves on); cut, the whole step of both arms is shortened (until 2026-12-18)
 
 
-SLIDE_BUFFER_M = 0.002  # a sliding arm aims this far beyond the last line's margin (its linearization errs)
+SLIDE_BUFFER_M = 0.01  # a sliding arm aims this far beyond the last line's margin: its linearization errs, and the
+# arm coasts on past its target's path (the servo's momentum). 2 mm let a waving arm's executed hand 2.1 cm past the
+# margin, 1 mm out of the boundary (Kinect wavehand, anchored, P 0.5: 1 point in 30 runs with 2 mm, 0 with 1 cm; the
+# same executed error there and on 16 Bandai validation takes)
 
 
 class JointSafety:
@@ -222,34 +225,53 @@ class JointGuard:
         return np.clip(self._escape(start, s0), last - self.step_rad, last + self.step_rad), True
 
     def _slide(self, start: np.ndarray, last: np.ndarray, target: np.ndarray, d0: np.ndarray, p0: np.ndarray,
-               h: float = 0.02, rounds: int = 2) -> np.ndarray | None:
+               h: float = 0.02, rounds: int = 3) -> np.ndarray | None:
         """This tick's target with each arm's step, from `start` (clear), corrected along the gradient of its slack
         so that the linearized slack at the path's end is `SLIDE_BUFFER_M`; an arm predicted clear keeps its step.
-        The correction is made again from the checked end slack of a path that is not clear (`rounds` in all). The
+        A path that is not clear is corrected again where it is worst, along the gradient there (the binding limit
+        there may be another than at the start: a joint-space path bends the arm's points, and its middle may leave
+        the box) less its parts along the limits corrected for before, so those stay met, `rounds` in all. The
         target whose path is clear, or None."""
-        joints = np.concatenate(self._arm_joints)  # one probe per arm joint, each arm's in turn
-        probes = np.repeat(start[None], len(joints), axis=0)
-        probes[np.arange(len(joints)), joints] += h
-        s_start = self.arm_slack(d0, p0)[0]
-        d, pts = self.body.evaluate(probes, exact=True)
-        s_probe = self.arm_slack(d, pts)
-        n = len(self._arm_joints[0])
-        grads = [(s_probe[n * a : n * a + n, a] - s_start[a]) / h for a in range(2)]
+        s_now = self.arm_slack(d0, p0)[0]
+        grads = self._arm_gradients(np.repeat(start[None], 2, axis=0), s_now, h)
         q = target.copy()
-        predicted = [s_start[a] + grads[a] @ (target[j] - start[j]) for a, j in enumerate(self._arm_joints)]
+        predicted = [s_now[a] + grads[a] @ (target[j] - start[j]) for a, j in enumerate(self._arm_joints)]
+        share = np.ones(2)  # how much of a correction of the target moves the point the prediction is for
+        met: list[list[np.ndarray]] = [[], []]  # per arm, the unit directions of the corrections made so far
         for _ in range(rounds):
             for a, j in enumerate(self._arm_joints):
-                g2 = float(grads[a] @ grads[a])
-                if predicted[a] < SLIDE_BUFFER_M and g2 > 1e-12:
-                    q[j] += (SLIDE_BUFFER_M - predicted[a]) / g2 * grads[a]
+                g = grads[a]
+                if predicted[a] >= SLIDE_BUFFER_M or float(g @ g) <= 1e-12:
+                    continue
+                # along the part of the gradient that leaves the limits met before as they are (two limits at
+                # once: the hand at the box's side and the elbow at its top pull the roll opposite ways)
+                free = g - sum((g @ b) * b for b in met[a])
+                if float(free @ g) < 0.05 * float(g @ g):  # (nearly) a limit met before: along its gradient
+                    free = g
+                q[j] += (SLIDE_BUFFER_M - predicted[a]) / (share[a] * float(free @ g)) * free
+                met[a].append(free / np.linalg.norm(free))
             q = np.clip(np.clip(q, last - self.step_rad, last + self.step_rad), self.limits.lower, self.limits.upper)
             paths = start + self.along[:, None] * (q - start)  # (S, 12)
             d, pts = self.body.evaluate(paths, exact=True)
             s = self.arm_slack(d, pts)  # (S, 2)
             if s.min() >= 0.0:
                 return q
-            predicted = [float(s[-1, a]) if s[:, a].min() < 0.0 else SLIDE_BUFFER_M for a in range(2)]
+            worst = s.argmin(axis=0)
+            grads = self._arm_gradients(paths[worst], s[worst, np.arange(2)], h)
+            predicted = [float(s[worst[a], a]) if s[:, a].min() < 0.0 else SLIDE_BUFFER_M for a in range(2)]
+            share = self.along[worst]
         return None
+
+    def _arm_gradients(self, at: np.ndarray, base: np.ndarray, h: float) -> list[np.ndarray]:
+        """Each arm's slack gradient over its own joints, arm a's at configuration at[a] whose slack is base[a]:
+        forward differences of `h` rad, one MuJoCo query for both arms."""
+        joints = np.concatenate(self._arm_joints)
+        n = len(self._arm_joints[0])
+        probes = np.repeat(at, n, axis=0)  # arm 0's probes around at[0], then arm 1's around at[1]
+        probes[np.arange(len(joints)), joints] += h
+        d, pts = self.body.evaluate(probes, exact=True)
+        s = self.arm_slack(d, pts)
+        return [(s[n * a : n * a + n, a] - base[a]) / h for a in range(2)]
 
     def _clear(self, start: np.ndarray, cands: np.ndarray, s0: float) -> np.ndarray:
         """Per candidate target (C, 12), whether its path from `start` (slack s0) is clear, or from a start already

@@ -176,6 +176,7 @@ def test_decoder_settles_into_a_style_from_a_wrong_start(models):
 @pytest.mark.parametrize(("argv", "message"), [
     (["dropout", "--p-connect", "1.5", "0"], "--p-connect values must lie in (0, 1], got [1.5, 0.0]"),
     (["dropout", "--replicas", "0"], "--replicas must be at least 1, got 0"),
+    (["follow", "--p-connect", "0"], "--p-connect values must lie in (0, 1], got [0.0]"),
     (["collision", "--max-sequences", "0"], "--max-sequences must be at least 1, got 0"),
     (["collision", "--seconds", "-1"], "--seconds must be positive (or None to use whole sequences), got -1"),
     (["associator", "--sequences", "0"], "--sequences must be at least 1, got 0"),
@@ -189,3 +190,22 @@ def test_the_labs_bad_flags_are_one_clear_line_before_any_work(argv, message, ca
 
     assert main(argv) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == f"plbm-lab: error: {message}"
+
+
+def test_follow_reduced(models, seqs, tmp_path):
+    """The executed motion by mode: anchored's command follows the received poses, style's decodes the style alone;
+    the safety figures are counted on what the MuJoCo robot executed."""
+    from experiments.follow import run_follow
+
+    val = validation_sequences(models, None, n=2, seconds=8)
+    r = run_follow(models, seqs[:1], val, (1.0, 0.5), replicas=1, out=tmp_path, progress=False,
+                   search=SearchConfig(budget_ms=None, max_iterations=6))
+    res = r["results"]
+    assert set(res) == {"style", "anchored", "kalman_clamp"}
+    for name in res:
+        assert res[name]["1"]["executed_mse"]["median"] > 0 and res[name]["0.5"]["executed_jerk"]["median"] > 0
+    assert res["anchored"]["1"]["command_mse"]["median"] < res["style"]["1"]["command_mse"]["median"]
+    wins = [v["more_accurate"] for v in r["per_p"].values()]
+    assert r["winner"] == max(("style", "anchored"), key=wins.count)
+    assert r["checks"]["anchored_zero_executed_collisions_and_contacts"]
+    assert json.loads((tmp_path / "follow.json").read_text())["winner"] == r["winner"]

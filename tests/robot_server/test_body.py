@@ -265,3 +265,21 @@ def test_the_last_line_stops_only_the_arm_that_meets_a_limit(body, mode):
         assert guard.slid > 0 and left < 0.02
     else:
         assert left > 0.2
+
+
+def test_the_last_line_slides_along_two_limits_met_at_once(body):
+    """A waving right arm (a Kinect capture, anchored decoding at 70% of the frames) whose step would take its points
+    out of the last line's box where another limit pulls the other way: corrected along one gradient at a time, the
+    slide zigzagged between the two and the step was cut, both arms standing still. Now each correction leaves the
+    limits met before as they are: the right arm slides, the left keeps its whole step, the path is clear."""
+    start = np.array([0.0, 0.0, -0.0643, 0.471, -0.7357, 0.3901, 0.0982, 0.7584, -2.3253, 1.1624, 0.3026, -0.8644])
+    last = np.array([0.0, 0.0, -0.0798, 0.505, -0.8188, 0.3992, 0.0943, 0.7975, -2.2885, 1.1814, 0.1812, -0.7382])
+    target = np.array([0.0, 0.0, -0.0851, 0.508, -0.8369, 0.3979, 0.1051, 0.6641, -2.1551, 1.048, 0.3146, -0.6049])
+    guard = JointGuard(body, DEFAULT_BOUNDARY, SafetyConfig())
+    q, changed = guard(last, target, start)
+    assert changed and guard.slid == 1 and guard.escapes == 0
+    np.testing.assert_array_equal(q[2:7], target[2:7])  # the left arm meets nothing: its whole step
+    assert np.abs(q[7:] - target[7:]).max() > 1e-3  # the right arm slid
+    paths = start + guard.along[:, None] * (q - start)
+    d, pts = body.evaluate(paths, exact=True)
+    assert guard.slack(d, pts).min() >= 0.0

@@ -319,3 +319,32 @@ def test_the_minimum_jerk_glide_leaves_less_of_the_offset_each_tick_and_none_at_
     assert all(a > b for a, b in pairwise(rest[:5]))
     np.testing.assert_allclose(rest[2], 0.5)  # symmetric: half way at the middle of the ramp
     np.testing.assert_allclose(rest[1] + rest[3], 1.0)
+
+
+def test_anchored_decoding_of_frames_without_a_pose_decodes_their_style(setup):
+    """An operator run with --no-publish-pose sends styles alone: anchored decoding then decodes them, as `style`
+    does, instead of treating every frame as lost (its fill stood still on the start pose)."""
+    from robot_server.pipeline import Pipeline, PipelineConfig
+    from shared.data.synth_gestures import GestureSynth, Segment, Subject
+    from shared.metrics import mse
+
+    m = setup[0]
+    if m.anchored is None:
+        pytest.skip("no anchored decoder ships beside the default pair")
+    feats = GestureSynth().clip([Segment("wave_right", 6.0)], Subject(), np.random.default_rng(2),
+                                noisy=False).features()
+    z = m.gesture_encoder.encode_sequence(feats)
+    std = m.decoder.pose_std
+    errors, moved = {}, {}
+    for mode in ("style", "anchored"):
+        pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z.shape[1]))),
+                        PipelineConfig.offline(mode=mode), boundary=UNBOUNDED)
+        pipe.start(feats[:5], z[4])
+        out = np.array([pipe.step(StyleInput(z[t], None)).brain.pose for t in range(5, 180)])
+        errors[mode] = mse(std.apply(out), std.apply(feats[5:180]))
+        moved[mode] = float(np.abs(np.diff(out[-60:], axis=0)).sum())
+        if mode == "anchored":
+            assert pipe.brain.counters.poseless == 175
+    assert errors["anchored"] < 1.5 * errors["style"], errors
+    truth_moved = float(np.abs(np.diff(feats[120:180], axis=0)).sum())
+    assert moved["anchored"] > 0.2 * truth_moved, (moved, truth_moved)  # it waves: 0.05 of the truth's before
