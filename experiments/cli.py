@@ -192,6 +192,15 @@ def _sequences(data: tuple[Path, ...], max_sequences: int | None, seconds: float
     return m, seqs
 
 
+def _test_and_validation(data: tuple[Path, ...], validation: tuple[Path, ...], max_sequences: int | None,
+                         seconds: float | None, seed: int, models: str) -> Any:
+    """The models, the test sequences and the validation sequences the baselines are tuned on."""
+    from experiments.paper import validation_sequences
+
+    m, seqs = _sequences(data, max_sequences, seconds, seed, models)
+    return m, seqs, validation_sequences(m, list(validation) or None, seed, seconds=seconds)
+
+
 def dropout(data: tuple[Path, ...] = (), validation: tuple[Path, ...] = (),
             p_connect: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9), replicas: int = 5,
             seed: int = 0, out: Path = Path("runs/dropout"), max_sequences: int | None = None,
@@ -212,11 +221,9 @@ def dropout(data: tuple[Path, ...] = (), validation: tuple[Path, ...] = (),
         json_out: print the result as JSON.
     """
     from experiments.dropout import run_dropout
-    from experiments.paper import validation_sequences
 
     _check_run(replicas, max_sequences, seconds, tuple(p_connect))
-    m, seqs = _sequences(data, max_sequences, seconds, seed, models)
-    val = validation_sequences(m, list(validation) or None, seed, seconds=seconds)
+    m, seqs, val = _test_and_validation(data, validation, max_sequences, seconds, seed, models)
     result = run_dropout(m, seqs, val, tuple(p_connect), replicas, seed, out, progress=not json_out)
     _emit(result, json_out, ("mse", "mse_dtw", "lag_frames", "jerk"), key="P")
 
@@ -266,11 +273,9 @@ def follow(data: tuple[Path, ...] = (), validation: tuple[Path, ...] = (),
         json_out: print the result as JSON.
     """
     from experiments.follow import run_follow
-    from experiments.paper import validation_sequences
 
     _check_run(replicas, max_sequences, seconds, tuple(p_connect))
-    m, seqs = _sequences(data, max_sequences, seconds, seed, models)
-    val = validation_sequences(m, list(validation) or None, seed, seconds=seconds)
+    m, seqs, val = _test_and_validation(data, validation, max_sequences, seconds, seed, models)
     result = run_follow(m, seqs, val, tuple(p_connect), replicas, seed, out, progress=not json_out)
     _emit(result, json_out, ("executed_mse", "executed_lag_frames", "executed_jerk", "executed_collision_points"),
           key="P", extra=(f"winner: {result['winner']}", json.dumps(result["per_p"])))

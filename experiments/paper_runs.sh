@@ -18,6 +18,7 @@ synthetic() {
   $LAB associator --out $RUNS/synthetic/associator --json > /dev/null
   $LAB dropout --out $RUNS/synthetic/dropout --json > /dev/null
   $LAB collision --out $RUNS/synthetic/collision --json > /dev/null
+  $LAB follow --max-sequences 8 --out $RUNS/synthetic/follow --json > /dev/null  # the executed motion, by mode
   $LAB reconstruct $M --out $RUNS/synthetic/reconstruct_mean --json > /dev/null
   $LAB associator $M --out $RUNS/synthetic/associator_mean --json > /dev/null
   $LAB dropout $M --out $RUNS/synthetic/dropout_mean --json > /dev/null

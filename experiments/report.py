@@ -225,9 +225,9 @@ def section(kind: str, name: str, r: dict[str, Any], dataset: str, figs_dir: Pat
         body += (f"The executed motion (the live pipeline, the MuJoCo robot beside it); the Kalman baseline tuned on "
                  f"{len(t.get('validation', []))} validation clips: {t.get('kalman')}."
                  f"\n\n{follow_verdict(r)}\n\n"
-                 + dropout_table(r, ("executed_mse", "executed_lag_frames", "executed_jerk", "truth_jerk",
-                                     "command_mse", "command_jerk", "guard_ticks", "executed_collision_points",
-                                     "contacts_self", "contacts_table")) + "\n")
+                 + dropout_table(r, ("executed_mse", "executed_mse_clean", "executed_lag_frames", "executed_jerk",
+                                     "truth_jerk", "command_mse", "command_jerk", "guard_ticks",
+                                     "executed_collision_points", "contacts_self", "contacts_table")) + "\n")
     elif kind == "collision":
         body += flat_table(r["results"], ("jerk", "mse", "mse_dtw", "lag_frames", "crossings_pre_clamp",
                                           "crossing_ticks", "clamp_ticks", "guard_ticks", "executed_mse",

@@ -250,6 +250,18 @@ def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill,
     np.testing.assert_allclose(out[-1], truth[-1], atol=0.02)  # re-anchored
 
 
+def _anchored_wave(setup, seconds: float, seed: int):
+    """The models (skipping without an anchored decoder), a clean synthetic right-hand wave and its styles."""
+    from shared.data.synth_gestures import GestureSynth, Segment, Subject
+
+    m = setup[0]
+    if m.anchored is None:
+        pytest.skip("no anchored decoder ships beside the default pair")
+    feats = GestureSynth().clip([Segment("wave_right", seconds)], Subject(), np.random.default_rng(seed),
+                                noisy=False).features()
+    return m, feats, m.gesture_encoder.encode_sequence(feats)
+
+
 def test_a_loss_past_hold_s_hands_the_anchored_command_to_the_decoder_and_back_without_a_jump(setup):
     """Anchored: a fill is a guess for a short loss. Past hold_s the decoder's own motion from the last style takes
     the command over (gliding, as a recalled style does), so the fill does not run on for seconds; when frames
@@ -258,14 +270,8 @@ def test_a_loss_past_hold_s_hands_the_anchored_command_to_the_decoder_and_back_w
     from dataclasses import replace
 
     from robot_server.pipeline import Pipeline, PipelineConfig
-    from shared.data.synth_gestures import GestureSynth, Segment, Subject
 
-    m = setup[0]
-    if m.anchored is None:
-        pytest.skip("no anchored decoder ships beside the default pair")
-    feats = GestureSynth().clip([Segment("wave_right", 9.0)], Subject(), np.random.default_rng(3),
-                                noisy=False).features()
-    z = m.gesture_encoder.encode_sequence(feats)
+    m, feats, z = _anchored_wave(setup, 9.0, 3)
     cfg = PipelineConfig.offline(mode="anchored")
     cfg = replace(cfg, brain=replace(cfg.brain, hold_s=1.0))
     pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z.shape[1]))), cfg, boundary=UNBOUNDED)
@@ -325,15 +331,9 @@ def test_anchored_decoding_of_frames_without_a_pose_decodes_their_style(setup):
     """An operator run with --no-publish-pose sends styles alone: anchored decoding then decodes them, as `style`
     does, instead of treating every frame as lost (its fill stood still on the start pose)."""
     from robot_server.pipeline import Pipeline, PipelineConfig
-    from shared.data.synth_gestures import GestureSynth, Segment, Subject
     from shared.metrics import mse
 
-    m = setup[0]
-    if m.anchored is None:
-        pytest.skip("no anchored decoder ships beside the default pair")
-    feats = GestureSynth().clip([Segment("wave_right", 6.0)], Subject(), np.random.default_rng(2),
-                                noisy=False).features()
-    z = m.gesture_encoder.encode_sequence(feats)
+    m, feats, z = _anchored_wave(setup, 6.0, 2)
     std = m.decoder.pose_std
     errors, moved = {}, {}
     for mode in ("style", "anchored"):
