@@ -153,14 +153,12 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
                 ticks = robot_loop(pipeline, receiver, robot, audience, models.face_encoder.stream(), recorder, stop,
                                    timing, cfg.video is not None, lambda st: state_pub.put(encode_state(st)), save,
                                    log)
-                sub.undeclare()  # no frame arrives after the figures are taken
-                summary = finish(ticks)
-                finished = True
             finally:
-                if not finished:
-                    sub.undeclare()
+                sub.undeclare()  # no frame arrives after the figures are taken
                 state_pub.undeclare()
-                log("robot: closing the Zenoh session")
+            summary = finish(ticks)
+            finished = True
+            log("robot: closing the Zenoh session")
     finally:
         if not finished:  # the loop or Zenoh failed: what was learned is kept
             recorder.close()
