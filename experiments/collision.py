@@ -61,6 +61,15 @@ def execute(q: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
     return run.executed, run.robot.contacts.as_dict()
 
 
+def reactive_clamp(poses: np.ndarray, boundary: Box = DEFAULT_BOUNDARY) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's reactive clamp over a pose stream (T, 18), from a start inside: the clamped poses and which ticks
+    it changed (T,)."""
+    clamp = ReactiveClamp(boundary, rest_pose())
+    clamp.last_inside = clamp.clamp_start(poses[0])
+    out = [clamp(f) for f in poses]
+    return np.stack([o[0] for o in out]), np.array([o[1] for o in out])
+
+
 def joint_targets(poses: np.ndarray, cfg: PipelineConfig | None = None, boundary: Box = DEFAULT_BOUNDARY
                   ) -> tuple[np.ndarray, int, Execution | None]:
     """The joint targets (T, 12) of a command stream (T, 18) that no pipeline made (the reactive baseline), through
@@ -122,14 +131,11 @@ def collision_signals(models: Models, seq: Sequence, boundary: Box, search: Sear
     plbm = run_pipeline(models, seq, every, PipelineConfig.offline(seed=seed), boundary=UNBOUNDED)  # no search/clamp
     ea, times = searched("style", live)
     points, _ = searched("style", SafetyConfig(model="box", guard=False), paper=True)  # the paper's search
-    clamp = ReactiveClamp(boundary, rest_pose())
-    clamp.last_inside = clamp.clamp_start(seq.features[0])
-    reactive = [clamp(f) for f in seq.features]
-    reactive_poses = np.stack([r[0] for r in reactive])
+    reactive_poses, reactive_clamped = reactive_clamp(seq.features, boundary)
     q_reactive, guarded, executed = joint_targets(reactive_poses, PipelineConfig(safety=live), boundary)
     out = {"plbm": Commanded(plbm.poses, plbm.poses, np.zeros(len(every), dtype=bool), plbm.q, p),
            "plbm_ea": ea, "plbm_ea_points": points,
-           "reactive": Commanded(reactive_poses, seq.features, np.array([r[1] for r in reactive]), q_reactive, p,
+           "reactive": Commanded(reactive_poses, seq.features, reactive_clamped, q_reactive, p,
                                  guarded, executed)}
     if models.anchored is not None:
         out["anchored_ea"], more = searched("anchored", live)

@@ -17,16 +17,14 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from experiments.collision import joint_targets
+from experiments.collision import joint_targets, reactive_clamp
 from experiments.dropout import reception_mask, tune_on
 from experiments.paper import Sequence, five_numbers, run_pipeline, split_report, write_outputs
-from robot_server.brain import rest_pose
 from robot_server.pipeline import DecodingConfig, PipelineConfig
 from robot_server.sim import Execution
 from shared.boundary import DEFAULT_BOUNDARY
 from shared.metrics import collision_points, jerk_index, lag_frames, mse
 from shared.models.bundle import Models
-from shared.policies import ReactiveClamp
 from shared.process import freeze_heap
 from shared.search import SearchConfig
 
@@ -70,9 +68,7 @@ def follow_signals(models: Models, seq: Sequence, received: np.ndarray, tuned: A
         out[mode] = executed_figures(seq.features, run.poses, run.execution, start, run.pipeline.guard.cut, models,
                                      seq.clean)
     filtered = tuned.kalman_policy(seq.features[0]).run(seq.features, received)
-    clamp = ReactiveClamp(DEFAULT_BOUNDARY, rest_pose())
-    clamp.last_inside = clamp.clamp_start(filtered[0])
-    clamped = np.stack([clamp(f)[0] for f in filtered])
+    clamped, _ = reactive_clamp(filtered)
     _, cut, execution = joint_targets(clamped, PipelineConfig(), DEFAULT_BOUNDARY)
     assert execution is not None
     out["kalman_clamp"] = executed_figures(seq.features, clamped, execution, start, cut, models, seq.clean)

@@ -238,7 +238,7 @@ class JointGuard:
         predicted = [s_now[a] + grads[a] @ (target[j] - start[j]) for a, j in enumerate(self._arm_joints)]
         share = np.ones(2)  # how much of a correction of the target moves the point the prediction is for
         met: list[list[np.ndarray]] = [[], []]  # per arm, the unit directions of the corrections made so far
-        for _ in range(rounds):
+        for k in range(rounds):
             for a, j in enumerate(self._arm_joints):
                 g = grads[a]
                 if predicted[a] >= SLIDE_BUFFER_M or float(g @ g) <= 1e-12:
@@ -256,6 +256,8 @@ class JointGuard:
             s = self.arm_slack(d, pts)  # (S, 2)
             if s.min() >= 0.0:
                 return q
+            if k == rounds - 1:
+                break  # no round left to use another gradient
             worst = s.argmin(axis=0)
             grads = self._arm_gradients(paths[worst], s[worst, np.arange(2)], h)
             predicted = [float(s[worst[a], a]) if s[:, a].min() < 0.0 else SLIDE_BUFFER_M for a in range(2)]
