@@ -44,6 +44,10 @@ class BrainConfig:
     # False: the winner itself is held for the committed ticks, unchecked (the paper)
     correction_decay_s: float = 0.3  # fade time of a correction no longer needed (follow_correction); 0: dropped
     # at once. A correction is kept past its committed ticks while the operator's own style would still collide
+    search_fresh: bool = False  # anchored decoding: check the projection (and replan) after fresh ticks too; off,
+    # only after the ticks of a gap, where the decoder's continuation, which the search bends, is in the command (a
+    # fresh tick commands the received pose; the last line and the nearest safe pose keep every tick safe). The
+    # check and its replans were 42% of a live robot's main thread (py-spy, demo operator, 2026-12-18)
     search_after_command: bool = True  # check and replan once the tick's command is out; False: the paper's order
     # (`plan`; a winner drives the ticks after; inside the tick, a replan delays that tick's command 15-25 ms)
     style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a held style replaced by a
@@ -119,7 +123,7 @@ class StyleInput:
     z_g: np.ndarray | None  # gesture style; None while the operator is decoupled
     z_f: np.ndarray | None  # operator face style
     decoupled: bool = False
-    pose: np.ndarray | None = None  # the operator's pose, for pose-based baselines only
+    pose: np.ndarray | None = None  # the operator's pose: anchored decoding follows it (and the pose baselines)
     head: tuple[float, float] | None = None  # the operator's head yaw and pitch [rad], when the frame carries them
 
 
@@ -314,7 +318,9 @@ class Brain:
         if source == "rest" and self._smoothed is not None:
             style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
         elif self.cfg.search:
-            style = self._avoid(style, tau, out)
+            posed = frame is not None and frame.pose is not None
+            check = self.cfg.search_fresh or not (self.anchored and source == "fresh" and posed)
+            style = self._avoid(style, tau, out, check)
         style = self._smoothed = self._low_pass(self._smoothed, style, tau)
         pose = self.dec.pose_std.invert(self.dec.step(self.state, style))
         if self.cfg.relax and self.cfg.search and not self.anchored:
@@ -490,20 +496,23 @@ class Brain:
             return self._smoothed, self._gain(tau_s)
         return None
 
-    def _avoid(self, style: np.ndarray, tau_s: float, out: TickOutput) -> np.ndarray:
+    def _avoid(self, style: np.ndarray, tau_s: float, out: TickOutput, check: bool = True) -> np.ndarray:
         """Keep a committed winner for a few ticks; otherwise the projection is checked and, when it collides,
-        searched: both in `plan`, once the command is out (or now, `search_after_command` off)."""
+        searched: both in `plan`, once the command is out (or now, `search_after_command` off). Without `check` the
+        winner or correction so far applies and nothing is checked (`search_fresh`)."""
         self._pending = None
         if self.cfg.follow_correction:
-            return self._follow(style, tau_s, out)
+            return self._follow(style, tau_s, out, check)
         if self._committed is not None:
             z, left = self._committed
             self._committed = (z, left - 1) if left > 1 else None
-            if left == 1 and self.cfg.search_after_command:
+            if left == 1 and check and self.cfg.search_after_command:
                 # the winner's last tick: it drives this one and the next is decided now, so a new winner follows
                 # the old one directly (a tick of the original style between the two would be a jolt)
                 self._pending = (style, tau_s)
             return z
+        if not check:
+            return style
         if self.cfg.search_after_command:
             self._pending = (style, tau_s)
             return style
@@ -517,16 +526,16 @@ class Brain:
         d = self.cfg.correction_decay_s
         return float(np.exp(-1.0 / (self.tick_hz * d))) if d > 0 else 0.0
 
-    def _follow(self, style: np.ndarray, tau_s: float, out: TickOutput) -> np.ndarray:
+    def _follow(self, style: np.ndarray, tau_s: float, out: TickOutput, check: bool = True) -> np.ndarray:
         """`_avoid` with the winner kept as a correction on each tick's style: the corrected style is checked every
         tick (the operator's motion goes on under it), and searched again only when it collides."""
         if self._commit_left > 0:
             self._commit_left -= 1
         else:
             self._correction = self._correction * self._fade()
-        if self.cfg.search_after_command:
+        if check and self.cfg.search_after_command:
             self._pending = (style, tau_s)
-        else:
+        elif check:
             result = self._follow_check(style, tau_s, ahead=0)
             if result is not None:
                 out.replanned, out.search = True, result

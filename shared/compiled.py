@@ -18,8 +18,9 @@ VECTOR_MATH = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
 
 def compiled(fn: F) -> F:
     """`numba.njit`, its machine code cached beside the source (compiled once per machine), keeping the function's
-    signature for the type checker."""
-    return cast(F, njit(cache=True)(fn))
+    signature for the type checker. The kernels release the GIL while they run (they touch arrays only): the robot's
+    Zenoh callback, which needs the GIL, is never held behind one."""
+    return cast(F, njit(cache=True, nogil=True)(fn))
 
 
 def compiled_vector(fn: F) -> F:
@@ -27,4 +28,4 @@ def compiled_vector(fn: F) -> F:
     gives inf, not a Python exception, whose check per element keeps LLVM from vectorizing) and `VECTOR_MATH`. Only
     for loops whose transcendentals are written out (a call to libm's scalar tanh is not vectorized: 5x slower than
     numpy's)."""
-    return cast(F, njit(cache=True, fastmath=set(VECTOR_MATH), error_model="numpy")(fn))
+    return cast(F, njit(cache=True, nogil=True, fastmath=set(VECTOR_MATH), error_model="numpy")(fn))

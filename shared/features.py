@@ -82,8 +82,8 @@ def shoulder_width(joints: np.ndarray) -> float:
 def renormalize(features: np.ndarray) -> np.ndarray:
     """Re-project each of the six limb vectors onto the unit sphere (eq. 12); (..., 18) -> (..., 18)."""
     v = features.reshape(*features.shape[:-1], NUM_LIMBS, 3)
-    v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
-    return v.reshape(features.shape)
+    norm = np.sqrt(np.add.reduce(v * v, axis=-1, keepdims=True))  # np.linalg.norm's sum, without its overhead
+    return (v / np.maximum(norm, 1e-9)).reshape(features.shape)
 
 
 def slerp(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
