@@ -44,10 +44,13 @@ class BrainConfig:
     # False: the winner itself is held for the committed ticks, unchecked (the paper)
     correction_decay_s: float = 0.3  # fade time of a correction no longer needed (follow_correction); 0: dropped
     # at once. A correction is kept past its committed ticks while the operator's own style would still collide
-    search_fresh: bool = False  # anchored decoding: check the projection (and replan) after fresh ticks too; off,
-    # only after the ticks of a gap, where the decoder's continuation, which the search bends, is in the command (a
-    # fresh tick commands the received pose; the last line and the nearest safe pose keep every tick safe). The
-    # check and its replans were 42% of a live robot's main thread (py-spy, demo operator, 2026-12-18)
+    search_fresh_s: float = 2.0  # anchored decoding: after a tick without a received pose (a lost frame), the
+    # projection is checked (and replanned) after fresh ticks too for this long [s]; on a link that has delivered
+    # every pose for longer, only after the ticks of a gap, where the decoder's continuation, which the search bends,
+    # is in the command (a fresh tick commands the received pose). 0: never after fresh ticks; inf: always. The check
+    # and its replans were 42% of a live robot's main thread with every frame arriving (py-spy, demo operator); on a
+    # lossy link they keep the continuation bent away from the body before the next gap (Bandai, P 0.3, without
+    # them: one self-contact tick in 208 runs, the arm's executed clearance down to 0.2 mm from 12)
     search_after_command: bool = True  # check and replan once the tick's command is out; False: the paper's order
     # (`plan`; a winner drives the ticks after; inside the tick, a replan delays that tick's command 15-25 ms)
     style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a held style replaced by a
@@ -109,6 +112,8 @@ class BrainConfig:
             raise ConfigError("--brain.commit-ticks, --brain.reanchor-gap-frames and --brain.gap-horizons must be at "
                               "least 1")
         require_positive("--brain.gap-error-s", self.gap_error_s)
+        if not self.search_fresh_s >= 0:
+            raise ConfigError(f"--brain.search-fresh-s must be at least 0 (inf: always), got {self.search_fresh_s}")
         if not 0.0 < self.gap_weight_rate <= 1.0:
             raise ConfigError(f"--brain.gap-weight-rate must be in (0, 1], got {self.gap_weight_rate}")
         require_positive("--brain.gap-process-noise", self.gap_process_noise)
@@ -217,6 +222,7 @@ class Brain:
         self.last_style: np.ndarray | None = None
         self.last_face: np.ndarray | None = None
         self.ticks_since_frame: int | None = None  # None: nothing received yet
+        self._posed_ticks = 0  # ticks in a row with a fresh frame and its pose (anchored: `search_fresh_s`)
         self.rest_weight = 1.0  # start at rest
         self.winners: list[np.ndarray] = []  # the last winners (follow_correction: their corrections)
         self._committed: tuple[np.ndarray, int] | None = None  # the held winner and its ticks left
@@ -318,8 +324,9 @@ class Brain:
         if source == "rest" and self._smoothed is not None:
             style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
         elif self.cfg.search:
-            posed = frame is not None and frame.pose is not None
-            check = self.cfg.search_fresh or not (self.anchored and source == "fresh" and posed)
+            posed = source == "fresh" and frame is not None and frame.pose is not None
+            self._posed_ticks = self._posed_ticks + 1 if posed else 0
+            check = not (self.anchored and posed and self._posed_ticks > self.cfg.search_fresh_s * self.tick_hz)
             style = self._avoid(style, tau, out, check)
         style = self._smoothed = self._low_pass(self._smoothed, style, tau)
         pose = self.dec.pose_std.invert(self.dec.step(self.state, style))
@@ -499,7 +506,7 @@ class Brain:
     def _avoid(self, style: np.ndarray, tau_s: float, out: TickOutput, check: bool = True) -> np.ndarray:
         """Keep a committed winner for a few ticks; otherwise the projection is checked and, when it collides,
         searched: both in `plan`, once the command is out (or now, `search_after_command` off). Without `check` the
-        winner or correction so far applies and nothing is checked (`search_fresh`)."""
+        winner or correction so far applies and nothing is checked (`search_fresh_s`)."""
         self._pending = None
         if self.cfg.follow_correction:
             return self._follow(style, tau_s, out, check)

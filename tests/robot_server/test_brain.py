@@ -350,25 +350,28 @@ def test_anchored_decoding_of_frames_without_a_pose_decodes_their_style(setup):
     assert moved["anchored"] > 0.2 * truth_moved, (moved, truth_moved)  # it waves: 0.05 of the truth's before
 
 
-@pytest.mark.parametrize("search_fresh", [False, True])
-def test_anchored_decoding_checks_the_projection_after_the_ticks_the_decoder_commands(setup, search_fresh):
-    """A fresh tick of anchored decoding commands the received pose, which the search cannot bend: by default its
-    projection is not checked (nor searched); after a lost tick, where the decoder's continuation is in the command,
-    and after a frame without a pose it is, as after every tick with `search_fresh`."""
+@pytest.mark.parametrize("search_fresh_s", [0.5, 0.0, np.inf])
+def test_anchored_decoding_checks_the_projection_after_fresh_ticks_only_on_a_lossy_link(setup, search_fresh_s):
+    """A fresh tick of anchored decoding commands the received pose, which the search cannot bend: its projection is
+    checked (and searched) only within `search_fresh_s` of the last tick without a received pose, so the decoder's
+    continuation is bent before the next gap on a lossy link; after a lost tick, where the continuation is in the
+    command, and after a frame without a pose it always is."""
     m, feats, z = _anchored_wave(setup, 4.0, 5)
     a = Associator(AssociatorConfig(sizes=(m.face_encoder.style_size,) * 2 + (m.gesture_encoder.style_size,)))
     brain = Brain(m.anchored, a, DEFAULT_BOUNDARY, rest_style(m.gesture_encoder),
-                  cfg=BrainConfig(search=True, search_fresh=search_fresh), anchored=True)
+                  cfg=BrainConfig(search=True, search_fresh_s=search_fresh_s), anchored=True)
     checked = []
     collisions = brain.searcher.collisions
     brain.searcher.collisions = lambda *args, **kw: checked.append(1) or collisions(*args, **kw)  # type: ignore
-    kinds = ["fresh"] * 20 + ["lost"] * 3 + ["fresh"] * 5 + ["poseless"] * 2 + ["fresh"] * 3
-    per_tick = []
+    kinds = ["fresh"] * 25 + ["lost"] * 3 + ["fresh"] * 20 + ["poseless"] * 2 + ["fresh"] * 3
+    per_tick, expected, posed = [], [], 0
     for t, kind in enumerate(kinds):
         frame = None if kind == "lost" else StyleInput(z[t], None, pose=None if kind == "poseless" else feats[t])
         brain.tick(frame)
         checked.clear()
         brain.plan()
         per_tick.append(len(checked) > 0)
-    expected = [True] * len(kinds) if search_fresh else [kind != "fresh" for kind in kinds]
+        posed = posed + 1 if kind == "fresh" else 0
+        expected.append(kind != "fresh" or posed <= search_fresh_s * brain.tick_hz)
     assert per_tick == expected
+    assert any(expected) and (search_fresh_s == np.inf or not all(expected))
