@@ -42,8 +42,10 @@ real() {
   n=$(( ${#VAL[@]} / 2 ))
   $LAB follow --data "${VAL[@]:0:$n}" --validation "${VAL[@]:$n}" --out $RUNS/bandai/follow_validation --json > /dev/null
   $LAB follow --data "${TEST[@]}" --validation "${VAL[@]}" --out $RUNS/bandai/follow --json > /dev/null
-  $LAB follow --data "$K/drawlines.csv" --validation "$K/wavehand.csv" --out $RUNS/kinect/follow_drawlines --json > /dev/null
-  $LAB follow --data "$K/wavehand.csv" --validation "$K/drawlines.csv" --out $RUNS/kinect/follow_wavehand --json > /dev/null
+  $LAB follow --data "$K/drawlines.csv" --validation "$K/wavehand.csv" --replicas 5 \
+    --out $RUNS/kinect/follow_drawlines --json > /dev/null
+  $LAB follow --data "$K/wavehand.csv" --validation "$K/drawlines.csv" --replicas 5 \
+    --out $RUNS/kinect/follow_wavehand --json > /dev/null
 }
 PART=${PART:-all}  # all | synthetic | real
 if [ "$PART" != real ]; then synthetic & s=$!; fi
