@@ -44,10 +44,11 @@ class BrainConfig:
     # False: the winner itself is held for the committed ticks, unchecked (the paper)
     correction_decay_s: float = 0.3  # fade time of a correction no longer needed (follow_correction); 0: dropped
     # at once. A correction is kept past its committed ticks while the operator's own style would still collide
-    search_fresh_s: float = 2.0  # anchored decoding: after a tick without a received pose (a lost frame), the
-    # projection is checked (and replanned) after fresh ticks too for this long [s]; on a link that has delivered
-    # every pose for longer, only after the ticks of a gap, where the decoder's continuation, which the search bends,
-    # is in the command (a fresh tick commands the received pose). 0: never after fresh ticks; inf: always. The check
+    search_fresh_s: float = 2.0  # anchored: after fresh ticks, check (and search) only this long after a lost one [s]
+    # After a tick without a received pose (a lost frame), the projection is checked (and replanned) after fresh
+    # ticks too for this long; on a link that has delivered every pose for longer, only after the ticks of a gap,
+    # where the decoder's continuation, which the search bends, is in the command (a fresh tick commands the received
+    # pose). 0: never after fresh ticks; inf: always. The check
     # and its replans were 42% of a live robot's main thread with every frame arriving (py-spy, demo operator); on a
     # lossy link they keep the continuation bent away from the body before the next gap (Bandai, P 0.3, without
     # them: one self-contact tick in 208 runs, the arm's executed clearance down to 0.2 mm from 12)
