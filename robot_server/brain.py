@@ -317,6 +317,7 @@ class Brain:
         which the live loop calls once the command is out: the command never waits for either (a replan takes
         15-25 ms), and a winner drives the ticks after this one (the projection looks 20 frames ahead)."""
         style, source = self.choose(frame, audience_z)
+        posed = source == "fresh" and frame is not None and frame.pose is not None  # it carries the operator's pose
         out = TickOutput(pose=self.rest, style=style, source=source)
         # the style fed to the decoder glides towards the chosen one: a fresh style after a hold, a recalled node
         # after another, a search winner after the original would otherwise jump
@@ -325,7 +326,6 @@ class Brain:
         if source == "rest" and self._smoothed is not None:
             style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
         elif self.cfg.search:
-            posed = source == "fresh" and frame is not None and frame.pose is not None
             self._posed_ticks = self._posed_ticks + 1 if posed else 0
             check = not (self.anchored and posed and self._posed_ticks > self.cfg.search_fresh_s * self.tick_hz)
             style = self._avoid(style, tau, out, check)
@@ -336,10 +336,8 @@ class Brain:
         if self.anchored:
             # the fill carries a loss only while the watchdog still holds the last style; a fresh frame without
             # the operator's pose (an operator run with --no-publish-pose) is decoded from its style, as in `style`
-            posed = frame is not None and frame.pose is not None
             self.counters.poseless += int(source == "fresh" and not posed)
-            trusted = (source == "fresh" and posed) or (source == "last" and frame is None
-                                                        and self._frame_age_s() <= self.cfg.hold_s)
+            trusted = posed or (source == "last" and frame is None and self._frame_age_s() <= self.cfg.hold_s)
             pose = self._reanchor(pose, frame if source == "fresh" else None, fill=trusted)
             if self.cfg.relax and self.cfg.search and self.cfg.relax_nearest:
                 # the command follows the received poses, which the search cannot bend: near the boundary it is
