@@ -154,15 +154,17 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
                                    timing, cfg.video is not None, lambda st: state_pub.put(encode_state(st)), save,
                                    log)
             finally:
-                sub.undeclare()  # no frame arrives after the figures are taken
-                state_pub.undeclare()
-            summary = finish(ticks)
+                receiver.close()  # no frame counts after the figures are taken
+            summary = finish(ticks)  # before Zenoh's teardown: a teardown that hangs loses nothing
             finished = True
             log("robot: closing the Zenoh session")
+            sub.undeclare()
+            state_pub.undeclare()
     finally:
         if not finished:  # the loop or Zenoh failed: what was learned is kept
             recorder.close()
             save()
+    stop.disarm()  # stopped: what follows (the video) may take its time
     log("robot: disconnected")
     video = None
     if cfg.video is not None and ticks.qpos:

@@ -67,6 +67,7 @@ class Receiver:
         self.events: list[str] = []
         self.accepted_ids: list[tuple[int, int]] = []
         self._arrivals: deque[float] = deque(maxlen=ARRIVALS)  # monotonic arrival times of the accepted frames
+        self._closed = False  # set by `close`: later payloads are ignored, uncounted
 
     def on_sample(self, sample: Any) -> None:
         """The Zenoh callback: the arrival time first, then the payload."""
@@ -85,6 +86,8 @@ class Receiver:
             error = exc.reason
         decode_ms = (time.perf_counter_ns() - t0) / 1e6
         with self._lock:
+            if self._closed:
+                return
             self.received += 1
             if frame is None:
                 self.rejected[error] = self.rejected.get(error, 0) + 1
@@ -111,6 +114,11 @@ class Receiver:
             if self._slot is not None:
                 self.overwritten += 1
             self._slot = Received(frame, recv_ns, stages)
+
+    def close(self) -> None:
+        """Take no more frames: the session's figures are final from here, even while Zenoh still delivers."""
+        with self._lock:
+            self._closed = True
 
     def arrivals(self) -> np.ndarray:
         """The monotonic arrival times of the last `ARRIVALS` accepted frames [s], oldest first."""

@@ -20,12 +20,22 @@ from urllib.parse import quote
 T = TypeVar("T")
 
 
-class StopFlag:
-    """Set by SIGINT or SIGTERM (or by `set`); the loops poll it."""
+STUCK_STOP_S = 30.0  # a process still running this long after SIGINT/SIGTERM writes every thread's stack to stderr
 
-    def __init__(self, install: bool = True) -> None:
+
+class StopFlag:
+    """Set by SIGINT or SIGTERM (or by `set`); the loops poll it.
+
+    A signal also arms a watchdog: a process that has not finished stopping `stuck_s` later (a loop or a library's
+    teardown that never returns) writes every thread's stack to stderr, its log, so the hang can be found. The
+    process disarms it once it has stopped and before slow work of its own (`disarm`); at exit it goes with the
+    process."""
+
+    def __init__(self, install: bool = True, stuck_s: float = STUCK_STOP_S) -> None:
         self._event = threading.Event()
         self.signal: int | None = None
+        self.stuck_s = stuck_s
+        self._armed = False
         if install and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, self._handle)
@@ -33,6 +43,19 @@ class StopFlag:
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.signal = signum
         self._event.set()
+        if not self._armed:
+            import faulthandler
+
+            self._armed = True
+            faulthandler.dump_traceback_later(self.stuck_s, exit=False, file=sys.stderr)
+
+    def disarm(self) -> None:
+        """Stopped: no stack dump for a slow stop."""
+        if self._armed:
+            import faulthandler
+
+            faulthandler.cancel_dump_traceback_later()
+            self._armed = False
 
     def set(self) -> None:
         """Ask the loops to stop."""

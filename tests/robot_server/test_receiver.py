@@ -39,6 +39,16 @@ def test_newest_frame_wins_and_the_shim_drops_by_seed():
     assert shim.shim_dropped == sum(model.dropped(1, k) for k in range(400))
 
 
+def test_a_closed_receiver_takes_and_counts_nothing_more():
+    r = Receiver("default", SIZES, NoLoss())
+    r.on_bytes(_frame(1))
+    r.close()  # the session's figures are final: Zenoh may still deliver until its teardown
+    for payload in (_frame(2), b"\xff"):
+        r.on_bytes(payload)
+    assert (r.received, r.accepted, r.rejected) == (1, 1, {})
+    assert r.take().frame.seq == 1 and r.take() is None
+
+
 def test_source_segments_are_run_length_and_bounded():
     log = TickLog()
     for k, s in enumerate(["rest", "rest", "fresh", "last", "last"]):

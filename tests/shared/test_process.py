@@ -1,7 +1,12 @@
-"""The process edge's scheduler request: a short slice for the thread and every thread it starts."""
+"""The process edge: the scheduler request (a short slice for the thread and every thread it starts), and the stop
+flag's watchdog for a stop that hangs."""
 
+import os
+import subprocess
 import sys
+import textwrap
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -24,3 +29,27 @@ def test_the_scheduler_slice_is_taken_by_the_thread_and_the_threads_it_starts():
         assert default > SCHED_SLICE_S  # the default is the longer one (0.7-3 ms)
     finally:
         request_sched_slice(0.0)
+
+
+_STUCK = textwrap.dedent("""
+    import os, signal, sys, threading, time
+    from shared.process import StopFlag
+    stop = StopFlag(stuck_s=0.3)
+    os.kill(os.getpid(), signal.SIGINT)
+    assert stop.wait(5.0)
+    if sys.argv[1] == "disarm":
+        stop.disarm()
+    threading.Event().wait(1.0)  # a stop that does not finish (a teardown that never returns)
+    print("done", flush=True)
+""")
+
+
+@pytest.mark.parametrize("disarm", [False, True])
+def test_a_stop_that_hangs_writes_every_threads_stack_and_a_finished_one_does_not(disarm: bool):
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", _STUCK, "disarm" if disarm else "hang"], capture_output=True,
+                         text=True, timeout=60, cwd=root, env={**os.environ, "PYTHONPATH": str(root)})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "done"  # the dump does not end the process
+    dumped = "Timeout (0:00:00" in out.stderr and "most recent call first" in out.stderr
+    assert dumped is not disarm, out.stderr
