@@ -131,6 +131,8 @@ class StyleInput:
     decoupled: bool = False
     pose: np.ndarray | None = None  # the operator's pose: anchored decoding follows it (and the pose baselines)
     head: tuple[float, float] | None = None  # the operator's head yaw and pitch [rad], when the frame carries them
+    lost: int | None = None  # frames of the operator's run that never arrived between the last one taken and this
+    # one (None: not known): a frame one tick late is told from a lost one by it (anchored: `search_fresh_s`)
 
 
 @dataclass
@@ -224,6 +226,7 @@ class Brain:
         self.last_face: np.ndarray | None = None
         self.ticks_since_frame: int | None = None  # None: nothing received yet
         self._posed_ticks = 0  # ticks in a row with a fresh frame and its pose (anchored: `search_fresh_s`)
+        self._late = (0, 0)  # (ticks without a frame since the last posed one, _posed_ticks at that one)
         self.rest_weight = 1.0  # start at rest
         self.winners: list[np.ndarray] = []  # the last winners (follow_correction: their corrections)
         self._committed: tuple[np.ndarray, int] | None = None  # the held winner and its ticks left
@@ -326,7 +329,7 @@ class Brain:
         if source == "rest" and self._smoothed is not None:
             style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
         elif self.cfg.search:
-            self._posed_ticks = self._posed_ticks + 1 if posed else 0
+            self._posed_ticks = self._count_posed(frame, posed)
             check = not (self.anchored and posed and self._posed_ticks > self.cfg.search_fresh_s * self.tick_hz)
             style = self._avoid(style, tau, out, check)
         style = self._smoothed = self._low_pass(self._smoothed, style, tau)
@@ -355,6 +358,20 @@ class Brain:
         self.counters.ticks[source] += 1
         self.counters.clamped += int(out.clamped)
         return out
+
+    def _count_posed(self, frame: StyleInput | None, posed: bool) -> int:
+        """The ticks in a row with a received pose, for `search_fresh_s`. A frame that arrives one tick late (after
+        one tick without a frame, with no frame of the run lost: jitter, or a machine too busy to deliver it in time)
+        is no loss: the count goes on from before that tick, which itself was filled and checked. A longer gap, a
+        lost frame, a frame without a pose or one whose losses are not known starts it again."""
+        missed, before = self._late
+        if not posed:
+            self._late = (1, self._posed_ticks) if frame is None and missed == 0 else (2, 0)
+            return 0
+        assert frame is not None
+        self._late = (0, 0)
+        late = missed == 1 and frame.lost == 0
+        return (before if late else self._posed_ticks) + 1
 
     def _new_gap_fill(self, initial: np.ndarray) -> GapPredictors:
         cfg = self.cfg

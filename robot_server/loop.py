@@ -159,7 +159,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                 run = f.run
                 recorder.event(tick, f"new operator run {f.run:016x}")
             operator_frame = f.seq
-            frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose, f.head)
+            frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose, f.head, got.lost)
             taken_ns = time.time_ns()
             out.age_ms.add((taken_ns - f.t_ns) / 1e6)
             out.handover_ms.add((taken_ns - got.recv_ns) / 1e6)

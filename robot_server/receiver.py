@@ -40,6 +40,7 @@ class Received:
     frame: StyleFrame
     recv_ns: int
     stages_ms: dict[str, float]  # its stages so far (`frame_stages_ms`)
+    lost: int | None = None  # frames of its run that never arrived since the last one taken (None: a new run)
 
 
 class Receiver:
@@ -68,6 +69,7 @@ class Receiver:
         self.accepted_ids: list[tuple[int, int]] = []
         self._arrivals: deque[float] = deque(maxlen=ARRIVALS)  # monotonic arrival times of the accepted frames
         self._closed = False  # set by `close`: later payloads are ignored, uncounted
+        self._lost: int | None = None  # frames of the run skipped (lost, shim-dropped) since the last take
 
     def on_sample(self, sample: Any) -> None:
         """The Zenoh callback: the arrival time first, then the payload."""
@@ -95,7 +97,7 @@ class Receiver:
             if self.loss.dropped(frame.run, frame.seq):
                 self.shim_dropped += 1
                 return
-            previous_run = self.filter.run
+            previous_run, previous_seq = self.filter.run, self.filter.last_seq
             reason = self.filter.accept(frame, time.monotonic_ns())
             if reason is not None:
                 self.rejected[reason] = self.rejected.get(reason, 0) + 1
@@ -103,6 +105,10 @@ class Receiver:
             if previous_run is not None and frame.run != previous_run:
                 self.events.append(f"run {frame.run:016x} took over from {previous_run:016x}")
             self.accepted += 1
+            if frame.run == previous_run:
+                self._lost = None if self._lost is None else self._lost + frame.seq - previous_seq - 1
+            else:
+                self._lost = None  # a new run: what came before it is not known
             self._arrivals.append(recv_s)
             if self.log_seqs:
                 self.accepted_ids.append((frame.run, frame.seq))
@@ -113,7 +119,7 @@ class Receiver:
             self.stage_ms["decode"].add(decode_ms)
             if self._slot is not None:
                 self.overwritten += 1
-            self._slot = Received(frame, recv_ns, stages)
+            self._slot = Received(frame, recv_ns, stages, self._lost)
 
     def close(self) -> None:
         """Take no more frames: the session's figures are final from here, even while Zenoh still delivers."""
@@ -129,4 +135,6 @@ class Receiver:
         """The newest accepted frame since the last take, or None."""
         with self._lock:
             out, self._slot = self._slot, None
+            if out is not None:
+                self._lost = 0  # counted afresh from the frame taken
         return out

@@ -375,3 +375,31 @@ def test_anchored_decoding_checks_the_projection_after_fresh_ticks_only_on_a_los
         expected.append(kind != "fresh" or posed <= search_fresh_s * brain.tick_hz)
     assert per_tick == expected
     assert any(expected) and (search_fresh_s == np.inf or not all(expected))
+
+
+def test_a_frame_one_tick_late_does_not_reopen_the_check_after_fresh_ticks_and_a_lost_one_does(setup):
+    """`search_fresh_s` counts losses, not lateness: after one tick without a frame, a frame with none of the run's
+    frames lost (it came a tick late: jitter, a busy machine) lets the count go on, so the check stays off; one
+    after a frame that never arrived, or after two ticks without a frame, checks again for `search_fresh_s`. The
+    tick without a frame is checked either way (its fill is in the command)."""
+    m, feats, z = _anchored_wave(setup, 4.0, 6)
+    a = Associator(AssociatorConfig(sizes=(m.face_encoder.style_size,) * 2 + (m.gesture_encoder.style_size,)))
+    brain = Brain(m.anchored, a, DEFAULT_BOUNDARY, rest_style(m.gesture_encoder),
+                  cfg=BrainConfig(search=True, search_fresh_s=0.5), anchored=True)
+    checked = []
+    collisions = brain.searcher.collisions
+    brain.searcher.collisions = lambda *args, **kw: checked.append(1) or collisions(*args, **kw)  # type: ignore
+    # (frame lost before it; None: no frame this tick)
+    ticks = [0] * 20 + [None, 0] + [0] * 3 + [None, 1] + [0] * 20 + [None, None, 0] + [0] * 3
+    per_tick = []
+    for t, lost in enumerate(ticks):
+        brain.tick(None if lost is None else StyleInput(z[t], None, pose=feats[t], lost=lost))
+        checked.clear()
+        brain.plan()
+        per_tick.append(len(checked) > 0)
+    window = int(0.5 * brain.tick_hz)  # 15 ticks
+    assert per_tick[:window] == [True] * window and per_tick[window:20] == [False] * (20 - window)
+    assert per_tick[20:25] == [True, False, False, False, False]  # late: checked on its empty tick only
+    assert per_tick[25:27] == [True, True] and all(per_tick[27:27 + window - 1])  # a loss: the window again
+    assert not any(per_tick[27 + window:47])
+    assert per_tick[47:49] == [True, True] and all(per_tick[49:])  # two ticks without a frame: a gap

@@ -1,3 +1,5 @@
+import itertools
+
 import numpy as np
 
 from robot_server.loop import MAX_SEGMENTS, TickLog
@@ -37,6 +39,31 @@ def test_newest_frame_wins_and_the_shim_drops_by_seed():
         shim.on_bytes(_frame(k))
     model = Bernoulli(0.5, seed=3)
     assert shim.shim_dropped == sum(model.dropped(1, k) for k in range(400))
+
+
+def test_a_taken_frame_says_how_many_of_its_runs_frames_never_arrived_since_the_last_one_taken():
+    r = Receiver("default", SIZES, NoLoss())
+    r.on_bytes(_frame(1))
+    assert r.take().lost is None  # the run's first frame: nothing known before it
+    r.on_bytes(_frame(2))
+    assert r.take().lost == 0
+    r.on_bytes(_frame(4))  # 3 never came
+    assert r.take().lost == 1
+    r.on_bytes(_frame(5))
+    r.on_bytes(_frame(6))  # 5 arrived, late, and was overwritten: not lost
+    assert r.take().lost == 0
+    r.on_bytes(_frame(6))  # a duplicate changes nothing
+    r.on_bytes(_frame(9))
+    assert r.take().lost == 2
+    shim = Receiver("default", SIZES, Bernoulli(0.5, seed=3))
+    taken = []
+    for k in range(40):
+        shim.on_bytes(_frame(k))
+        got = shim.take()
+        if got is not None:
+            taken.append((got.frame.seq, got.lost))
+    assert all(lost == seq - prev - 1 for (prev, _), (seq, lost) in itertools.pairwise(taken))  # the shim's drops
+    assert sum(lost for _, lost in taken[1:]) == shim.shim_dropped - taken[0][0]
 
 
 def test_a_closed_receiver_takes_and_counts_nothing_more():
