@@ -226,7 +226,7 @@ class Brain:
         self.last_face: np.ndarray | None = None
         self.ticks_since_frame: int | None = None  # None: nothing received yet
         self._posed_ticks = 0  # ticks in a row with a fresh frame and its pose (anchored: `search_fresh_s`)
-        self._late = (0, 0)  # (ticks without a frame since the last posed one, _posed_ticks at that one)
+        self._held_posed: int | None = None  # _posed_ticks before one tick without a frame that followed a posed one
         self.rest_weight = 1.0  # start at rest
         self.winners: list[np.ndarray] = []  # the last winners (follow_correction: their corrections)
         self._committed: tuple[np.ndarray, int] | None = None  # the held winner and its ticks left
@@ -364,14 +364,12 @@ class Brain:
         one tick without a frame, with no frame of the run lost: jitter, or a machine too busy to deliver it in time)
         is no loss: the count goes on from before that tick, which itself was filled and checked. A longer gap, a
         lost frame, a frame without a pose or one whose losses are not known starts it again."""
-        missed, before = self._late
-        if not posed:
-            self._late = (1, self._posed_ticks) if frame is None and missed == 0 else (2, 0)
+        if not posed:  # a count above 0: the tick before was posed
+            self._held_posed = self._posed_ticks if frame is None and self._posed_ticks > 0 else None
             return 0
         assert frame is not None
-        self._late = (0, 0)
-        late = missed == 1 and frame.lost == 0
-        return (before if late else self._posed_ticks) + 1
+        held, self._held_posed = self._held_posed, None
+        return (held if held is not None and frame.lost == 0 else self._posed_ticks) + 1
 
     def _new_gap_fill(self, initial: np.ndarray) -> GapPredictors:
         cfg = self.cfg
