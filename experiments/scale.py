@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from experiments.launch import Proc, free_port, launched
+from shared.errors import PlbmError
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -72,9 +73,14 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
         for op in operators:
             op.popen.wait(seconds + 120)
         time.sleep(0.5)
-        for p in [*relays, *robots]:
-            p.stop(60)
+        exits = {p.name: p.stop(60) for p in [*relays, *robots]}
         router.stop(30)
+    for k in range(n):  # a process that died or hung says how, instead of a missing file
+        if not (out / f"robot{k}.json").is_file():
+            tail = "\n".join(robots[k].text().splitlines()[-30:])
+            raise PlbmError(f"robot{k} wrote no summary (exit code {exits[f'robot{k}']}); its log ends:\n{tail}")
+        if not (out / f"operator{k}.json").is_file():
+            raise PlbmError(f"operator{k} wrote no summary (exit code {operators[k].popen.returncode})")
     ops = [json.loads((out / f"operator{k}.json").read_text()) for k in range(n)]
     robo = [json.loads((out / f"robot{k}.json").read_text()) for k in range(n)]
     wrong = 0

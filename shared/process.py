@@ -173,9 +173,25 @@ def request_sched_slice(seconds: float = SCHED_SLICE_S) -> float | None:
     return sched_slice()
 
 
+def enable_crash_trace() -> bool:
+    """Have a fatal signal write every thread's stack to stderr (Python's faulthandler), unless a host (pytest) already
+    does or stderr is no file; True if it is on."""
+    import faulthandler
+
+    if not faulthandler.is_enabled():
+        try:
+            faulthandler.enable(file=sys.stderr, all_threads=True)
+        except (AttributeError, ValueError, OSError):  # stderr replaced by an object without a file descriptor
+            return False
+    return True
+
+
 def tune_process(blas_threads: int | None = BLAS_THREADS) -> None:
-    """The settings every process of the project runs with, at its edge and before any thread starts: the BLAS
-    threads, the GIL's switch interval and the scheduler slice (Zenoh's threads, started later, take it too)."""
+    """The settings every process of the project runs with, at its edge and before any thread starts: a crash trace,
+    the BLAS threads, the GIL's switch interval and the scheduler slice (Zenoh's threads, started later, take it
+    too). A fatal signal in native code (a segfault in a library, an abort) writes every Python thread's stack to
+    stderr, the process's log, before the process dies: without it such a death leaves a log that just stops."""
+    enable_crash_trace()
     if blas_threads is not None:
         limit_blas_threads(blas_threads)
     sys.setswitchinterval(SWITCH_INTERVAL_S)

@@ -53,3 +53,26 @@ def test_a_stop_that_hangs_writes_every_threads_stack_and_a_finished_one_does_no
     assert out.stdout.strip() == "done"  # the dump does not end the process
     dumped = "Timeout (0:00:00" in out.stderr and "most recent call first" in out.stderr
     assert dumped is not disarm, out.stderr
+
+
+_CRASH = textwrap.dedent("""
+    import ctypes, sys, threading
+    from shared.process import cli_main
+
+    def body():
+        threading.Thread(target=threading.Event().wait, name="waiter", daemon=True).start()
+        print("crashing", flush=True)
+        ctypes.string_at(0)  # a segfault, as a native library's bug would
+
+    sys.exit(cli_main("crasher", body, blas_threads=None))
+""")
+
+
+def test_a_process_killed_by_a_native_crash_leaves_every_threads_stack_in_its_log():
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", _CRASH], capture_output=True, text=True, timeout=60, cwd=root,
+                         env={**os.environ, "PYTHONPATH": str(root)})
+    assert out.returncode == -11 and out.stdout.strip() == "crashing", (out.returncode, out.stdout)
+    assert "Fatal Python error: Segmentation fault" in out.stderr, out.stderr
+    assert out.stderr.count("most recent call first") >= 2, out.stderr  # the crashing thread and the waiting one
+    assert "in body" in out.stderr, out.stderr
