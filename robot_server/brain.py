@@ -72,12 +72,9 @@ class BrainConfig:
     gap_error_s: float = 1.5  # ... the predictors' errors averaged over this long
     gap_process_noise: float = 1e-2  # ... the Kalman filters' (the dropout experiment's tuned baseline on Bandai)
     gap_measurement_noise: tuple[float, ...] = (1e-5, 1e-3, 3e-2, 1e-1)  # ... one filter per sensor noise assumed
-    gap_horizons: int = 8  # ... the predictors scored at each gap length up to this many ticks, and weighted by their
+    gap_horizons: int = 4  # ... the predictors scored at each gap length up to this many ticks, and weighted by their
     # errors at the gap's length so far (1: one error for every length, the weights fixed for a gap)
     gap_weight_rate: float = 0.3  # ... how far the weights move each lost tick towards the gap length's (1: at once)
-    gap_open_loop: bool = True  # ... the filters and the hold also scored at every shorter length on every received
-    # pose, as if the frames since earlier received ones had been lost (False: on real gaps only, as before 2026-12-18
-    # with --brain.gap-horizons 4)
     fresh_pose: Literal["filtered", "received"] = "filtered"  # anchored, gap_fill "predictors": on a fresh tick the
     # command follows the predictors' blend of estimates (a noisy sensor's pose filtered, a clean one's as it is) or
     # the received pose itself
@@ -377,7 +374,7 @@ class Brain:
     def _new_gap_fill(self, initial: np.ndarray) -> GapPredictors:
         cfg = self.cfg
         return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise, cfg.gap_error_s * self.tick_hz,
-                             horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate, open_loop=cfg.gap_open_loop)
+                             horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate)
 
     def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None, fill: bool = True) -> np.ndarray:
         """Anchored decoding: a received pose replaces the decoder's own in its context, and the command follows it

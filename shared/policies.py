@@ -95,17 +95,11 @@ class GapPredictors:
     received poses: the decoder's continuation (given each tick, offset by its error at the last received pose), a
     bank of constant-velocity Kalman filters that differ in the sensor noise they assume, and the held pose. Weight
     1 / error^power, the errors averaged over the frames received so far, at most the last `error_frames` (an
-    exponential mean), one error per gap length up to `horizons` ticks (the last also for every longer gap). Through
-    a gap the weights start from the one-tick ones and move `weight_rate` of the way towards those of the gap's
-    length each tick, so the blend does not jump as the predictor that fits the gap changes (a filter's
-    extrapolation for a short gap, the hold or the decoder's for a long one).
-    How each length is scored: a received pose scores every predictor at the length of the gap before it. With
-    `open_loop`, every received pose also scores the filters and the hold at every shorter length than `horizons`,
-    from the states they had at the received poses of the last ticks, as if the frames since had been lost (a
-    filter's mean coasts at its velocity, so its prediction there is known without a gap): their errors for long gaps
-    are then known before the first long gap, and rest on every pose instead of the few gaps of that length. The
-    decoder's continuation is not kept, so it is scored on real gaps only, and where it has not been yet, its error
-    at the longest shorter length it has been scored at stands in.
+    exponential mean), one error per gap length up to `horizons` ticks (a received pose scores every predictor at
+    the length of the gap before it). Through a gap the weights start from the one-tick ones and move
+    `weight_rate` of the way towards those of the gap's length each tick, so the blend does not jump as the
+    predictor that fits the gap changes (a filter's extrapolation for a short gap, the hold or the decoder's for a
+    long one).
     A clean tracker makes the prediction of the filter that trusts it the best, a noisy one that of a filter that
     smooths it (or the decoder's, or the hold). `received` gives the same blend of what each predictor makes of the
     received pose (the multiple-model filter of tracking): a filter's estimate; for the decoder, which predicts the
@@ -113,8 +107,7 @@ class GapPredictors:
     best guessed by holding the last is a noisy one)."""
 
     def __init__(self, initial: np.ndarray, process_noise: float, measurement_noise: tuple[float, ...],
-                 error_frames: float, power: float = 4.0, horizons: int = 1, weight_rate: float = 1.0,
-                 open_loop: bool = False) -> None:
+                 error_frames: float, power: float = 4.0, horizons: int = 1, weight_rate: float = 1.0) -> None:
         assert len(measurement_noise) >= 1, "at least one Kalman filter"
         assert horizons >= 1, "at least one horizon"
         self.kalmans = [ConstantVelocityKalman(initial, process_noise, r) for r in measurement_noise]
@@ -123,19 +116,14 @@ class GapPredictors:
         # h = 1 ... horizons (the last also for every longer gap), scored on the received poses at that horizon
         self.error = np.full((horizons, len(self.kalmans) + 2), 1e-3)
         self.rate = 1.0 - float(np.exp(-1.0 / error_frames))
-        # poses scored per horizon, the decoder's and the others': each mean is over these until there are
-        # `error_frames` of them
-        self.scored = np.zeros((horizons, 2), dtype=np.int64)
+        self.scored = np.zeros(horizons, dtype=np.int64)  # poses scored per horizon: the mean is over these until
+        # there are `error_frames` of them
         self.since = 0  # ticks since the last received pose
         self.power = power
         self.bias = np.zeros(NUM_FEATURES)  # the received pose minus the decoder's, at the last fresh tick
         self.last = np.array(initial, dtype=np.float64)
         self.weight_rate = weight_rate  # how far a gap's weights move each tick towards its horizon's (1: at once)
         self.weights: np.ndarray | None = None  # the gap's weights at its last tick, once it starts
-        self.open_loop = open_loop
-        self.ticks = 0
-        # open loop: the received poses of the last `horizons` - 1 ticks, with the filters' states (K, 2, F) then
-        self.recent: list[tuple[int, np.ndarray, np.ndarray]] = []
 
     def _predictions(self, decoded: np.ndarray) -> np.ndarray:
         """Each predictor's pose for this tick (decoder, the filters, hold), without taking a tick."""
@@ -145,65 +133,35 @@ class GapPredictors:
     def _weights(self, h: int = 1) -> np.ndarray:
         """The predictors' weights h ticks after the last received pose: by their errors at that horizon, or at the
         longest shorter one scored so far."""
-        error = np.empty(self.error.shape[1])
-        for column, chosen in ((0, slice(0, 1)), (1, slice(1, None))):  # the decoder, the others
-            b = min(h, len(self.error)) - 1
-            while b > 0 and self.scored[b, column] == 0:
-                b -= 1
-            error[chosen] = self.error[b, chosen]
-        inverse = np.maximum(error, 1e-12) ** -self.power
+        b = min(h, len(self.error)) - 1
+        while b > 0 and self.scored[b] == 0:
+            b -= 1
+        inverse = np.maximum(self.error[b], 1e-12) ** -self.power
         return np.asarray(inverse / inverse.sum())
-
-    def _score(self, b: int, chosen: slice, miss: np.ndarray) -> None:
-        """One received pose's squared misses of the `chosen` predictors at horizon index b."""
-        column = 0 if chosen.start == 0 else 1
-        self.scored[b, column] += 1
-        self.error[b, chosen] += max(self.rate, 1.0 / self.scored[b, column]) * (miss - self.error[b, chosen])
-
-    def _remember(self, pose: np.ndarray) -> None:
-        """Open loop: keep this received pose and the filters' states for the next ticks' scoring."""
-        if self.open_loop:
-            self.recent.append((self.ticks, np.stack([k.x for k in self.kalmans]), np.array(pose, dtype=np.float64)))
 
     def received(self, pose: np.ndarray, decoded: np.ndarray) -> np.ndarray:
         """A fresh tick: score each predictor on `pose`, take it in (`decoded`: the decoder's prediction of it), and
         return the blend of the estimates (not renormalized)."""
-        horizons = len(self.error)
-        b = min(self.since + 1, horizons) - 1
+        b = min(self.since + 1, len(self.error)) - 1
+        self.scored[b] += 1
         miss = np.sum((self._predictions(decoded) - pose) ** 2, axis=1)
-        self.ticks += 1
-        self._score(b, slice(0, 1), miss[:1])
-        if not self.open_loop or b == horizons - 1:  # open loop: the shorter gaps are among the states below
-            self._score(b, slice(1, None), miss[1:])
-        if self.open_loop:
-            self.recent = [r for r in self.recent if self.ticks - r[0] < horizons]
-            for tick, states, held in self.recent:
-                h = self.ticks - tick
-                predicted = np.stack([*(renormalize(x + h * v) for x, v in states), held])
-                self._score(h - 1, slice(1, None), np.sum((predicted - pose) ** 2, axis=1))
+        self.error[b] += max(self.rate, 1.0 / self.scored[b]) * (miss - self.error[b])
         filtered = [k.tick(pose) for k in self.kalmans]
-        self._remember(pose)
         estimates = np.stack([pose, *filtered, filtered[self.smoothest]])
         self.bias, self.last, self.weights, self.since = pose - decoded, np.array(pose, dtype=np.float64), None, 0
         return np.asarray(self._weights() @ estimates)
 
     def seed(self, poses: np.ndarray) -> None:
-        """Take in poses already known (a decoder's context), as received at the ticks before the first: the
-        filters' states and the held pose."""
-        poses = np.asarray(poses, dtype=np.float64)
-        self.ticks -= len(poses)
-        for pose in poses:
-            self.ticks += 1
+        """Take in poses already known (a decoder's context): the filters' states and the held pose."""
+        for pose in np.asarray(poses, dtype=np.float64):
             for k in self.kalmans:
                 k.tick(pose)
-            self._remember(pose)
         self.last = np.array(poses[-1], dtype=np.float64)
 
     def lost(self, decoded: np.ndarray) -> np.ndarray:
         """A lost tick: the blend's pose (`decoded`: the decoder's continuation this tick), not renormalized."""
         predicted = np.stack([decoded + self.bias, *[k.tick(None) for k in self.kalmans], self.last])
         self.since += 1
-        self.ticks += 1
         self.weights = self._gap_weights(self.since)
         return np.asarray(self.weights @ predicted)
 

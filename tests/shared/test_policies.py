@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from shared.boundary import Box
 from shared.features import renormalize
@@ -150,37 +149,3 @@ def test_the_gap_fill_weights_each_gap_length_by_the_predictor_that_predicted_it
     last_gap = np.array(hold_weight[-6:])
     np.testing.assert_allclose(last_gap[:3], last_gap[0])  # lengths 2 and 3 never scored: the one-tick weights
     assert np.all(np.diff(last_gap[2:]) > 0) and last_gap[-1] < g._weights(4)[-1]  # gliding towards the hold
-
-
-def test_open_loop_scoring_knows_the_long_gaps_before_the_first_and_changes_nothing_while_every_frame_arrives():
-    """The same oscillation: with every frame received, open-loop scoring has the filters' and the hold's errors at
-    every length short of the last, so through the first gap their blend already moves towards the hold as it grows
-    (scored on real gaps only, the weights stay the one-tick ones); the decoder, never through a gap, keeps its
-    one-tick error at every length; and while no frame is lost, the command is the same either way."""
-    t = np.arange(200)
-    x = np.tile([0.0, -1.0, 0.0], 6)[None].repeat(200, 0)
-    x[:, 0] += 0.6 * np.sin(2 * np.pi * t / 14)
-    x[:, 3] += 0.6 * np.cos(2 * np.pi * t / 14)
-    x = renormalize(x)
-    decoded = np.roll(x, 3, axis=0)  # a decoder three frames behind
-    runs = {}
-    for open_loop in (False, True):
-        g = GapPredictors(x[0], process_noise=1e-2, measurement_noise=(1e-5, 1e-1), error_frames=45, horizons=6,
-                          weight_rate=0.3, open_loop=open_loop)
-        g.seed(x[:3])
-        fresh = [g.received(x[k], decoded[k]) for k in range(3, 150)]
-        hold = []
-        for k in range(150, 156):
-            g.lost(decoded[k])
-            hold.append(g.weights[-1] / g.weights[1:].sum())  # the hold's share of the others' weight
-        runs[open_loop] = (np.array(fresh), np.array(hold), g)
-    np.testing.assert_array_equal(runs[False][0], runs[True][0])  # every frame received: the same command
-    g = runs[True][2]
-    assert np.all(g.scored[:-1, 1] > 100) and np.all(g.scored[1:, 0] == 0)  # the others at every length; the decoder
-    assert g.scored[-1, 1] == 0  # the last length stands for every longer gap: real gaps only
-    # among the others, the filter that trusts the tracker one tick ahead, the hold five ahead; the decoder's
-    # one-tick error stands in at every length
-    assert np.argmax(g._weights(1)[1:]) == 0 and np.argmax(g._weights(5)[1:]) == 2
-    assert g._weights(5)[0] == pytest.approx(g.error[0, 0] ** -4 / np.sum([g.error[0, 0] ** -4, *g.error[4, 1:] ** -4]))
-    np.testing.assert_allclose(runs[False][1], runs[False][1][0])  # real gaps only: no length but one scored yet
-    assert np.all(np.diff(runs[True][1]) > 0)  # open loop: the first gap's weights glide towards the hold
