@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from shared.errors import PlbmError
+from shared.process import STACKS_SIGNAL
 
 
 def free_port() -> int:
@@ -47,14 +48,21 @@ class Proc:
         raise PlbmError(f"{self.name} did not print '{needle}' within {timeout_s} s:\n{self.text()}")
 
     def stop(self, timeout_s: float = 30.0) -> int:
-        """SIGINT, then SIGKILL by PID if it has not exited within `timeout_s`; returns the exit code."""
+        """SIGINT, then SIGKILL by PID if it has not exited within `timeout_s` (having first asked it to write its
+        threads' stacks to its log, so the hang can be found); returns the exit code."""
         if self.popen.poll() is None:
             self.popen.send_signal(signal.SIGINT)
             try:
                 self.popen.wait(timeout_s)
             except subprocess.TimeoutExpired:
-                os.kill(self.popen.pid, signal.SIGKILL)
-                self.popen.wait(5.0)
+                self.popen.send_signal(STACKS_SIGNAL)
+                try:
+                    self.popen.wait(1.0)
+                except subprocess.TimeoutExpired:
+                    pass
+                if self.popen.poll() is None:
+                    os.kill(self.popen.pid, signal.SIGKILL)
+                    self.popen.wait(5.0)
         return int(self.popen.returncode)
 
 

@@ -173,14 +173,20 @@ def request_sched_slice(seconds: float = SCHED_SLICE_S) -> float | None:
     return sched_slice()
 
 
+STACKS_SIGNAL = signal.SIGUSR1  # `kill -USR1 PID` makes a process write every thread's stack to its log and go on
+
+
 def enable_crash_trace() -> bool:
-    """Have a fatal signal write every thread's stack to stderr (Python's faulthandler), unless a host (pytest) already
-    does or stderr is no file; True if it is on."""
+    """Have a fatal signal write every thread's stack to stderr (Python's faulthandler), and `STACKS_SIGNAL` too (the
+    process then runs on), unless a host (pytest) already does or stderr is no file; True if it is on. Both are
+    handled in C, so they work while the main thread is stuck in native code, where no Python signal handler (the
+    stop flag's, its watchdog's) can run."""
     import faulthandler
 
     if not faulthandler.is_enabled():
         try:
             faulthandler.enable(file=sys.stderr, all_threads=True)
+            faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
         except (AttributeError, ValueError, OSError):  # stderr replaced by an object without a file descriptor
             return False
     return True

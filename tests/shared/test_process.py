@@ -76,3 +76,40 @@ def test_a_process_killed_by_a_native_crash_leaves_every_threads_stack_in_its_lo
     assert "Fatal Python error: Segmentation fault" in out.stderr, out.stderr
     assert out.stderr.count("most recent call first") >= 2, out.stderr  # the crashing thread and the waiting one
     assert "in body" in out.stderr, out.stderr
+
+
+_STUCK_IN_C = textwrap.dedent("""
+    import ctypes, sys
+    from shared.process import cli_main
+
+    def body():
+        mutex = ctypes.create_string_buffer(64)  # a default pthread mutex, locked twice by one thread: stuck in C
+        libc = ctypes.CDLL(None)
+        libc.pthread_mutex_lock(mutex)
+        print("stuck", flush=True)
+        libc.pthread_mutex_lock(mutex)
+
+    sys.exit(cli_main("stuck", body, blas_threads=None))
+""")
+
+
+def test_a_process_stuck_in_native_code_writes_its_stacks_before_the_launcher_kills_it(tmp_path):
+    """SIGINT cannot reach a main thread blocked in C (no Python handler runs, so no stop-flag watchdog either);
+    the launcher's stop then asks for the stacks, which are written from C, and kills the process."""
+    from experiments.launch import Proc
+
+    root = Path(__file__).resolve().parents[2]
+    log = tmp_path / "stuck.log"
+    with log.open("wb") as f:
+        popen = subprocess.Popen([sys.executable, "-c", _STUCK_IN_C], stdout=f, stderr=subprocess.STDOUT, cwd=root,
+                                 env={**os.environ, "PYTHONPATH": str(root)})
+    proc = Proc("stuck", popen, log)
+    try:
+        proc.wait_for("stuck", 30)
+        assert proc.stop(timeout_s=1.0) == -9  # SIGINT did nothing; SIGKILL did
+        text = proc.text()
+        assert "most recent call first" in text and "in body" in text, text
+    finally:
+        if popen.poll() is None:
+            popen.kill()
+            popen.wait(5)
