@@ -55,11 +55,12 @@ class Proc:
             try:
                 self.popen.wait(timeout_s)
             except subprocess.TimeoutExpired:
-                self.popen.send_signal(STACKS_SIGNAL)
-                try:
-                    self.popen.wait(1.0)
-                except subprocess.TimeoutExpired:
-                    pass
+                if STACKS_SIGNAL is not None:
+                    self.popen.send_signal(STACKS_SIGNAL)
+                    try:
+                        self.popen.wait(1.0)
+                    except subprocess.TimeoutExpired:
+                        pass
                 if self.popen.poll() is None:
                     os.kill(self.popen.pid, signal.SIGKILL)
                     self.popen.wait(5.0)

@@ -173,7 +173,8 @@ def request_sched_slice(seconds: float = SCHED_SLICE_S) -> float | None:
     return sched_slice()
 
 
-STACKS_SIGNAL = signal.SIGUSR1  # `kill -USR1 PID` makes a process write every thread's stack to its log and go on
+STACKS_SIGNAL: int | None = getattr(signal, "SIGUSR1", None)  # `kill -USR1 PID` makes a process write every
+# thread's stack to its log and go on (None where the system has no such signal)
 
 
 def enable_crash_trace() -> bool:
@@ -186,7 +187,8 @@ def enable_crash_trace() -> bool:
     if not faulthandler.is_enabled():
         try:
             faulthandler.enable(file=sys.stderr, all_threads=True)
-            faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
+            if STACKS_SIGNAL is not None:
+                faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
         except (AttributeError, ValueError, OSError):  # stderr replaced by an object without a file descriptor
             return False
     return True
