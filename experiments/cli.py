@@ -376,7 +376,7 @@ def soak(minutes: float = 30.0, loss_rate: float = 0.3, out: Path | None = None,
         print(json.dumps({k: v for k, v in result.items() if k != "rss_samples"}, indent=2))
 
 
-def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem: bool = False,
+def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem: bool = False, probes: bool = False,
           out: Path | None = None, json_out: JsonFlag = False) -> None:
     """N operator-robot sessions through one Zenoh router on this machine: latency, leaks, CPU per session.
 
@@ -384,6 +384,8 @@ def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem
         sessions: the numbers of sessions to run, one condition each.
         seconds: operator frames per condition [s].
         netem: a netem relay per session (30% loss) as well.
+        probes: a passive listener of every session's frames and an idle probe publisher on the router as well: the
+            link's share of the latency (`listener_ms_*`, `probe_ms_*`).
         out: folder for the processes' logs and summaries.
         json_out: print the result as JSON.
     """
@@ -393,13 +395,13 @@ def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem
     if not sessions or min(sessions) < 1:
         raise ConfigError(f"--sessions must be one or more counts of at least 1, got {list(sessions)}")
     require_positive("--seconds", seconds)
-    result = run_scale(tuple(sessions), seconds, netem, out)
+    result = run_scale(tuple(sessions), seconds, netem, out, probes)
     if json_out:
         print(json.dumps(result, indent=2))
         return
     keys = ("sessions", "transport_ms_p50", "transport_ms_p99", "tick_late_ms_p99", "frames_sent", "frames_received",
             "frames_rejected", "frames_wrong_session", "robot_cpu_pct_per_session", "operator_cpu_pct_per_session",
-            "router_cpu_pct")
+            "router_cpu_pct", *(("listener_ms_p99", "probe_ms_p99") if probes else ()))
     print(" ".join(f"{k:>14s}" for k in keys))
     for row in result["results"]:
         print(" ".join(f"{row[k]!s:>14s}" for k in keys))

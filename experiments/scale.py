@@ -35,13 +35,21 @@ def run_queue_wait_s(pid: int) -> float:
     return total / 1e9
 
 
-def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: float = 0.3) -> dict[str, Any]:
-    """One condition: a router and n sessions for `seconds` of operator frames."""
+def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: float = 0.3, probes: bool = False
+                 ) -> dict[str, Any]:
+    """One condition: a router and n sessions for `seconds` of operator frames; with `probes`, a passive listener of
+    every session's frames and an idle probe publisher on the same router (experiments/netprobe.py), whose ages
+    tell the link's share of the robots' transport latency."""
     router_ep = f"tcp/127.0.0.1:{free_port()}"
     client = ("--zenoh.mode", "client", "--zenoh.connect", router_ep)
     with launched(out) as launcher:
         router = launcher.start("router", "router.main", "--zenoh.listen", router_ep)
         router.wait_for("router:", 30)
+        watchers: list[Proc] = []
+        if probes:
+            watchers.append(launcher.start("netlisten", "experiments.netprobe", "listen", "--connect", router_ep,
+                                           "--summary", str(out / "netlisten.json")))
+            watchers[0].wait_for("netprobe: listening", 60)
         robots: list[Proc] = []
         for k in range(n):
             robots.append(launcher.start(
@@ -57,11 +65,14 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
                                              "--loss-rate", str(loss_rate), "--seed", str(k)))
             for r in relays:
                 r.wait_for("netem:", 60)
+        if probes:
+            watchers.append(launcher.start("netprobe", "experiments.netprobe", "publish", "--connect", router_ep))
+            watchers[1].wait_for("netprobe: publishing", 60)
         time.sleep(1.0)  # routes to the new subscribers
         operators = [launcher.start(f"operator{k}", "operator_client.main", "--session", f"s{k}", *client,
                                     "--no-keyboard", "--duration-s", str(seconds), "--seed", str(k),
                                     "--summary", str(out / f"operator{k}.json")) for k in range(n)]
-        everyone = [router, *robots, *operators, *relays]
+        everyone = [router, *robots, *operators, *relays, *watchers]
         time.sleep(1.0)  # past the operators' start-up (model loading)
         cpu0 = {p.name: cpu_seconds(p.popen.pid) for p in everyone}
         wait0 = {p.name: run_queue_wait_s(p.popen.pid) for p in everyone}
@@ -73,7 +84,7 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
         for op in operators:
             op.popen.wait(seconds + 120)
         time.sleep(0.5)
-        exits = {p.name: p.stop(60) for p in [*relays, *robots]}
+        exits = {p.name: p.stop(60) for p in [*reversed(watchers), *relays, *robots]}
         router.stop(30)
     for k in range(n):  # a process that died or hung says how, instead of a missing file
         if not (out / f"robot{k}.json").is_file():
@@ -88,6 +99,15 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
         foreign = sum(1 for run, _ in rb.get("accepted_seqs", []) if run != op["run"])
         wrong += foreign + rb["rejected"].get("wrong_session", 0)
     transport = [rb["stages_ms"]["transport"] for rb in robo]
+    probed: dict[str, Any] = {}
+    if probes:
+        if not (out / "netlisten.json").is_file():
+            raise PlbmError(f"the listener wrote no summary (exit code {exits['netlisten']})")
+        heard = json.loads((out / "netlisten.json").read_text())
+        frames, probe = heard.get("frames") or {}, heard.get("probe") or {}
+        probed = {"listener_frames": frames.get("n", 0), "listener_ms_p50": frames.get("p50"),
+                  "listener_ms_p99": frames.get("p99"), "probe_messages": probe.get("n", 0),
+                  "probe_ms_p50": probe.get("p50"), "probe_ms_p99": probe.get("p99")}
     per_session_cpu = [cpu.get(f"robot{k}", 0.0) + cpu.get(f"netem{k}", 0.0) for k in range(n)]
     return {
         "sessions": n,
@@ -106,17 +126,18 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
         "machine_cpu_pct": round(100 * sum(cpu.values()) / wall / (os.cpu_count() or 1), 1),  # of all its cores
         # how long a process's threads waited, runnable, for a core (per second): the queueing behind the p99
         "run_queue_wait_ms_per_s": round(1000 * float(np.mean(list(waited.values()))) / wall, 2),
+        **probed,
     }
 
 
 def run_scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem: bool = False,
-              out: Path | None = None) -> dict[str, Any]:
+              out: Path | None = None, probes: bool = False) -> dict[str, Any]:
     """Every condition, and the target: transport p99 at the most sessions at most 2x a single session's."""
     out = out or Path(tempfile.mkdtemp(prefix="plbm-scale-"))
-    rows = [run_sessions(n, seconds, netem, out / f"n{n}") for n in sessions]
+    rows = [run_sessions(n, seconds, netem, out / f"n{n}", probes=probes) for n in sessions]
     one, most = rows[0], rows[-1]
     ratio = most["transport_ms_p99"] / max(one["transport_ms_p99"], 1e-9)
-    return {"results": rows, "netem": netem, "seconds_per_condition": seconds,
+    return {"results": rows, "netem": netem, "probes": probes, "seconds_per_condition": seconds,
             "p99_ratio_most_over_one": round(ratio, 3),
             "checks": {"p99_at_most_2x": ratio <= 2.0, "no_frame_crossed_sessions": all(
                 r["frames_wrong_session"] == 0 for r in rows)}, "out": str(out)}

@@ -21,6 +21,18 @@ def test_two_sessions_through_one_router_stay_apart(tmp_path):
     assert r["checks"]["no_frame_crossed_sessions"]
 
 
+def test_the_probes_hear_every_sessions_frames_and_their_own_messages_through_the_router(tmp_path):
+    """`--probes`: a passive listener ages every frame the operator published and the idle probe's messages; neither
+    reaches a robot (no frame crosses sessions)."""
+    r = run_scale((1,), seconds=5.0, out=tmp_path, probes=True)
+    row = r["results"][0]
+    assert row["frames_wrong_session"] == 0 and row["frames_accepted"] >= 0.8 * row["frames_sent"] > 0
+    assert row["listener_frames"] >= 0.8 * row["frames_sent"]  # the operator's frames, heard beside the robot
+    assert row["probe_messages"] >= 60  # 30 Hz for most of the 5 s
+    for key in ("listener_ms_p50", "listener_ms_p99", "probe_ms_p50", "probe_ms_p99"):
+        assert 0 < row[key] < 50.0, (key, row[key])
+
+
 def test_the_raw_zenoh_baselines_of_the_transport_bench_measure_every_frame():
     """The bench's baselines: the ping-pong and the one-way stamp, each a short run between two real processes."""
     from experiments.transport import zenoh_oneway, zenoh_ping
