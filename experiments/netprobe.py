@@ -16,8 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from shared.metrics import percentiles
 from shared.process import RateTimer, StopFlag, cli_main, write_json
 from shared.zenoh_config import ZenohArgs, build_config
 
@@ -44,9 +43,9 @@ def publish_stamp_of(payload: bytes) -> int | None:
 
 
 def summarize(ages_ms: dict[str, list[float]]) -> dict[str, Any]:
-    """Per key and in all: how many, and the p50 / p99 of their ages [ms]."""
+    """Per key and in all: how many, and the p50 / p99 / max of their ages [ms]."""
     def stats(v: list[float]) -> dict[str, float]:
-        return {"n": len(v), "p50": round(float(np.percentile(v, 50)), 3), "p99": round(float(np.percentile(v, 99)), 3)}
+        return {"n": len(v), **percentiles(v)}
 
     frames = [a for key, v in ages_ms.items() if PROBE_SESSION not in key.split("/") for a in v]
     probe = ages_ms.get(probe_key(), [])

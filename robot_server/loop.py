@@ -15,7 +15,7 @@ from robot_server.pipeline import Pipeline
 from robot_server.receiver import Receiver
 from robot_server.retarget import forward
 from robot_server.sim import SimRobot
-from shared.metrics import RunningJerk, Window, collision_points
+from shared.metrics import RunningJerk, Window, collision_points, percentiles
 from shared.policies import HoldLastPose, ReactiveClamp
 from shared.process import RateTimer, StopFlag, freeze_heap
 
@@ -57,14 +57,6 @@ class TickLog:
             self.segments.append([source, tick, 1])
             if len(self.segments) > MAX_SEGMENTS:
                 del self.segments[: len(self.segments) - MAX_SEGMENTS]
-
-
-def percentiles(x: list[float] | Window) -> dict[str, float]:
-    """p50 and p99 (and max) of a list or a window, rounded; zeros when empty."""
-    values = x.values() if isinstance(x, Window) else np.asarray(x)
-    a = values if len(values) else np.zeros(1)
-    return {"p50": round(float(np.percentile(a, 50)), 3), "p99": round(float(np.percentile(a, 99)), 3),
-            "max": round(float(a.max()), 3)}
 
 
 @dataclass(frozen=True)

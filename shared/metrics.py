@@ -160,3 +160,11 @@ class Window:
 
     def __len__(self) -> int:
         return min(self._n, len(self._buf))
+
+
+def percentiles(x: list[float] | Window) -> dict[str, float]:
+    """p50 and p99 (and max) of a list or a window, rounded; zeros when empty."""
+    values = x.values() if isinstance(x, Window) else np.asarray(x)
+    a = values if len(values) else np.zeros(1)
+    return {"p50": round(float(np.percentile(a, 50)), 3), "p99": round(float(np.percentile(a, 99)), 3),
+            "max": round(float(a.max()), 3)}
