@@ -47,8 +47,8 @@ def summarize(ages_ms: dict[str, list[float]]) -> dict[str, Any]:
     def stats(v: list[float]) -> dict[str, float]:
         return {"n": len(v), **percentiles(v)}
 
-    frames = [a for key, v in ages_ms.items() if PROBE_SESSION not in key.split("/") for a in v]
     probe = ages_ms.get(probe_key(), [])
+    frames = [a for key, v in ages_ms.items() if key != probe_key() for a in v]
     return {"keys": {k: stats(v) for k, v in sorted(ages_ms.items()) if v},
             "frames": stats(frames) if frames else None, "probe": stats(probe) if probe else None}
 

@@ -177,9 +177,9 @@ STACKS_SIGNAL: int | None = getattr(signal, "SIGUSR1", None)  # `kill -USR1 PID`
 # thread's stack to its log and go on (None where the system has no such signal)
 
 
-def enable_crash_trace() -> bool:
+def enable_crash_trace() -> None:
     """Have a fatal signal write every thread's stack to stderr (Python's faulthandler), and `STACKS_SIGNAL` too (the
-    process then runs on), unless a host (pytest) already does or stderr is no file; True if it is on. Both are
+    process then runs on), unless a host (pytest) already does or stderr is no file. Both are
     handled in C, so they work while the main thread is stuck in native code, where no Python signal handler (the
     stop flag's, its watchdog's) can run."""
     import faulthandler
@@ -190,8 +190,7 @@ def enable_crash_trace() -> bool:
             if STACKS_SIGNAL is not None:
                 faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
         except (AttributeError, ValueError, OSError):  # stderr replaced by an object without a file descriptor
-            return False
-    return True
+            pass  # the process runs without the trace
 
 
 def tune_process(blas_threads: int | None = BLAS_THREADS) -> None:
