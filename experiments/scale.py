@@ -114,6 +114,11 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
         "transport_ms_p50": round(float(np.median([t["p50"] for t in transport])), 3),
         "transport_ms_p99": round(float(max(t["p99"] for t in transport)), 3),
         "tick_late_ms_p99": round(float(max(rb["timer_late_ms"]["p99"] for rb in robo)), 3),
+        # the sender's share of the transport: an operator's msgpack encoding and its Zenoh put call, the slowest
+        "operator_put_ms_p99": round(float(max(op["publish_us_p99"] for op in ops)) / 1e3, 3),
+        # what an operator feels: a frame's capture to its use by the robot's tick (transport, then the tick's wait)
+        "age_at_use_ms_p50": round(float(np.median([rb["age_at_use_ms"]["p50"] for rb in robo])), 3),
+        "age_at_use_ms_p99": round(float(max(rb["age_at_use_ms"]["p99"] for rb in robo)), 3),
         "frames_sent": int(sum(op["frames_sent"] for op in ops)),
         "frames_received": int(sum(rb["received"] for rb in robo)),
         "frames_accepted": int(sum(rb["accepted"] for rb in robo)),

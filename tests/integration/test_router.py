@@ -18,6 +18,9 @@ def test_two_sessions_through_one_router_stay_apart(tmp_path):
         assert row["transport_ms_p50"] < 5.0
         assert row["robot_cpu_pct_per_session"] > 0 and 0 < row["machine_cpu_pct"] <= 100
         assert row["run_queue_wait_ms_per_s"] >= 0
+        assert 0 < row["operator_put_ms_p99"] < 50.0
+        assert row["age_at_use_ms_p50"] > row["transport_ms_p50"]  # capture -> tick holds the transport and more
+        assert row["age_at_use_ms_p99"] >= row["age_at_use_ms_p50"]
     assert r["checks"]["no_frame_crossed_sessions"]
 
 
