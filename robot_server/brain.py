@@ -406,8 +406,7 @@ class Brain:
                 # may be far from it, so it glides back as slowly as it left
                 start, tau_s = self._last_command, cfg.recall_smoothing_s
                 ramp = False
-                if self._gap_fill is not None:  # the sensor is the one it was: its predictors' errors still hold
-                    self._gap_fill.restart(received)
+                self._gap_fill = self._new_gap_fill(received) if blend else None
                 self._handed_over = False
             elif self._gap_frames >= cfg.reanchor_gap_frames:
                 if cfg.reanchor_from == "command" and self._last_command is not None:

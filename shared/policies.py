@@ -110,7 +110,6 @@ class GapPredictors:
                  error_frames: float, power: float = 4.0, horizons: int = 1, weight_rate: float = 1.0) -> None:
         assert len(measurement_noise) >= 1, "at least one Kalman filter"
         assert horizons >= 1, "at least one horizon"
-        self.noises = (process_noise, tuple(measurement_noise))
         self.kalmans = [ConstantVelocityKalman(initial, process_noise, r) for r in measurement_noise]
         self.smoothest = int(np.argmax(measurement_noise))  # the filter that trusts the sensor least
         # mean squared prediction error of each predictor (as `_predictions`) h ticks after the last received pose,
@@ -153,28 +152,11 @@ class GapPredictors:
         return np.asarray(self._weights() @ estimates)
 
     def seed(self, poses: np.ndarray) -> None:
-        """Take in poses already known (a decoder's context, consecutive received poses): the filters' states and
-        the held pose, and each filter's and the hold's one-tick error on them, so the first gap is filled by what
-        predicted the context best instead of by equal weights. The decoder predicted none of them: it starts with
-        the largest of those errors and earns its weight on the received poses that follow."""
-        poses = np.asarray(poses, dtype=np.float64)
-        for i, pose in enumerate(poses):
-            if i > 0:
-                filters = [renormalize(k.x[0] + k.x[1]) for k in self.kalmans]
-                miss = np.sum((np.stack([filters[0], *filters, self.last]) - pose) ** 2, axis=1)
-                miss[0] = miss.max()
-                self.scored[0] += 1
-                self.error[0] += max(self.rate, 1.0 / self.scored[0]) * (miss - self.error[0])
+        """Take in poses already known (a decoder's context): the filters' states and the held pose."""
+        for pose in np.asarray(poses, dtype=np.float64):
             for k in self.kalmans:
                 k.tick(pose)
-            self.last = pose.copy()
-
-    def restart(self, pose: np.ndarray) -> None:
-        """Start the motion afresh from `pose` (after the decoder's own motion took the command over): the filters
-        and the hold from it, at rest; what was learned of how well each predictor predicts this sensor is kept."""
-        self.kalmans = [ConstantVelocityKalman(pose, self.noises[0], r) for r in self.noises[1]]
-        self.bias, self.last = np.zeros(NUM_FEATURES), np.array(pose, dtype=np.float64)
-        self.since, self.weights = 0, None
+        self.last = np.array(poses[-1], dtype=np.float64)
 
     def lost(self, decoded: np.ndarray) -> np.ndarray:
         """A lost tick: the blend's pose (`decoded`: the decoder's continuation this tick), not renormalized."""

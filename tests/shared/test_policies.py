@@ -149,22 +149,3 @@ def test_the_gap_fill_weights_each_gap_length_by_the_predictor_that_predicted_it
     last_gap = np.array(hold_weight[-6:])
     np.testing.assert_allclose(last_gap[:3], last_gap[0])  # lengths 2 and 3 never scored: the one-tick weights
     assert np.all(np.diff(last_gap[2:]) > 0) and last_gap[-1] < g._weights(4)[-1]  # gliding towards the hold
-
-
-def test_the_gap_fill_learns_from_its_context_and_keeps_what_it_learned_through_a_restart():
-    """Seeded with a clean tracker's consecutive poses, the first gap is filled by the filter that trusts it, not by
-    equal weights of every predictor (the decoder, which predicted none of them, weighs least); a restart starts the
-    motion afresh from a pose and keeps those errors."""
-    x = _stream(40)
-    g = GapPredictors(x[0], process_noise=1e-2, measurement_noise=(1e-5, 1e-1), error_frames=45)
-    fresh = g._weights(1)
-    np.testing.assert_allclose(fresh, fresh[0])  # nothing scored yet: equal weights
-    g.seed(x[:10])
-    w = g._weights(1)
-    assert np.argmax(w) == 1 and w[1] > 0.9 and w[0] == w.min()
-    first = renormalize(g.lost(x[10]))  # the first gap: the filter's extrapolation, near the motion
-    assert np.sum((first - x[10]) ** 2) < 0.5 * np.sum((x[9] - x[10]) ** 2)
-    g.restart(x[30])
-    np.testing.assert_allclose(g._weights(1), w)
-    np.testing.assert_array_equal(g.last, x[30])
-    assert all(np.all(k.x[1] == 0) and np.allclose(k.x[0], x[30]) for k in g.kalmans)
