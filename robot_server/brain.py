@@ -75,10 +75,6 @@ class BrainConfig:
     gap_horizons: int = 4  # ... the predictors scored at each gap length up to this many ticks, and weighted by their
     # errors at the gap's length so far (1: one error for every length, the weights fixed for a gap)
     gap_weight_rate: float = 0.3  # ... how far the weights move each lost tick towards the gap length's (1: at once)
-    gap_error_growth: tuple[float, float, float] = (2.0, 4.0, 2.0)  # ... through a gap longer than any scored, each
-    # predictor's error grows from the longest scored length's as (length ratio)^this: the decoder's, the filters',
-    # the hold's (a velocity error grows linearly, squared 2; an acceleration a constant-velocity filter does not
-    # model, quadratically, squared 4); 0 0 0: the longest scored length's errors stand for every longer gap
     fresh_pose: Literal["filtered", "received"] = "filtered"  # anchored, gap_fill "predictors": on a fresh tick the
     # command follows the predictors' blend of estimates (a noisy sensor's pose filtered, a clean one's as it is) or
     # the received pose itself
@@ -119,9 +115,6 @@ class BrainConfig:
         require_positive("--brain.gap-error-s", self.gap_error_s)
         if not self.search_fresh_s >= 0:
             raise ConfigError(f"--brain.search-fresh-s must be at least 0 (inf: always), got {self.search_fresh_s}")
-        if len(self.gap_error_growth) != 3 or min(self.gap_error_growth) < 0:
-            raise ConfigError(f"--brain.gap-error-growth needs 3 values of at least 0 (the decoder, the filters, the "
-                              f"hold), got {self.gap_error_growth}")
         if not 0.0 < self.gap_weight_rate <= 1.0:
             raise ConfigError(f"--brain.gap-weight-rate must be in (0, 1], got {self.gap_weight_rate}")
         require_positive("--brain.gap-process-noise", self.gap_process_noise)
@@ -381,8 +374,7 @@ class Brain:
     def _new_gap_fill(self, initial: np.ndarray) -> GapPredictors:
         cfg = self.cfg
         return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise, cfg.gap_error_s * self.tick_hz,
-                             horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate,
-                             error_growth=cfg.gap_error_growth)
+                             horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate)
 
     def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None, fill: bool = True) -> np.ndarray:
         """Anchored decoding: a received pose replaces the decoder's own in its context, and the command follows it

@@ -99,10 +99,7 @@ class GapPredictors:
     the length of the gap before it). Through a gap the weights start from the one-tick ones and move
     `weight_rate` of the way towards those of the gap's length each tick, so the blend does not jump as the
     predictor that fits the gap changes (a filter's extrapolation for a short gap, the hold or the decoder's for a
-    long one). A gap longer than any length scored so far takes the longest scored length's errors grown by
-    (length ratio)^`error_growth` (the decoder, the filters, the hold): how a prediction's error grows with its
-    horizon when the velocity it assumes is off (squared: 2) or the acceleration it ignores is not zero (4), so a
-    filter's extrapolation is not trusted twenty ticks out because it was good for four.
+    long one).
     A clean tracker makes the prediction of the filter that trusts it the best, a noisy one that of a filter that
     smooths it (or the decoder's, or the hold). `received` gives the same blend of what each predictor makes of the
     received pose (the multiple-model filter of tracking): a filter's estimate; for the decoder, which predicts the
@@ -110,8 +107,7 @@ class GapPredictors:
     best guessed by holding the last is a noisy one)."""
 
     def __init__(self, initial: np.ndarray, process_noise: float, measurement_noise: tuple[float, ...],
-                 error_frames: float, power: float = 4.0, horizons: int = 1, weight_rate: float = 1.0,
-                 error_growth: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+                 error_frames: float, power: float = 4.0, horizons: int = 1, weight_rate: float = 1.0) -> None:
         assert len(measurement_noise) >= 1, "at least one Kalman filter"
         assert horizons >= 1, "at least one horizon"
         self.kalmans = [ConstantVelocityKalman(initial, process_noise, r) for r in measurement_noise]
@@ -128,8 +124,6 @@ class GapPredictors:
         self.last = np.array(initial, dtype=np.float64)
         self.weight_rate = weight_rate  # how far a gap's weights move each tick towards its horizon's (1: at once)
         self.weights: np.ndarray | None = None  # the gap's weights at its last tick, once it starts
-        d, f, h = error_growth  # per predictor, as `_predictions` orders them
-        self.growth = np.array([d, *[f] * len(self.kalmans), h], dtype=np.float64)
 
     def _predictions(self, decoded: np.ndarray) -> np.ndarray:
         """Each predictor's pose for this tick (decoder, the filters, hold), without taking a tick."""
@@ -138,14 +132,11 @@ class GapPredictors:
 
     def _weights(self, h: int = 1) -> np.ndarray:
         """The predictors' weights h ticks after the last received pose: by their errors at that horizon, or at the
-        longest shorter one scored so far, grown to h (`error_growth`)."""
+        longest shorter one scored so far."""
         b = min(h, len(self.error)) - 1
         while b > 0 and self.scored[b] == 0:
             b -= 1
-        error = np.maximum(self.error[b], 1e-12)
-        if h > b + 1:  # longer than any length scored: each error grown by its predictor's law
-            error = error * (h / (b + 1)) ** self.growth
-        inverse = error ** -self.power
+        inverse = np.maximum(self.error[b], 1e-12) ** -self.power
         return np.asarray(inverse / inverse.sum())
 
     def received(self, pose: np.ndarray, decoded: np.ndarray) -> np.ndarray:

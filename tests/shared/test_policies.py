@@ -149,20 +149,3 @@ def test_the_gap_fill_weights_each_gap_length_by_the_predictor_that_predicted_it
     last_gap = np.array(hold_weight[-6:])
     np.testing.assert_allclose(last_gap[:3], last_gap[0])  # lengths 2 and 3 never scored: the one-tick weights
     assert np.all(np.diff(last_gap[2:]) > 0) and last_gap[-1] < g._weights(4)[-1]  # gliding towards the hold
-
-
-def test_a_gap_longer_than_any_scored_grows_each_predictors_error_by_its_law():
-    """Gaps of one and two ticks scored, the filter that trusts the tracker the best one tick ahead: twenty ticks ahead
-    its error has grown as h^4 (an acceleration it ignores), the decoder's and the hold's as h^2, and the hold takes
-    the weight. Without growth the longest scored length's weights stand for every longer gap, as before."""
-    x = _stream(10)
-    for growth, far in (((2.0, 4.0, 2.0), 3), ((0.0, 0.0, 0.0), 1)):
-        g = GapPredictors(x[0], 1e-2, (1e-5, 1e-1), 45, horizons=4, error_growth=growth)
-        g.error[:2] = [[8e-4, 1e-4, 3e-4, 4e-4], [2e-3, 1e-3, 2e-3, 1.6e-3]]  # decoder, two filters, hold
-        g.scored[:2] = 10
-        assert np.argmax(g._weights(1)) == 1 and np.argmax(g._weights(2)) == 1
-        assert np.argmax(g._weights(20)) == far
-        if far == 1:
-            np.testing.assert_allclose(g._weights(20), g._weights(2))
-        else:
-            assert g._weights(20)[1] < 1e-3  # the filter's extrapolation twenty ticks out
