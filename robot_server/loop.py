@@ -79,18 +79,20 @@ class PhaseLock:
     plus `margin_s`.
     Arrivals that do not keep the tick's rate (a 25 fps camera against a 30 Hz tick) spread over every phase; with
     their concentration (the circular mean's length) below `min_concentration` there is nothing to lock to, and the
-    phase stays. Each tick moves at most `max_step_s`, so the tick intervals stay within the period +- that (a
-    lock is found within a few ticks, then the phase follows the arrivals' slow drift).
+    phase stays. Once locked, each tick moves at most `max_step_s`, so the tick intervals stay within the period +-
+    that while the phase follows the arrivals' slow drift; the tick that finds the lock moves the whole way at once
+    (one interval up to half a period longer or shorter), so an operator's first frames do not wait up to a period
+    each while the phase walks there.
     """
 
     def __init__(self, period_s: float, quantile: float = 0.995, margin_s: float = 1e-3,
-                 min_concentration: float = 0.35, max_step_s: float = 3e-3, min_frames: int = 15) -> None:
+                 min_concentration: float = 0.35, max_step_s: float = 3e-3, min_frames: int = 6) -> None:
         self.period_s = period_s
         self.quantile = quantile
         self.margin_s = margin_s
         self.min_concentration = min_concentration
         self.max_step_s = max_step_s
-        self.min_frames = min_frames  # arrivals needed before the phase moves (half a second at 30 Hz)
+        self.min_frames = min_frames  # arrivals needed before the phase moves (0.2 s at 30 Hz)
         self.locked = False
         self.concentration = 0.0
 
@@ -106,7 +108,7 @@ class PhaseLock:
         phase = (a - tick_s) % self.period_s
         mean = np.exp(2j * np.pi * phase / self.period_s).mean()
         self.concentration = float(abs(mean))
-        self.locked = self.concentration >= self.min_concentration
+        found, self.locked = not self.locked, self.concentration >= self.min_concentration
         if not self.locked:
             return 0.0
         centre = float(np.angle(mean)) / (2 * np.pi) * self.period_s
@@ -114,7 +116,7 @@ class PhaseLock:
         k = min(len(spread) - 1, int(np.ceil(self.quantile * (len(spread) - 1))))  # the quantile, rounded up: a
         # partition costs a tenth of np.quantile's 50 us a tick
         want = float(self._wrap(centre + np.partition(spread, k)[k] + self.margin_s))
-        return float(np.clip(want, -self.max_step_s, self.max_step_s))
+        return want if found else float(np.clip(want, -self.max_step_s, self.max_step_s))
 
 
 def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience: Any, face_stream: Any,

@@ -86,10 +86,10 @@ def test_source_segments_are_run_length_and_bounded():
     assert len(log.segments) == MAX_SEGMENTS
 
 
-def _locked_grid(arrival_hz: float, offset_s: float, jitter_s: float, tick_hz: float = 30.0, ticks: int = 300
-                 ) -> tuple[object, list[float]]:
+def _locked_grid(arrival_hz: float, offset_s: float, jitter_s: float, tick_hz: float = 30.0, ticks: int = 300,
+                 from_tick: int | None = None) -> tuple[object, list[float]]:
     """Simulate a loop ticking at `tick_hz` whose phase lock sees frames arrive at `arrival_hz`; returns the lock and
-    each frame's wait from arrival to the next tick [s] over the last third."""
+    each frame's wait from arrival to the next tick [s] from `from_tick` on (default: over the last third)."""
     from robot_server.loop import PhaseLock
     from robot_server.receiver import ARRIVALS
     from shared.process import RateTimer
@@ -104,7 +104,7 @@ def _locked_grid(arrival_hz: float, offset_s: float, jitter_s: float, tick_hz: f
     for k in range(ticks):
         deadline = timer.deadline
         seen = arrivals[arrivals <= deadline]
-        if k > 2 * ticks // 3:
+        if k > (2 * ticks // 3 if from_tick is None else from_tick):
             waits += [deadline - a for a in seen if deadline - timer.period_s < a <= deadline]
         timer.shift(lock.correction_s(seen[-ARRIVALS:], deadline))  # what the receiver keeps
         clock[0] = timer.start + (timer.ticks + 1) * timer.period_s  # sleep exactly to the next deadline
@@ -121,6 +121,15 @@ def test_phase_lock_puts_the_tick_just_after_the_frames():
     assert len(w) > 80
     assert np.percentile(w, 50) < 0.008  # from up to a whole period (33 ms) to a few milliseconds
     assert np.mean(w > 0.020) < 0.02  # and almost no frame misses its tick
+
+
+def test_phase_lock_is_found_within_an_operators_first_frames():
+    """Frames that arrive 5 ms after the free-running tick (each would wait 28 ms): the lock moves the whole way on
+    the tick that finds it, so from the tenth frame on none waits more than half a period, and afterwards the tick
+    intervals move by at most the step."""
+    lock, waits = _locked_grid(30.0, 0.005, 0.0005, ticks=90, from_tick=10)
+    assert lock.locked
+    assert max(waits) < 0.5 / 30.0 and np.median(waits) < 0.004
 
 
 def test_phase_lock_leaves_a_mismatched_rate_alone():
