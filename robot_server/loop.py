@@ -108,7 +108,8 @@ class PhaseLock:
         phase = (a - tick_s) % self.period_s
         mean = np.exp(2j * np.pi * phase / self.period_s).mean()
         self.concentration = float(abs(mean))
-        found, self.locked = not self.locked, self.concentration >= self.min_concentration
+        finding = not self.locked  # not held before this tick: if it holds now, this tick finds it
+        self.locked = self.concentration >= self.min_concentration
         if not self.locked:
             return 0.0
         centre = float(np.angle(mean)) / (2 * np.pi) * self.period_s
@@ -116,7 +117,7 @@ class PhaseLock:
         k = min(len(spread) - 1, int(np.ceil(self.quantile * (len(spread) - 1))))  # the quantile, rounded up: a
         # partition costs a tenth of np.quantile's 50 us a tick
         want = float(self._wrap(centre + np.partition(spread, k)[k] + self.margin_s))
-        return want if found else float(np.clip(want, -self.max_step_s, self.max_step_s))
+        return want if finding else float(np.clip(want, -self.max_step_s, self.max_step_s))
 
 
 def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience: Any, face_stream: Any,

@@ -125,8 +125,7 @@ def test_phase_lock_puts_the_tick_just_after_the_frames():
 
 def test_phase_lock_is_found_within_an_operators_first_frames():
     """Frames that arrive 5 ms after the free-running tick (each would wait 28 ms): the lock moves the whole way on
-    the tick that finds it, so from the tenth frame on none waits more than half a period, and afterwards the tick
-    intervals move by at most the step."""
+    the tick that finds it, so from the tenth frame on none waits more than half a period."""
     lock, waits = _locked_grid(30.0, 0.005, 0.0005, ticks=90, from_tick=10)
     assert lock.locked
     assert max(waits) < 0.5 / 30.0 and np.median(waits) < 0.004
