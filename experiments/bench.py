@@ -72,7 +72,9 @@ def bench_train() -> dict[str, float]:
 def bench_search() -> dict[str, float]:
     """Collision replans of the live pipeline (waving over the ceiling, reaching to the table and across the body),
     with the body-aware search, and the paper's points-in-box search on the same motion as the baseline; a brain tick
-    without replan (DESIGN's `tick_ms`), and the same with retargeting, the joint limits and the last line."""
+    without replan (DESIGN's `tick_ms`), and the same with retargeting, the joint limits and the last line; the
+    nearest safe pose of an arm near the boundary (anchored decoding's command there) on the same motion, against
+    SLSQP alone."""
     from robot_server.brain import StyleInput
     from robot_server.pipeline import Pipeline, PipelineConfig
     from robot_server.safety import SafetyConfig
@@ -116,12 +118,41 @@ def bench_search() -> dict[str, float]:
             joints.append((t2 - t0) / 1e6)
             checks.append((time.perf_counter_ns() - t2) / 1e6)
     k_arr, j_arr, c_arr = np.asarray(ticks[30:]), np.asarray(joints[30:]), np.asarray(checks[30:])
-    return {"search_ms_p50": pct(t_arr, 50), "search_ms_p99": pct(t_arr, 99),
+    near_us, near_slsqp_us = nearest_pose_us(feats)
+    return {"nearest_pose_us_p50": pct(near_us, 50), "nearest_pose_us_p99": pct(near_us, 99),
+            "nearest_pose_slsqp_us_p50": pct(near_slsqp_us, 50), "nearest_pose_slsqp_us_p99": pct(near_slsqp_us, 99),
+            "search_ms_p50": pct(t_arr, 50), "search_ms_p99": pct(t_arr, 99),
             "search_ms_max": round(float(t_arr.max()), 3), "search_replans": float(len(t_arr)),
             "search_points_ms_p50": pct(t_points, 50), "search_points_ms_p99": pct(t_points, 99),
             "tick_ms_p50": pct(k_arr, 50), "tick_ms_p99": pct(k_arr, 99),
             "pipeline_tick_ms_p50": pct(j_arr, 50), "pipeline_tick_ms_p99": pct(j_arr, 99),
             "plan_check_ms_p50": pct(c_arr, 50), "plan_check_ms_p99": pct(c_arr, 99)}
+
+
+def nearest_pose_us(poses: np.ndarray, margin_m: float = 0.03) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest safe pose of every arm whose points come within `margin_m` of the boundary, frame after frame of
+    `poses` (raw limb vectors (T, 18)), each solve started from the arm's last answer as the brain does [us]: the
+    Newton solve on the walls (with SLSQP where it declines), and SLSQP alone on the same arms."""
+    from shared.boundary import DEFAULT_BOUNDARY
+    from shared.features import DEFAULT_GEOMETRY, arm_points
+    from shared.search import nearest_inside
+
+    near = DEFAULT_BOUNDARY.shrunk(margin_m)
+    weights = np.ones(9)
+    out: list[list[float]] = [[], []]
+    for k, newton in enumerate((True, False)):
+        last: list[np.ndarray | None] = [None, None]
+        for pose in poses:
+            outside = np.asarray(near.outside(arm_points(pose, DEFAULT_GEOMETRY)[:, 1:]).any(axis=(1, 2)))
+            for arm in (0, 1):
+                if not outside[arm]:
+                    last[arm] = None
+                    continue
+                t0 = time.perf_counter_ns()
+                last[arm] = nearest_inside(pose[9 * arm: 9 * arm + 9], arm, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY,
+                                           weights, margin_m, start=last[arm], newton=newton)
+                out[k].append((time.perf_counter_ns() - t0) / 1e3)
+    return np.asarray(out[0]), np.asarray(out[1])
 
 
 def bench_assoc() -> dict[str, float]:

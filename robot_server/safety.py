@@ -14,6 +14,7 @@ from robot_server.retarget import JointLimits, Retargeter, retarget_batch
 from shared.boundary import Box
 from shared.compiled import compiled
 from shared.models.rollout_kernel import compile_rollout
+from shared.nearest_kernel import compile_nearest
 from shared.search import Constraint, PointBox
 
 
@@ -96,6 +97,7 @@ def compile_kernels(body: BodyModel | None = None) -> None:
     Retargeter(limits)(hanging)
     velocity_limited(np.zeros((1, 2, len(limits.lower))), np.zeros(len(limits.lower)), 0.1)
     compile_rollout()
+    compile_nearest()
 
 
 def outside_box(points: np.ndarray, box: Box) -> np.ndarray:

@@ -3,6 +3,7 @@ boundary while staying close to what the original style would do. Bounded in tim
 
 from __future__ import annotations
 
+import functools
 import time
 from abc import ABC, abstractmethod
 from collections import deque
@@ -16,6 +17,11 @@ from shared.boundary import Box
 from shared.errors import ConfigError, require_positive
 from shared.features import DEFAULT_GEOMETRY, ArmGeometry, arm_points
 from shared.models.decoder import Decoder, DecoderState
+from shared.nearest_kernel import solve_on_walls
+
+_ON_WALL_M = 1e-6  # a point this near a wall of the box rests on it (the last answer's walls)
+_INSIDE_M = 1e-7  # the Newton solve's answer rests this far inside its walls: the box's tests are strict, and an
+# answer exactly on a wall would be outside by rounding
 
 
 @dataclass(frozen=True)
@@ -74,22 +80,32 @@ def count_outside(poses_raw: np.ndarray, box: Box, geometry: ArmGeometry) -> np.
 
 
 def nearest_inside(arm_raw: np.ndarray, arm: int, box: Box, geometry: ArmGeometry, weights: np.ndarray,
-                   margin_m: float, start: np.ndarray | None = None, tol: float = 1e-5) -> np.ndarray | None:
+                   margin_m: float, start: np.ndarray | None = None, tol: float = 1e-5,
+                   newton: bool = True) -> np.ndarray | None:
     """The arm's pose nearest `arm_raw` (its three raw unit limb vectors, (9,)) in the weighted distance
     sum(weights * (x - arm_raw)**2) whose elbow, wrist and hand tip lie `margin_m` inside the box; None when the
     solver fails. The points are linear in the limb vectors, so the box is 18 linear constraints; the unit lengths
-    are 3 equalities (SLSQP, to `tol` in the distance: 1e-5 moves the answer by about 1e-3). `start` warm-starts it
-    (the last tick's answer keeps it on one branch)."""
-    lengths = np.asarray(geometry.lengths_m[3 * arm: 3 * arm + 3])
-    shoulder = np.array([(arm - 0.5) * geometry.shoulder_width_m, 0.0, 0.0])
-    to_points = np.kron(np.tril(np.ones((3, 3))) * lengths[None, :], np.eye(3))  # (9 point coords, 9 vector coords)
-    lo = np.tile(np.asarray(box.lower_m) + margin_m - shoulder, 3)
-    hi = np.tile(np.asarray(box.upper_m) - margin_m - shoulder, 3)
+    are 3 equalities. `start` warm-starts it (the last tick's answer keeps it on one branch).
+
+    With `newton`, first the walls `start` rests on (cold: those `arm_raw` crosses) are held as equalities and the
+    KKT equations solved by Newton's method, walls added or let go as the answer asks (`solve_on_walls`, compiled:
+    50-100 us); its answer is taken when it is a strict local minimum of the whole problem. Otherwise, or without
+    `newton`, SLSQP (0.3-3 ms), to `tol` in the distance (1e-5 moves the answer by about 1e-3)."""
     v = np.asarray(arm_raw, dtype=np.float64)
     if not np.all(np.isfinite(v)):
         return None
-    a_ineq = np.vstack([to_points, -to_points])
-    b_ineq = np.concatenate([-lo, hi])
+    a_ineq, b_ineq = _arm_walls(arm, box, geometry, float(margin_m))
+    w = np.asarray(weights, dtype=np.float64)
+    x0 = v if start is None else np.asarray(start, dtype=np.float64)
+    if newton:
+        walls = [a_ineq @ x0 + b_ineq < _ON_WALL_M] if start is not None else []
+        walls.append(a_ineq @ v + b_ineq < 0.0)
+        for i, active in enumerate(walls):
+            if i and np.array_equal(active, walls[0]):
+                continue
+            x, ok = solve_on_walls(v, w, a_ineq, b_ineq - _INSIDE_M, x0, active)
+            if ok:
+                return x
 
     def unit(x: np.ndarray) -> np.ndarray:
         return np.sum(x.reshape(3, 3) ** 2, axis=1) - 1.0
@@ -101,8 +117,7 @@ def nearest_inside(arm_raw: np.ndarray, arm: int, box: Box, geometry: ArmGeometr
             j[i, 3 * i: 3 * i + 3] = 2.0 * u[i]
         return j
 
-    r = minimize(lambda x: float(np.sum(weights * (x - v) ** 2)), v if start is None else start,
-                 jac=lambda x: 2.0 * weights * (x - v), method="SLSQP",
+    r = minimize(lambda x: float(np.sum(w * (x - v) ** 2)), x0, jac=lambda x: 2.0 * w * (x - v), method="SLSQP",
                  constraints=[{"type": "ineq", "fun": lambda x: a_ineq @ x + b_ineq, "jac": lambda x: a_ineq},
                               {"type": "eq", "fun": unit, "jac": unit_jac}],
                  options={"maxiter": 50, "ftol": tol})
@@ -111,6 +126,19 @@ def nearest_inside(arm_raw: np.ndarray, arm: int, box: Box, geometry: ArmGeometr
     if not r.success or np.any(a_ineq @ x + b_ineq < -1e-3):
         return None
     return x
+
+
+@functools.lru_cache(maxsize=64)
+def _arm_walls(arm: int, box: Box, geometry: ArmGeometry, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The box's walls as 18 rows on an arm's limb vectors: a @ x + b >= 0 keeps its elbow, wrist and hand tip
+    `margin_m` inside (the points are linear in the vectors: the shoulder plus the lengths' cumulative sums)."""
+    lengths = np.asarray(geometry.lengths_m[3 * arm: 3 * arm + 3])
+    shoulder = np.array([(arm - 0.5) * geometry.shoulder_width_m, 0.0, 0.0])
+    to_points = np.kron(np.tril(np.ones((3, 3))) * lengths[None, :], np.eye(3))  # (9 point coords, 9 vector coords)
+    lo = np.tile(np.asarray(box.lower_m) + margin_m - shoulder, 3)
+    hi = np.tile(np.asarray(box.upper_m) - margin_m - shoulder, 3)
+    a, b = np.vstack([to_points, -to_points]), np.concatenate([-lo, hi])
+    return a, b
 
 
 def _box_points(poses_raw: np.ndarray, geometry: ArmGeometry) -> np.ndarray:

@@ -140,3 +140,72 @@ def test_the_nearest_safe_pose_is_inside_and_nearer_than_any_safe_pose_drawn():
     np.testing.assert_allclose(nearest_inside(inside, 0, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.0),
                                inside, atol=1e-6)
     assert nearest_inside(np.full(9, np.nan), 0, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.01) is None
+
+
+def test_the_newton_solve_on_the_walls_is_slsqps_answer_and_answers_a_moving_arm_alone(monkeypatch):
+    # the compiled Newton solve on the last answer's walls against SLSQP alone, cold (random arms) and warm (arms
+    # that move smoothly across the box's walls, each tick started from its last answer, as the brain does): never
+    # farther from the target than SLSQP's answer, within SLSQP's tolerance of it, inside; and on the moving arms
+    # it answers nearly every tick without SLSQP
+    import shared.search as search
+    from shared.features import DEFAULT_GEOMETRY, arm_points, renormalize
+
+    rng = np.random.default_rng(11)
+    weights = 1.0 / rng.uniform(0.25, 0.75, 9) ** 2
+    slsqp_calls = []
+    minimize = search.minimize
+    monkeypatch.setattr(search, "minimize", lambda *a, **k: slsqp_calls.append(1) or minimize(*a, **k))
+
+    def check(v, arm, x, x_ref):
+        assert x is not None and x_ref is not None
+        d, d_ref = (float(np.sum(weights * (y - v) ** 2)) for y in (x, x_ref))
+        assert d <= d_ref + 1e-5  # SLSQP stops at ftol 1e-5 and may rest a hair outside a wall
+        np.testing.assert_allclose(x, x_ref, atol=3e-3)
+        pose = np.tile(x, 2)
+        pts = arm_points(pose, DEFAULT_GEOMETRY)[arm, 1:]
+        assert np.all(pts >= np.asarray(DEFAULT_BOUNDARY.lower_m) + 0.03 - 1e-6)
+        assert np.all(pts <= np.asarray(DEFAULT_BOUNDARY.upper_m) - 0.03 + 1e-6)
+
+    for pose in renormalize(rng.normal(size=(60, 18))):
+        for arm in (0, 1):
+            v = pose[9 * arm: 9 * arm + 9]
+            check(v, arm, search.nearest_inside(v, arm, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.03),
+                  search.nearest_inside(v, arm, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.03, newton=False))
+    moving = fallbacks = 0
+    for _ in range(8):
+        a0, vel = renormalize(rng.normal(size=(1, 18)))[0], rng.normal(size=18) * 0.05
+        last: list[np.ndarray | None] = [None, None]
+        last_ref: list[np.ndarray | None] = [None, None]
+        for t in range(40):
+            pose = renormalize((a0 + vel * t)[None])[0]
+            for arm in (0, 1):
+                v = pose[9 * arm: 9 * arm + 9]
+                ref = search.nearest_inside(v, arm, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.03,
+                                            start=last_ref[arm], newton=False)
+                before = len(slsqp_calls)
+                x = search.nearest_inside(v, arm, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.03, start=last[arm])
+                check(v, arm, x, ref)
+                moving += 1
+                fallbacks += len(slsqp_calls) - before
+                last[arm], last_ref[arm] = x, ref
+    assert fallbacks <= 0.02 * moving
+
+
+def test_the_newton_solve_lets_go_of_a_wall_that_pulls_and_refuses_too_many():
+    # an arm inside the box given a wall to rest on: the wall's multiplier is negative, so it is let go and the
+    # answer is the arm itself; more walls than the three limb vectors can rest on at once is left to SLSQP
+    from shared.features import DEFAULT_GEOMETRY, renormalize
+    from shared.nearest_kernel import solve_on_walls
+    from shared.search import _arm_walls
+
+    a, b = _arm_walls(0, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, 0.03)
+    arms = renormalize(np.random.default_rng(2).normal(size=(200, 18)))[:, :9]
+    inside = arms[int(np.argmax(np.min(arms @ a.T + b, axis=1)))]  # the arm deepest inside
+    assert np.all(a @ inside + b > 0.02)
+    active = np.zeros(18, bool)
+    active[int(np.argmin(a @ inside + b))] = True
+    x, ok = solve_on_walls(inside, np.ones(9), a, b, inside, active)
+    assert ok
+    np.testing.assert_allclose(x, inside, atol=1e-9)
+    _, ok = solve_on_walls(inside, np.ones(9), a, b, inside, np.ones(18, bool))
+    assert not ok
