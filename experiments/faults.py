@@ -198,9 +198,6 @@ def case_hostile(out: Path) -> list[Case]:
     with launched(out) as launcher:
         robot = _robot(launcher, endpoint, out)
         conf = build_config(ZenohArgs(), default_listen=[EPHEMERAL_LOOPBACK], default_connect=[endpoint])
-        # a hostile peer picks its own transport: the ordinary one fragments what the low-latency one cannot send
-        conf.insert_json5("transport/unicast/lowlatency", "false")
-        conf.insert_json5("transport/unicast/qos/enabled", "true")
         with zenoh.open(conf) as session:
             pub = session.declare_publisher(key_operator_style())
             deadline = time.monotonic() + 10

@@ -24,6 +24,18 @@ _MAX_CHANGES = 6  # walls added or let go before the caller's SLSQP takes over
 
 
 @compiled
+def _jacobian(x: np.ndarray, a: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The equalities' Jacobian at x: the three unit lengths' gradients, then the walls `rows`: (3 + len(rows), 9)."""
+    jac = np.zeros((3 + rows.shape[0], 9))
+    for k in range(3):
+        for j in range(3):
+            jac[k, 3 * k + j] = 2.0 * x[3 * k + j]
+    for i in range(rows.shape[0]):
+        jac[3 + i] = a[rows[i]]
+    return jac
+
+
+@compiled
 def _newton(v: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.ndarray, x0: np.ndarray,
             rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
     """Newton's method on the KKT equations with the unit lengths and the walls `rows` as equalities, from `x0`:
@@ -31,20 +43,13 @@ def _newton(v: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.ndarray, x0: np.n
     n = 9
     m = 3 + rows.shape[0]
     x = x0.copy()
-    jac = np.zeros((m, n))
-    for i in range(rows.shape[0]):
-        jac[3 + i] = a[rows[i]]
-    for k in range(3):
-        for j in range(3):
-            jac[k, 3 * k + j] = 2.0 * x[3 * k + j]
+    jac = _jacobian(x, a, rows)
     # first multipliers: least squares of the stationarity condition grad f = J^T y at x0
     y = np.linalg.lstsq(jac.T, 2.0 * w * (x - v))[0]
     kkt = np.zeros((n + m, n + m))
     rhs = np.zeros(n + m)
     for _ in range(_MAX_NEWTON):
-        for k in range(3):
-            for j in range(3):
-                jac[k, 3 * k + j] = 2.0 * x[3 * k + j]
+        jac = _jacobian(x, a, rows)
         kkt[:, :] = 0.0
         for i in range(n):
             kkt[i, i] = 2.0 * w[i] - 2.0 * y[i // 3]  # the Lagrangian's Hessian: the unit lengths' curvature
@@ -113,12 +118,7 @@ def _curved_up(x: np.ndarray, y: np.ndarray, w: np.ndarray, a: np.ndarray, rows:
     tangent space of the equalities (their Jacobian of full rank)."""
     n = 9
     m = 3 + rows.shape[0]
-    jac = np.zeros((m, n))
-    for i in range(rows.shape[0]):
-        jac[3 + i] = a[rows[i]]
-    for k in range(3):
-        for j in range(3):
-            jac[k, 3 * k + j] = 2.0 * x[3 * k + j]
+    jac = _jacobian(x, a, rows)
     hess = np.zeros((n, n))
     for i in range(n):
         hess[i, i] = 2.0 * w[i] - 2.0 * y[i // 3]

@@ -12,8 +12,6 @@ from shared.errors import ConfigError
 ROBOT_ENDPOINT = "tcp/127.0.0.1:7447"  # where plbm-robot listens by default
 EPHEMERAL_LOOPBACK = "tcp/127.0.0.1:0"  # the others listen here, so gossip can mesh them on loopback only
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"  # where plbm-router listens by default (the processes then run as clients)
-# the transport every process asks for unless its --zenoh-config file sets `lowlatency` or `qos` itself
-LOW_LATENCY_TRANSPORT = {"transport/unicast/lowlatency": "true", "transport/unicast/qos/enabled": "false"}
 
 
 @dataclass
@@ -27,8 +25,7 @@ class ZenohArgs:
 
 
 def build_config(args: ZenohArgs, default_listen: list[str] | None = None, default_connect: list[str] | None = None):
-    """A zenoh.Config from the flags; multicast scouting stays off unless the config file itself turns it on, and the
-    low-latency transport is on unless the file chooses the transport."""
+    """A zenoh.Config from the flags; multicast scouting stays off unless the config file itself turns it on."""
     import zenoh
 
     if args.zenoh_config is not None:
@@ -41,20 +38,11 @@ def build_config(args: ZenohArgs, default_listen: list[str] | None = None, defau
             raise ConfigError(f"--zenoh-config {path}: {exc}") from exc
         text = path.read_text()
         explicit_multicast = "multicast" in text
-        explicit_transport = "lowlatency" in text or "qos" in text
     else:
         conf = zenoh.Config()
-        explicit_multicast = explicit_transport = False
+        explicit_multicast = False
     if not explicit_multicast:
         conf.insert_json5("scouting/multicast/enabled", "false")
-    if not explicit_transport:
-        # Zenoh's low-latency transport: a put writes to the link from the caller's thread and a router forwards
-        # from its receiving thread, instead of handing each message to a transmit thread; priorities and
-        # fragmentation go (the project's messages are one stream of frames under a kilobyte). A peer without it
-        # still connects, on the ordinary transport. `plbm-lab scale`, four runs each: transport p99 at one session
-        # 0.53-0.67 ms against 0.72-1.38, at eight 6.4-7.9 against 8.1-11.8 (docs/deployment.md)
-        for key, value in LOW_LATENCY_TRANSPORT.items():
-            conf.insert_json5(key, value)
     conf.insert_json5("mode", json.dumps(args.mode))
     listen = args.listen or (default_listen if args.zenoh_config is None else None)
     if args.mode == "client" and not args.listen:
