@@ -35,6 +35,7 @@ class TickLog:
     capture_to_command_ms: Window = field(default_factory=Window)  # capture -> joint targets sent to the robot
     search_ms: Window = field(default_factory=Window)
     phase_locked_ticks: int = 0  # ticks whose phase followed the frames' arrivals (`PhaseLock`)
+    frame_rate: FrameRate | None = None  # the operator's capture rate, from its frames (set by the loop)
     segments: list[list[Any]] = field(default_factory=list)  # the last MAX_SEGMENTS runs of one source
     jerk: RunningJerk = field(default_factory=RunningJerk)  # of the commanded, standardized poses
     executed_jerk: RunningJerk = field(default_factory=RunningJerk)  # of the motion the robot executed: what is seen
@@ -120,6 +121,50 @@ class PhaseLock:
         return want if finding else float(np.clip(want, -self.max_step_s, self.max_step_s))
 
 
+class FrameRate:
+    """The operator's capture rate from its frames' own stamps and sequence numbers (a run's first frame to its
+    newest, so lost frames do not bias it), and whether the robot's tick rate can lock onto it.
+
+    The phase lock needs the frames to come every tick or every k-th tick (a 15 fps camera at 30 Hz); a camera a
+    little slower than the tick (25 fps at 30 Hz) drifts through every phase, and each frame then waits up to a
+    tick for its use. That is worth telling the user once, with the rate that would lock."""
+
+    def __init__(self, tick_hz: float, min_s: float = 3.0, tolerance: float = 0.03) -> None:
+        self.tick_hz = tick_hz
+        self.min_s = min_s  # of a run's frames before its rate is known
+        self.tolerance = tolerance  # relative: a ratio of tick rate to frame rate this near an integer locks
+        self._first: tuple[int, int, int] | None = None  # run, seq, t_ns of the run's first frame
+        self._last: tuple[int, int] | None = None  # seq, t_ns of its newest
+
+    def add(self, run: int, seq: int, t_ns: int) -> None:
+        """One received frame."""
+        if self._first is None or self._first[0] != run or self._last is None or seq <= self._last[0]:
+            self._first, self._last = (run, seq, t_ns), (seq, t_ns)
+        else:
+            self._last = (seq, t_ns)
+
+    @property
+    def hz(self) -> float | None:
+        """The current run's frame rate [Hz], once it has lasted `min_s`; None before."""
+        if self._first is None or self._last is None:
+            return None
+        span_s = (self._last[1] - self._first[2]) / 1e9
+        return None if span_s < self.min_s else (self._last[0] - self._first[1]) / span_s
+
+    @property
+    def run(self) -> int | None:
+        """The run the rate is of."""
+        return None if self._first is None else self._first[0]
+
+    def unlockable(self) -> bool:
+        """The frames come slower than the ticks, and not every k-th tick: no phase lock can hold."""
+        hz = self.hz
+        if hz is None or hz <= 0 or hz >= self.tick_hz * (1 - self.tolerance):
+            return False
+        ratio = self.tick_hz / hz
+        return abs(ratio - round(ratio)) > self.tolerance * ratio
+
+
 def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience: Any, face_stream: Any,
                recorder: Any, stop: StopFlag, timing: LoopTiming = LoopTiming(), keep_qpos: bool = False,
                publish_state: Callable[[dict[str, Any]], None] | None = None,
@@ -140,6 +185,8 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     last_status = last_state = last_save = t0
     operator_frame = 0  # the scenario frame the operator is at (its seq), advanced by ticks between frames
     run: int | None = None
+    frame_rate = out.frame_rate = FrameRate(tick_hz)
+    hinted_run: int | None = None  # the run whose rate has been reported as one the tick cannot lock onto
     tick = 0
     while not stop:
         now = time.monotonic()
@@ -154,6 +201,14 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                 run = f.run
                 recorder.event(tick, f"new operator run {f.run:016x}")
             operator_frame = f.seq
+            frame_rate.add(f.run, f.seq, f.t_ns)
+            if frame_rate.run != hinted_run and frame_rate.unlockable():
+                hinted_run = frame_rate.run
+                hint = (f"the operator's frames come at {frame_rate.hz:.1f} Hz and the robot ticks at {tick_hz:g} Hz: "
+                        f"no phase lock can hold, so a frame waits up to a tick ({1e3 / tick_hz:.0f} ms) for its use; "
+                        f"plbm-robot --tick-hz {frame_rate.hz:.0f} would use each one as it arrives")
+                recorder.event(tick, hint)
+                log(f"robot: {hint}")
             frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose, f.head, got.lost)
             taken_ns = time.time_ns()
             out.age_ms.add((taken_ns - f.t_ns) / 1e6)
@@ -277,6 +332,8 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "age_at_use_ms": percentiles(ticks.age_ms),
         "tick_ms": percentiles(ticks.tick_ms),
         "timer_late_ms": percentiles(ticks.late_ms),
+        "operator_frame_hz": (None if ticks.frame_rate is None or ticks.frame_rate.hz is None
+                              else round(ticks.frame_rate.hz, 2)),
         "phase_locked_frac": round(ticks.phase_locked_ticks / max(1, sum(brain.counters.ticks.values())), 3),
         "search_ms": percentiles(ticks.search_ms),
         "associator": brain.associator.stats(),

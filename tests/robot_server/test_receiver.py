@@ -138,3 +138,29 @@ def test_phase_lock_leaves_a_mismatched_rate_alone():
     lock, _ = _locked_grid(25.0, 0.0, 0.001)
     assert not lock.locked
     assert PhaseLock(1 / 30).correction_s(np.arange(5) / 30, 0.0) == 0.0  # too few frames to say
+
+
+def test_the_frame_rate_is_read_from_the_frames_and_an_unlockable_one_is_named():
+    # a 25 fps operator through 50% loss: its rate from the frames' own sequence numbers and stamps, and a 30 Hz
+    # tick cannot lock onto it; 15 fps (every second tick) and 30 fps can be locked onto; a new run starts afresh
+    from robot_server.loop import FrameRate
+
+    rng = np.random.default_rng(0)
+
+    def fed(fps: float, seconds: float, run: int = 1, lost: float = 0.0) -> FrameRate:
+        rate = FrameRate(30.0)
+        for seq in range(int(fps * seconds)):
+            if seq == 0 or rng.random() >= lost:
+                rate.add(run, seq, int(1e9 * (100.0 + seq / fps + rng.normal(0, 0.002))))
+        return rate
+
+    r25 = fed(25.0, 6.0, lost=0.5)
+    assert r25.hz is not None and abs(r25.hz - 25.0) < 0.1
+    assert r25.unlockable()
+    assert fed(25.0, 2.0).hz is None and not fed(25.0, 2.0).unlockable()  # too short to say
+    assert not fed(15.0, 6.0, lost=0.3).unlockable()
+    assert not fed(30.0, 6.0).unlockable()
+    assert not fed(29.5, 6.0).unlockable()  # within the lock's tolerance
+    r = fed(25.0, 6.0)
+    r.add(2, 0, int(200e9))  # another operator run: its rate is not known yet
+    assert r.run == 2 and r.hz is None
