@@ -137,8 +137,7 @@ def _arm_walls(arm: int, box: Box, geometry: ArmGeometry, margin_m: float) -> tu
     to_points = np.kron(np.tril(np.ones((3, 3))) * lengths[None, :], np.eye(3))  # (9 point coords, 9 vector coords)
     lo = np.tile(np.asarray(box.lower_m) + margin_m - shoulder, 3)
     hi = np.tile(np.asarray(box.upper_m) - margin_m - shoulder, 3)
-    a, b = np.vstack([to_points, -to_points]), np.concatenate([-lo, hi])
-    return a, b
+    return np.vstack([to_points, -to_points]), np.concatenate([-lo, hi])  # cached: shared, never written to
 
 
 def _box_points(poses_raw: np.ndarray, geometry: ArmGeometry) -> np.ndarray:
