@@ -103,7 +103,10 @@ def nearest_inside(arm_raw: np.ndarray, arm: int, box: Box, geometry: ArmGeometr
         for i, active in enumerate(walls):
             if i and np.array_equal(active, walls[0]):
                 continue
-            x, ok = solve_on_walls(v, w, a_ineq, b_ineq - _INSIDE_M, x0, active)
+            try:
+                x, ok = solve_on_walls(v, w, a_ineq, b_ineq - _INSIDE_M, x0, active)
+            except np.linalg.LinAlgError:  # a singular step the determinant's guard let through: SLSQP decides
+                ok = False
             if ok:
                 return x
 
