@@ -135,11 +135,12 @@ class FrameRate:
         self.tolerance = tolerance  # relative: a ratio of tick rate to frame rate this near an integer locks
         self._first: tuple[int, int, int] | None = None  # run, seq, t_ns of the run's first frame
         self._last: tuple[int, int] | None = None  # seq, t_ns of its newest
+        self._named = False  # this run's rate has been reported as one the tick cannot lock onto
 
     def add(self, run: int, seq: int, t_ns: int) -> None:
         """One received frame."""
         if self._first is None or self._first[0] != run or self._last is None or seq <= self._last[0]:
-            self._first, self._last = (run, seq, t_ns), (seq, t_ns)
+            self._first, self._last, self._named = (run, seq, t_ns), (seq, t_ns), False
         else:
             self._last = (seq, t_ns)
 
@@ -155,6 +156,16 @@ class FrameRate:
     def run(self) -> int | None:
         """The run the rate is of."""
         return None if self._first is None else self._first[0]
+
+    def hint(self) -> str | None:
+        """Once a run, when its rate is `unlockable`: what to tell the user; None otherwise."""
+        hz = self.hz
+        if self._named or hz is None or not self.unlockable():
+            return None
+        self._named = True
+        return (f"the operator's frames come at {hz:.1f} Hz and the robot ticks at {self.tick_hz:g} Hz: no phase lock "
+                f"can hold, so a frame waits up to a tick ({1e3 / self.tick_hz:.0f} ms) for its use; "
+                f"plbm-robot --tick-hz {hz:.0f} would use each one as it arrives")
 
     def unlockable(self) -> bool:
         """The frames come slower than the ticks, and not every k-th tick: no phase lock can hold."""
@@ -186,7 +197,6 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     operator_frame = 0  # the scenario frame the operator is at (its seq), advanced by ticks between frames
     run: int | None = None
     frame_rate = out.frame_rate = FrameRate(tick_hz)
-    hinted_run: int | None = None  # the run whose rate has been reported as one the tick cannot lock onto
     tick = 0
     while not stop:
         now = time.monotonic()
@@ -202,11 +212,8 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                 recorder.event(tick, f"new operator run {f.run:016x}")
             operator_frame = f.seq
             frame_rate.add(f.run, f.seq, f.t_ns)
-            if frame_rate.run != hinted_run and frame_rate.unlockable():
-                hinted_run = frame_rate.run
-                hint = (f"the operator's frames come at {frame_rate.hz:.1f} Hz and the robot ticks at {tick_hz:g} Hz: "
-                        f"no phase lock can hold, so a frame waits up to a tick ({1e3 / tick_hz:.0f} ms) for its use; "
-                        f"plbm-robot --tick-hz {frame_rate.hz:.0f} would use each one as it arrives")
+            hint = frame_rate.hint()
+            if hint is not None:
                 recorder.event(tick, hint)
                 log(f"robot: {hint}")
             frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose, f.head, got.lost)
