@@ -22,7 +22,7 @@ from shared.errors import ConfigError, require_positive
 from shared.face_features import face_features
 from shared.metrics import Window
 from shared.models.bundle import Models
-from shared.process import RateTimer, StopFlag, entry_point, freeze_heap, write_json
+from shared.process import RateTimer, StopFlag, compute_slice, entry_point, freeze_heap, write_json
 from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
 from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config
 
@@ -273,7 +273,8 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
             log("operator: press 'd' to toggle decoupling, 'q' to quit")
         log(f"operator: run {run_id:016x} publishing on {key} at {cfg.fps:g} Hz")
         try:
-            stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log)
+            with compute_slice():  # the encoding yields the cores to the threads a frame wakes (shared/process.py)
+                stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log)
         finally:
             matching.undeclare()
             control.undeclare()

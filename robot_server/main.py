@@ -24,7 +24,7 @@ from shared.errors import ConfigError, require_positive
 from shared.loss import make_loss
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
-from shared.process import StopFlag, entry_point, write_json
+from shared.process import StopFlag, compute_slice, entry_point, write_json
 from shared.wire import encode_state, key_netem_style, key_operator_style, key_robot_state
 from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config
 
@@ -150,9 +150,10 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
             log(f"robot: {models.provenance()}")
             log(f"robot: listening on {key} (session {cfg.session!r}), ready for the operator")
             try:
-                ticks = robot_loop(pipeline, receiver, robot, audience, models.face_encoder.stream(), recorder, stop,
-                                   timing, cfg.video is not None, lambda st: state_pub.put(encode_state(st)), save,
-                                   log)
+                with compute_slice():  # the tick yields the cores to the threads a frame wakes (shared/process.py)
+                    ticks = robot_loop(pipeline, receiver, robot, audience, models.face_encoder.stream(), recorder,
+                                       stop, timing, cfg.video is not None,
+                                       lambda st: state_pub.put(encode_state(st)), save, log)
             finally:
                 receiver.close()  # no frame counts after the figures are taken
             summary = finish(ticks)  # before Zenoh's teardown: a teardown that hangs loses nothing

@@ -3,6 +3,7 @@ the rerun web server child of the live pages."""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -11,7 +12,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import FrameType
 from typing import Any, TypeVar
@@ -123,9 +124,17 @@ SWITCH_INTERVAL_S = 2e-4  # how long a thread may hold the GIL while another wai
 
 
 SCHED_SLICE_S = 1e-4  # the CPU slice each thread asks the kernel's scheduler for (Linux's default: 0.7-3 ms): a
-# thread woken by a frame (Zenoh's, the router's, the robot's tick) runs within about this long while a neighbour
-# computes, instead of waiting out the neighbour's slice. `plbm-lab scale`, 2 sessions on 2 cores: transport p99
-# 1.7-3.6 ms and tick lateness p99 0.3 ms, against 5.4-6.6 and 2.5-3.2 with the default slice
+# thread woken by a frame (Zenoh's, the router's) runs within about this long while a neighbour computes, instead of
+# waiting out the neighbour's slice. `plbm-lab scale`, 2 sessions on 2 cores: transport p99 1.7-3.6 ms and tick
+# lateness p99 0.3 ms, against 5.4-6.6 and 2.5-3.2 with the default slice
+
+COMPUTE_SLICE_S = 2e-2  # the slice of a thread that computes at a fixed rate (the robot's tick, the operator's
+# encoding), asked for by its loop: the scheduler then lets every short-slice thread woken by a frame run before it,
+# and its own timer wake-up does not push in front of them. `plbm-lab scale --sessions 1 8`, 2 cores, alternated
+# runs: transport p99 at 8 sessions 3.6-4.8 ms (10 runs) against 6.2-10.1 (5 runs) with the short slice for these
+# threads too and 5.7-10.6 with it for one of the two (4 runs); age at use p50 at 8 5.0-7.2 against 8.0-12.2 ms, tick
+# lateness p99 at 8 19-25 against 11-23 ms; one session p99 0.62-1.36 against 0.71-0.83 ms. Changing the slice around
+# each sleep (short to wake, long to compute) kept the 9-11 ms.
 
 
 class _SchedAttr(ctypes.Structure):
@@ -171,6 +180,20 @@ def request_sched_slice(seconds: float = SCHED_SLICE_S) -> float | None:
     if ctypes.CDLL(None).syscall(numbers[0], 0, ctypes.byref(attr), 0) != 0:
         return None
     return sched_slice()
+
+
+@contextlib.contextmanager
+def compute_slice(seconds: float = COMPUTE_SLICE_S) -> Iterator[float | None]:
+    """The calling thread on a long scheduler slice while inside (a fixed-rate loop's computing thread, see
+    `COMPUTE_SLICE_S`), its own slice back afterwards; yields the slice it has inside, or None where none can be
+    asked. The threads it started before keep theirs."""
+    before = sched_slice()
+    got = request_sched_slice(seconds) if before is not None else None
+    try:
+        yield got
+    finally:
+        if got is not None and before is not None:
+            request_sched_slice(before)
 
 
 STACKS_SIGNAL: int | None = getattr(signal, "SIGUSR1", None)  # `kill -USR1 PID` makes a process write every

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.process import SCHED_SLICE_S, request_sched_slice, sched_slice
+from shared.process import COMPUTE_SLICE_S, SCHED_SLICE_S, compute_slice, request_sched_slice, sched_slice
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="a Linux scheduler request")
@@ -30,6 +30,30 @@ def test_the_scheduler_slice_is_taken_by_the_thread_and_the_threads_it_starts():
     finally:
         request_sched_slice(0.0)
 
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="a Linux scheduler request")
+def test_a_computing_loop_takes_the_long_slice_and_gives_it_back_while_the_network_threads_keep_the_short():
+    if request_sched_slice(SCHED_SLICE_S) is None:
+        pytest.skip("this kernel or architecture takes no slice request")
+    try:
+        seen: list[float | None] = []
+        go = threading.Event()
+
+        def network() -> None:  # started before the loop, as Zenoh's threads are
+            go.wait(5.0)
+            seen.append(sched_slice())
+
+        t = threading.Thread(target=network)
+        t.start()
+        with compute_slice() as inside:
+            assert inside == pytest.approx(COMPUTE_SLICE_S) and sched_slice() == pytest.approx(COMPUTE_SLICE_S)
+            go.set()
+            t.join()
+        assert seen == [pytest.approx(SCHED_SLICE_S)]
+        assert sched_slice() == pytest.approx(SCHED_SLICE_S)  # the loop's thread has its own back
+    finally:
+        request_sched_slice(0.0)
 
 _STUCK = textwrap.dedent("""
     import os, signal, sys, threading, time
