@@ -131,9 +131,9 @@ SCHED_SLICE_S = 1e-4  # the CPU slice each thread asks the kernel's scheduler fo
 COMPUTE_SLICE_S = 2e-2  # the slice of a thread that computes at a fixed rate (the robot's tick, the operator's
 # encoding), asked for by its loop: the scheduler then lets every short-slice thread woken by a frame run before it,
 # and its own timer wake-up does not push in front of them. `plbm-lab scale --sessions 1 8`, 2 cores, alternated
-# runs: transport p99 at 8 sessions 3.6-4.8 ms (10 runs) against 6.2-10.1 (5 runs) with the short slice for these
-# threads too and 5.7-10.6 with it for one of the two (4 runs); age at use p50 at 8 5.0-7.2 against 8.0-12.2 ms, tick
-# lateness p99 at 8 19-25 against 11-23 ms; one session p99 0.62-1.36 against 0.71-0.83 ms. Changing the slice around
+# runs: transport p99 at 8 sessions 3.6-4.7 ms (11 runs) against 6.2-10.1 (5 runs) with the short slice for these
+# threads too and 5.7-10.6 with it for one of the two (4 runs); age at use p50 at 8 5.0-7.5 against 8.0-12.2 ms, tick
+# lateness p99 at 8 19-26 against 11-23 ms; one session p99 0.62-1.36 against 0.71-0.83 ms. Changing the slice around
 # each sleep (short to wake, long to compute) kept the 9-11 ms.
 
 
