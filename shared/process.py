@@ -134,7 +134,8 @@ COMPUTE_SLICE_S = 2e-2  # the slice of a thread that computes at a fixed rate (t
 # runs: transport p99 at 8 sessions 3.6-4.7 ms (11 runs) against 6.2-10.1 (5 runs) with the short slice for these
 # threads too and 5.7-10.6 with it for one of the two (4 runs); age at use p50 at 8 5.0-7.5 against 8.0-12.2 ms, tick
 # lateness p99 at 8 19-26 against 11-23 ms; one session p99 0.62-1.36 against 0.71-0.83 ms. Changing the slice around
-# each sleep (short to wake, long to compute) kept the 9-11 ms.
+# each sleep (short to wake, long to compute) kept the 9-11 ms. The operator's tracker thread (MediaPipe, on a video)
+# is not put on it: tracking p99 49-66 ms against 36-40 and capture to command p99 108-113 against 70-76 (two runs).
 
 
 class _SchedAttr(ctypes.Structure):
