@@ -166,10 +166,11 @@ def measure_transport(seconds: float = 60.0) -> dict[str, float]:
     """Run robot and operator for `seconds`; transport latency, age at use, timer lateness, robot RSS.
 
     The baseline is raw Zenoh at the operator's rate (a ping every 33 ms, the pinger sleeping in between, as the
-    processes do); back-to-back pings every 2 ms with a spinning pinger are faster (caches and cores stay warm) and
-    are reported beside it.
+    processes do), half of it measured before the session and half after; back-to-back pings every 2 ms with a
+    spinning pinger are faster (caches and cores stay warm) and are reported beside it.
     """
-    ping = zenoh_ping(n=600, interval_s=1.0 / 30.0, spin=False)
+    before = zenoh_ping(n=300, interval_s=1.0 / 30.0, spin=False)  # half before the session, half after it: a
+    # virtual machine's speed drifts by tens of percent within minutes, and the baseline brackets the link
     fast = zenoh_ping()
     oneway = zenoh_oneway()
     out = Path(tempfile.mkdtemp(prefix="plbm-transport-"))
@@ -183,6 +184,8 @@ def measure_transport(seconds: float = 60.0) -> dict[str, float]:
         rss = rss_mb(robot.popen.pid)
         op.popen.wait(30)
         robot.stop(60)
+    after = zenoh_ping(n=300, interval_s=1.0 / 30.0, spin=False)
+    ping = np.concatenate([before, after])
     s = json.loads((out / "summary.json").read_text())
     operator = json.loads((out / "operator.json").read_text())
     p50 = float(np.percentile(ping, 50))
@@ -192,6 +195,8 @@ def measure_transport(seconds: float = 60.0) -> dict[str, float]:
         "zenoh_ping_ms_p50": round(p50, 3), "zenoh_ping_ms_p99": round(float(np.percentile(ping, 99)), 3),
         "transport_ms_p50": transport["p50"], "transport_ms_p99": transport["p99"],
         "transport_over_ping_p50": round(transport["p50"] / max(p50, 1e-9), 3),
+        "zenoh_ping_ms_p50_before": round(float(np.percentile(before, 50)), 3),
+        "zenoh_ping_ms_p50_after": round(float(np.percentile(after, 50)), 3),
         "zenoh_ping_2ms_ms_p50": round(float(np.percentile(fast, 50)), 3),
         "zenoh_ping_2ms_ms_p99": round(float(np.percentile(fast, 99)), 3),
         "transport_over_ping_2ms_p50": round(transport["p50"] / max(float(np.percentile(fast, 50)), 1e-9), 3),
