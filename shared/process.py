@@ -128,14 +128,18 @@ SCHED_SLICE_S = 1e-4  # the CPU slice each thread asks the kernel's scheduler fo
 # waiting out the neighbour's slice. `plbm-lab scale`, 2 sessions on 2 cores: transport p99 1.7-3.6 ms and tick
 # lateness p99 0.3 ms, against 5.4-6.6 and 2.5-3.2 with the default slice
 
-COMPUTE_SLICE_S = 2e-2  # the slice of a thread that computes at a fixed rate (the robot's tick, the operator's
-# encoding), asked for by its loop: the scheduler then lets every short-slice thread woken by a frame run before it,
-# and its own timer wake-up does not push in front of them. `plbm-lab scale --sessions 1 8`, 2 cores, alternated
-# runs: transport p99 at 8 sessions 3.6-4.7 ms (11 runs) against 6.2-10.1 (5 runs) with the short slice for these
-# threads too and 5.7-10.6 with it for one of the two (4 runs); age at use p50 at 8 5.0-7.5 against 8.0-12.2 ms, tick
-# lateness p99 at 8 19-26 against 11-23 ms; one session p99 0.62-1.36 against 0.71-0.83 ms. Changing the slice around
-# each sleep (short to wake, long to compute) kept the 9-11 ms. The operator's tracker thread (MediaPipe, on a video)
-# is not put on it: tracking p99 49-66 ms against 36-40 and capture to command p99 108-113 against 70-76 (two runs).
+COMPUTE_SLICE_S = 0.0  # the slice of a thread that computes at a fixed rate (the robot's tick, the operator's
+# encoding), asked for by its loop: 0 is the kernel's own (1.4 ms here), longer than the network threads' short one,
+# so the scheduler lets every thread woken by a frame run before the computing one, and the computing thread's own
+# timer wake-up does not push in front of them. `plbm-lab scale --sessions 1 8` on 2 cores, runs alternated in pairs
+# (this VM's speed changes the figures by 2x between spells, docs/deployment.md): transport p99 at 8 sessions with a
+# 20 ms slice 3.6-4.7 ms against 6.2-10.1 with the short one for every thread (fast spell), 9.2 / 6.4 against 9.7 /
+# 19.6 (slow spell); with a long slice for only one of the two, 5.7-10.6. With the kernel's slice 4.7 / 4.8 against
+# 6.0 / 5.3 for 20 ms, its ticks less late at 8 sessions (lateness p99 15 against 21-26 ms), and at one session a
+# frame waits no longer for its tick (age at use p50 2.7-5.0 ms, median 3.0, in seven runs; 20 ms 2.8-6.2, median
+# 3.7, in 20; the short slice 2.8-5.0, median 3.6, in nine). Changing the slice around each sleep (short to wake,
+# long to compute) kept the 9-11 ms. The operator's tracker thread (MediaPipe, on a video) is not put on it: with a
+# 20 ms slice, tracking p99 49-66 ms against 36-40 and capture to command p99 108-113 against 70-76 (two runs).
 
 
 class _SchedAttr(ctypes.Structure):
@@ -185,9 +189,9 @@ def request_sched_slice(seconds: float = SCHED_SLICE_S) -> float | None:
 
 @contextlib.contextmanager
 def compute_slice(seconds: float = COMPUTE_SLICE_S) -> Iterator[float | None]:
-    """The calling thread on a long scheduler slice while inside (a fixed-rate loop's computing thread, see
-    `COMPUTE_SLICE_S`), its own slice back afterwards; yields the slice it has inside, or None where none can be
-    asked. The threads it started before keep theirs."""
+    """The calling thread on the computing slice while inside (a fixed-rate loop's computing thread, see
+    `COMPUTE_SLICE_S`; 0 is the kernel's own), its own slice back afterwards; yields the slice it has inside, or None
+    where none can be asked. The threads it started before keep theirs."""
     before = sched_slice()
     got = request_sched_slice(seconds) if before is not None else None
     try:

@@ -33,7 +33,7 @@ def test_the_scheduler_slice_is_taken_by_the_thread_and_the_threads_it_starts():
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="a Linux scheduler request")
-def test_a_computing_loop_takes_the_long_slice_and_gives_it_back_while_the_network_threads_keep_the_short():
+def test_a_computing_loop_takes_the_longer_slice_and_gives_it_back_while_the_network_threads_keep_the_short():
     if request_sched_slice(SCHED_SLICE_S) is None:
         pytest.skip("this kernel or architecture takes no slice request")
     try:
@@ -47,7 +47,9 @@ def test_a_computing_loop_takes_the_long_slice_and_gives_it_back_while_the_netwo
         t = threading.Thread(target=network)
         t.start()
         with compute_slice() as inside:
-            assert inside == pytest.approx(COMPUTE_SLICE_S) and sched_slice() == pytest.approx(COMPUTE_SLICE_S)
+            assert inside is not None and inside > SCHED_SLICE_S and sched_slice() == pytest.approx(inside)
+            if COMPUTE_SLICE_S > 0:
+                assert inside == pytest.approx(COMPUTE_SLICE_S)
             go.set()
             t.join()
         assert seen == [pytest.approx(SCHED_SLICE_S)]
