@@ -31,7 +31,6 @@ def test_the_scheduler_slice_is_taken_by_the_thread_and_the_threads_it_starts():
         request_sched_slice(0.0)
 
 
-
 @pytest.mark.skipif(sys.platform != "linux", reason="a Linux scheduler request")
 def test_a_computing_loop_takes_the_longer_slice_and_gives_it_back_while_the_network_threads_keep_the_short():
     if request_sched_slice(SCHED_SLICE_S) is None:
@@ -56,6 +55,7 @@ def test_a_computing_loop_takes_the_longer_slice_and_gives_it_back_while_the_net
         assert sched_slice() == pytest.approx(SCHED_SLICE_S)  # the loop's thread has its own back
     finally:
         request_sched_slice(0.0)
+
 
 _STUCK = textwrap.dedent("""
     import os, signal, sys, threading, time
