@@ -228,6 +228,52 @@ def dropout(data: tuple[Path, ...] = (), validation: tuple[Path, ...] = (),
     _emit(result, json_out, ("mse", "mse_dtw", "lag_frames", "jerk"), key="P")
 
 
+def predictability(data: tuple[Path, ...] = (), fit: tuple[Path, ...] = (), p_connect: float = 0.5,
+                   replicas: int = 2, lags: int = 8, seed: int = 0, max_sequences: int | None = None,
+                   seconds: float | None = None, models: str = "default", json_out: JsonFlag = False) -> None:
+    """What the anchored targets ask of a gap fill on these clips, and what prediction can give: where the anchored
+    command's jerk sits (frames received, a gap, a return) and how a linear predictor fitted on the clips themselves
+    (a bound, not a method) predicts the received poses against the gap fill's Kalman filter.
+
+    Args:
+        data: clips instead of the built-in test sequences; every one is used unless --max-sequences.
+        fit: other clips (never these): the predictor fitted on them too, scored on `data`.
+        p_connect: the connection probability of the jerk's split.
+        replicas: seeded Bernoulli masks per sequence.
+        lags: poses the fitted predictor takes.
+        seed: seed of the masks and the synthetic sequences.
+        max_sequences: use only the first N sequences.
+        seconds: trim each sequence (reduced runs).
+        models: checkpoint name or path prefix.
+        json_out: print the result as JSON.
+    """
+    from experiments.predictability import run_predictability
+    from shared.errors import ConfigError
+
+    _check_run(replicas, max_sequences, seconds, (p_connect,))
+    if lags < 1:
+        raise ConfigError(f"--lags must be at least 1, got {lags}")
+    m, seqs = _sequences(data, max_sequences, seconds, seed, models)
+    others = None
+    if fit:
+        from experiments.paper import paper_sequences
+
+        others = paper_sequences(m, list(fit), max_sequences=None, seconds=seconds, seed=seed)
+        if {s.name for s in others} & {s.name for s in seqs}:
+            raise ConfigError("--fit clips must not be the scored clips (--data)")
+    result = run_predictability(m, seqs, p_connect, replicas, seed, lags, others)
+    if json_out:
+        print(json.dumps(result, indent=2))
+        return
+    for name, shares in result["jerk_share"].items():
+        print(f"jerk at P {p_connect} of {name}: " + ", ".join(f"{k} {v:.1%}" for k, v in shares.items()))
+    for h, row in result["horizons"].items():
+        fitted = (f"; fitted on the --fit clips {row['fitted_over_kalman_l1']:.3f} x (L1), "
+                  f"{row['fitted_over_kalman_mse']:.3f} x (squared)" if "fitted_over_kalman_l1" in row else "")
+        print(f"{h} tick(s) ahead: the bound fitted on these clips has {row['oracle_over_kalman_l1']:.3f} x the best "
+              f"bank filter's error (L1), {row['oracle_over_kalman_mse']:.3f} x (squared){fitted}")
+
+
 def collision(data: tuple[Path, ...] = (), replicas: int = 5, seed: int = 0, out: Path = Path("runs/collision"),
               max_sequences: int | None = None, seconds: float | None = None, models: str = "default",
               json_out: JsonFlag = False) -> None:
@@ -413,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-lab`."""
     np.seterr(all="ignore")
     commands: dict[str, Any] = {"demo": demo, "dropout": dropout, "collision": collision, "follow": follow,
-                                "associator": associator,
+                                "predictability": predictability, "associator": associator,
                                 "datastats": datastats, "reconstruct": reconstruct, "bench": bench,
                                 "report": report, "faults": faults, "soak": soak, "scale": scale}
     return cli_main("plbm-lab", lambda: tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab"))

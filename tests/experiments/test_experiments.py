@@ -183,6 +183,7 @@ def test_decoder_settles_into_a_style_from_a_wrong_start(models):
     (["demo", "--loss-rate", "3"], "--loss-rate must lie in [0, 1], got 3.0"),
     (["scale", "--sessions", "0"], "--sessions must be one or more counts of at least 1, got [0]"),
     (["soak", "--minutes", "-1"], "--minutes must be positive, got -1"),
+    (["predictability", "--lags", "0"], "--lags must be at least 1, got 0"),
     (["report", "--collect", "/no/such/run"], "--collect /no/such/run: no such folder"),
 ])
 def test_the_labs_bad_flags_are_one_clear_line_before_any_work(argv, message, capsys):
