@@ -229,8 +229,9 @@ def dropout(data: tuple[Path, ...] = (), validation: tuple[Path, ...] = (),
 
 
 def predictability(data: tuple[Path, ...] = (), fit: tuple[Path, ...] = (), p_connect: float = 0.5,
-                   replicas: int = 2, lags: int = 8, seed: int = 0, max_sequences: int | None = None,
-                   seconds: float | None = None, models: str = "default", json_out: JsonFlag = False) -> None:
+                   replicas: int = 2, lags: int = 8, seed: int = 0, out: Path = Path("runs/predictability"),
+                   max_sequences: int | None = None, seconds: float | None = None, models: str = "default",
+                   json_out: JsonFlag = False) -> None:
     """What the anchored targets ask of a gap fill on these clips, and what prediction can give: where the anchored
     command's jerk sits (frames received, a gap, a return) and how a linear predictor fitted on the clips themselves
     (a bound, not a method) predicts the received poses against the gap fill's Kalman filter.
@@ -242,6 +243,7 @@ def predictability(data: tuple[Path, ...] = (), fit: tuple[Path, ...] = (), p_co
         replicas: seeded Bernoulli masks per sequence.
         lags: poses the fitted predictor takes.
         seed: seed of the masks and the synthetic sequences.
+        out: folder for JSON and CSV.
         max_sequences: use only the first N sequences.
         seconds: trim each sequence (reduced runs).
         models: checkpoint name or path prefix.
@@ -261,13 +263,13 @@ def predictability(data: tuple[Path, ...] = (), fit: tuple[Path, ...] = (), p_co
         others = paper_sequences(m, list(fit), max_sequences=None, seconds=seconds, seed=seed)
         if {s.name for s in others} & {s.name for s in seqs}:
             raise ConfigError("--fit clips must not be the scored clips (--data)")
-    result = run_predictability(m, seqs, p_connect, replicas, seed, lags, others)
+    result = run_predictability(m, seqs, p_connect, replicas, seed, lags, others, out)
     if json_out:
         print(json.dumps(result, indent=2))
         return
-    for name, shares in result["jerk_share"].items():
+    for name, shares in result["results"]["jerk_share"].items():
         print(f"jerk at P {p_connect} of {name}: " + ", ".join(f"{k} {v:.1%}" for k, v in shares.items()))
-    for h, row in result["horizons"].items():
+    for h, row in result["results"]["horizons"].items():
         fitted = (f"; fitted on the --fit clips {row['fitted_over_kalman_l1']:.3f} x (L1), "
                   f"{row['fitted_over_kalman_mse']:.3f} x (squared)" if "fitted_over_kalman_l1" in row else "")
         print(f"{h} tick(s) ahead: the bound fitted on these clips has {row['oracle_over_kalman_l1']:.3f} x the best "

@@ -19,6 +19,7 @@ synthetic() {
   $LAB dropout --out $RUNS/synthetic/dropout --json > /dev/null
   $LAB collision --out $RUNS/synthetic/collision --json > /dev/null
   $LAB follow --max-sequences 8 --out $RUNS/synthetic/follow --json > /dev/null  # the executed motion, by mode
+  $LAB predictability --out $RUNS/synthetic/predictability --json > /dev/null  # what a gap fill can give
   $LAB reconstruct $M --out $RUNS/synthetic/reconstruct_mean --json > /dev/null
   $LAB associator $M --out $RUNS/synthetic/associator_mean --json > /dev/null
   $LAB dropout $M --out $RUNS/synthetic/dropout_mean --json > /dev/null
@@ -46,6 +47,9 @@ real() {
     --out $RUNS/kinect/follow_drawlines --json > /dev/null
   $LAB follow --data "$K/wavehand.csv" --validation "$K/drawlines.csv" --replicas 5 \
     --out $RUNS/kinect/follow_wavehand --json > /dev/null
+  # what a gap fill can give: the jerk's split, and a linear predictor fitted on the clips themselves (a bound)
+  $LAB predictability --data "${TEST[@]}" --fit "${VAL[@]}" --out $RUNS/bandai/predictability --json > /dev/null
+  $LAB predictability --data "$K" --out $RUNS/kinect/predictability --json > /dev/null
 }
 PART=${PART:-all}  # all | synthetic | real
 if [ "$PART" != real ]; then synthetic & s=$!; fi

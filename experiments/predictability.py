@@ -12,12 +12,13 @@ Fitted on other clips instead (`fit`), the same predictor shows how much of the 
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from experiments.dropout import reception_mask
-from experiments.paper import ANCHORED, Sequence, run_pipeline
+from experiments.paper import ANCHORED, Sequence, run_pipeline, write_outputs
 from robot_server.brain import BrainConfig
 from shared.boundary import UNBOUNDED
 from shared.models.bundle import Models
@@ -104,22 +105,27 @@ def predictability(clips: list[np.ndarray], std: Any, horizons: tuple[int, ...] 
 
 
 def run_predictability(models: Models, seqs: list[Sequence], p_connect: float = 0.5, replicas: int = 2,
-                       seed: int = 0, lags: int = 8, fit: list[Sequence] | None = None) -> dict[str, Any]:
+                       seed: int = 0, lags: int = 8, fit: list[Sequence] | None = None,
+                       out: Path = Path("runs/predictability")) -> dict[str, Any]:
     """Both figures on the sequences: the jerk's shares for the anchored command and the fill of the bank's filter
     that trusts the sensor most at `p_connect` (the dropout experiment's masks; medians over sequences and masks),
-    and `predictability` (with the predictor fitted on `fit` too, when given)."""
+    and `predictability` (with the predictor fitted on `fit` too, when given); written to `out`."""
     std = models.decoder.pose_std
     q, r = bank_filters()[0], min(bank_filters()[1])
     shares: dict[str, list[dict[str, float]]] = {"anchored": [], "kalman": []}
+    rows = []
     for seq in seqs:
         for rep in range(replicas):
             mask = reception_mask(p_connect, seed, rep, len(seq.features))
             anchored = run_pipeline(models, seq, mask, ANCHORED, boundary=UNBOUNDED).poses
             kalman = ConstantVelocityKalman(seq.features[0], q, r).run(seq.features, mask)
-            shares["anchored"].append(jerk_shares(std.apply(anchored), mask))
-            shares["kalman"].append(jerk_shares(std.apply(kalman), mask))
-    return {"p_connect": p_connect, "replicas": replicas, "sequences": len(seqs), "lags": lags,
-            "jerk_share": {name: {k: round(float(np.median([s[k] for s in rows])), 4) for k in KINDS}
-                           for name, rows in shares.items()},
-            "horizons": predictability([s.features for s in seqs], std, lags=lags,
-                                       fit_clips=None if not fit else [s.features for s in fit])}
+            for name, signal in (("anchored", anchored), ("kalman", kalman)):
+                shares[name].append(jerk_shares(std.apply(signal), mask))
+                rows.append({"sequence": seq.name, "replica": rep, "signal": name, **shares[name][-1]})
+    result = {"results": {"jerk_share": {name: {k: round(float(np.median([s[k] for s in per])), 4) for k in KINDS}
+                                         for name, per in shares.items()},
+                          "horizons": predictability([s.features for s in seqs], std, lags=lags,
+                                                     fit_clips=None if not fit else [s.features for s in fit])},
+              "p_connect": p_connect, "replicas": replicas, "lags": lags, "sequences": [s.name for s in seqs],
+              "fit": [s.name for s in fit or []]}
+    return write_outputs(out, "predictability", result, rows)

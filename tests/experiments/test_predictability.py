@@ -43,10 +43,11 @@ def test_the_bound_predicts_what_a_linear_recursion_makes_and_a_filter_does_not(
         assert row["kalman_l1"] > 0
 
 
-def test_predictability_runs_on_sequences():
+def test_predictability_runs_on_sequences(tmp_path):
     m = Models.load()
     seqs = paper_sequences(m, max_sequences=2, seconds=6)
-    out = run_predictability(m, seqs, p_connect=0.5, replicas=1, lags=4)
-    for shares in out["jerk_share"].values():
+    out = run_predictability(m, seqs, p_connect=0.5, replicas=1, lags=4, out=tmp_path)
+    for shares in out["results"]["jerk_share"].values():
         assert abs(sum(shares.values()) - 1.0) < 1e-3 and shares["return"] > 0.3
-    assert set(out["horizons"]) == {"1", "2", "3"} and out["sequences"] == 2
+    assert set(out["results"]["horizons"]) == {"1", "2", "3"} and len(out["sequences"]) == 2
+    assert (tmp_path / "predictability.json").is_file() and (tmp_path / "predictability.csv").is_file()
