@@ -234,7 +234,7 @@ def predictability(data: tuple[Path, ...] = (), fit: tuple[Path, ...] = (), p_co
                    json_out: JsonFlag = False) -> None:
     """What the anchored targets ask of a gap fill on these clips, and what prediction can give: where the anchored
     command's jerk sits (frames received, a gap, a return) and how a linear predictor fitted on the clips themselves
-    (a bound, not a method) predicts the received poses against the gap fill's Kalman filter.
+    (a bound, not a method) predicts the received poses against the best of the gap fill's Kalman filters.
 
     Args:
         data: clips instead of the built-in test sequences; every one is used unless --max-sequences.

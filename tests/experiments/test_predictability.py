@@ -40,7 +40,7 @@ def test_the_bound_predicts_what_a_linear_recursion_makes_and_a_filter_does_not(
     out = predictability(clips[:2], _Identity(), horizons=(1, 3), lags=4, fit_clips=clips[2:])
     for row in out.values():
         assert row["oracle_over_kalman_l1"] < 0.05 and row["oracle_over_kalman_mse"] < 0.01
-        assert row["kalman_l1"] > 0
+        assert row["kalman_l1"] > 0 and row["fitted_over_kalman_l1"] < 0.1  # fitted on the third clip: as good
 
 
 def test_predictability_runs_on_sequences(tmp_path):
