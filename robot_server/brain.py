@@ -75,6 +75,10 @@ class BrainConfig:
     gap_horizons: int = 4  # ... the predictors scored at each gap length up to this many ticks, and weighted by their
     # errors at the gap's length so far (1: one error for every length, the weights fixed for a gap)
     gap_weight_rate: float = 0.3  # ... how far the weights move each lost tick towards the gap length's (1: at once)
+    gap_gp_ells: tuple[float, ...] = (3.0, 4.0, 6.0, 8.0)  # ... and a Gaussian-process predictor of the received
+    # poses per length scale here [ticks] (`shared.policies.GaussianProcessPredictor`; empty: none, the blend before
+    # 2026-12-23). On the 62 Bandai validation takes (two masks, medians): raw MSE 2.5-38% lower and jerk 8-21% lower
+    # at P 0.3-0.9, 3% more error at P 0.1; on the synthetic validation sets (a noisy sensor) within 3%
     fresh_pose: Literal["filtered", "received"] = "filtered"  # anchored, gap_fill "predictors": on a fresh tick the
     # command follows the predictors' blend of estimates (a noisy sensor's pose filtered, a clean one's as it is) or
     # the received pose itself
@@ -118,6 +122,8 @@ class BrainConfig:
         if not 0.0 < self.gap_weight_rate <= 1.0:
             raise ConfigError(f"--brain.gap-weight-rate must be in (0, 1], got {self.gap_weight_rate}")
         require_positive("--brain.gap-process-noise", self.gap_process_noise)
+        if any(not (np.isfinite(ell) and ell > 0) for ell in self.gap_gp_ells):
+            raise ConfigError(f"--brain.gap-gp-ells needs positive length scales [ticks], got {self.gap_gp_ells}")
         if not self.gap_measurement_noise or min(self.gap_measurement_noise) <= 0:
             raise ConfigError(f"--brain.gap-measurement-noise needs positive values, got {self.gap_measurement_noise}")
 
@@ -374,7 +380,8 @@ class Brain:
     def _new_gap_fill(self, initial: np.ndarray) -> GapPredictors:
         cfg = self.cfg
         return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise, cfg.gap_error_s * self.tick_hz,
-                             horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate)
+                             horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate,
+                             gp_ells=cfg.gap_gp_ells)
 
     def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None, fill: bool = True) -> np.ndarray:
         """Anchored decoding: a received pose replaces the decoder's own in its context, and the command follows it

@@ -90,6 +90,50 @@ class ConstantVelocityKalman(PosePolicy):
         return renormalize(self.x[0])
 
 
+class GaussianProcessPredictor:
+    """The next pose as a Gaussian process's mean given the last `lags` received poses at the ticks they came: a
+    squared-exponential kernel of length scale `ell` ticks (how long the motion keeps its course) around an unknown
+    constant level (ordinary kriging: the weights sum to one, so a pose at rest is predicted as it is), each feature
+    alike. A linear predictor of the received poses that needs no two of them on consecutive ticks: lost frames are
+    simply not among its samples. The length scale that fits a motion depends on how fast it changes at the tick
+    rate, so the gap fill holds a few and weighs them by how well they predict (`GapPredictors`). The weights depend
+    only on the sample ticks, so they are kept per pattern."""
+
+    def __init__(self, initial: np.ndarray, ell: float, lags: int = 8, noise: float = 1e-5) -> None:
+        assert ell > 0 and lags >= 1, f"bad length scale {ell} or lags {lags}"
+        self.ell, self.lags, self.noise = ell, lags, noise
+        self.t = 0  # this tick
+        self.ticks: list[int] = [0]  # the received poses' ticks, oldest first
+        self.poses: list[np.ndarray] = [np.asarray(initial, dtype=np.float64)]
+        self._weights: dict[tuple[int, ...], np.ndarray] = {}
+
+    def _kernel(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.asarray(np.exp(-((a[:, None] - b[None, :]) ** 2) / (2.0 * self.ell**2)))
+
+    def predict(self) -> np.ndarray:
+        """The next tick's pose (F,), without taking a tick."""
+        ago = tuple(self.t + 1 - k for k in self.ticks)  # how many ticks before the predicted one each sample is
+        w = self._weights.get(ago)
+        if w is None:
+            x = -np.asarray(ago, dtype=np.float64)
+            n = len(x)
+            system = np.ones((n + 1, n + 1))
+            system[:n, :n] = self._kernel(x, x) + self.noise * np.eye(n)
+            system[n, n] = 0.0
+            w = np.linalg.solve(system, np.r_[self._kernel(np.zeros(1), x)[0], 1.0])[:n]
+            if len(self._weights) < 4096:
+                self._weights[ago] = w
+        return np.asarray(w @ np.asarray(self.poses))
+
+    def tick(self, pose: np.ndarray | None) -> None:
+        """Move to the next tick, taking its pose in when one was received."""
+        self.t += 1
+        if pose is not None:
+            self.ticks.append(self.t)
+            self.poses.append(np.asarray(pose, dtype=np.float64))
+            del self.ticks[: -self.lags], self.poses[: -self.lags]
+
+
 class GapPredictors:
     """Fills a gap in the received poses with a blend of predictors, each weighted by how well it predicted the
     received poses: the decoder's continuation (given each tick, offset by its error at the last received pose), a
@@ -104,17 +148,20 @@ class GapPredictors:
     smooths it (or the decoder's, or the hold). `received` gives the same blend of what each predictor makes of the
     received pose (the multiple-model filter of tracking): a filter's estimate; for the decoder, which predicts the
     motion, the pose itself; for the hold, the estimate of the filter that smooths most (a sensor whose next pose is
-    best guessed by holding the last is a noisy one)."""
+    best guessed by holding the last is a noisy one). With `gp_ells`, Gaussian-process predictors of the received
+    poses at those length scales join the bank after the hold (their estimate of a received pose: the pose)."""
 
     def __init__(self, initial: np.ndarray, process_noise: float, measurement_noise: tuple[float, ...],
-                 error_frames: float, power: float = 4.0, horizons: int = 1, weight_rate: float = 1.0) -> None:
+                 error_frames: float, power: float = 4.0, horizons: int = 1, weight_rate: float = 1.0,
+                 gp_ells: tuple[float, ...] = ()) -> None:
         assert len(measurement_noise) >= 1, "at least one Kalman filter"
         assert horizons >= 1, "at least one horizon"
         self.kalmans = [ConstantVelocityKalman(initial, process_noise, r) for r in measurement_noise]
+        self.gps = [GaussianProcessPredictor(initial, ell) for ell in gp_ells]
         self.smoothest = int(np.argmax(measurement_noise))  # the filter that trusts the sensor least
         # mean squared prediction error of each predictor (as `_predictions`) h ticks after the last received pose,
         # h = 1 ... horizons (the last also for every longer gap), scored on the received poses at that horizon
-        self.error = np.full((horizons, len(self.kalmans) + 2), 1e-3)
+        self.error = np.full((horizons, len(self.kalmans) + 2 + len(self.gps)), 1e-3)
         self.rate = 1.0 - float(np.exp(-1.0 / error_frames))
         self.scored = np.zeros(horizons, dtype=np.int64)  # poses scored per horizon: the mean is over these until
         # there are `error_frames` of them
@@ -128,7 +175,8 @@ class GapPredictors:
     def _predictions(self, decoded: np.ndarray) -> np.ndarray:
         """Each predictor's pose for this tick (decoder, the filters, hold), without taking a tick."""
         filters = [renormalize(k.x[0] + k.x[1]) for k in self.kalmans]
-        return np.stack([decoded + self.bias, *filters, self.last])
+        gps = [renormalize(g.predict()) for g in self.gps]
+        return np.stack([decoded + self.bias, *filters, self.last, *gps])
 
     def _weights(self, h: int = 1) -> np.ndarray:
         """The predictors' weights h ticks after the last received pose: by their errors at that horizon, or at the
@@ -147,7 +195,9 @@ class GapPredictors:
         miss = np.sum((self._predictions(decoded) - pose) ** 2, axis=1)
         self.error[b] += max(self.rate, 1.0 / self.scored[b]) * (miss - self.error[b])
         filtered = [k.tick(pose) for k in self.kalmans]
-        estimates = np.stack([pose, *filtered, filtered[self.smoothest]])
+        for g in self.gps:
+            g.tick(pose)
+        estimates = np.stack([pose, *filtered, filtered[self.smoothest], *[pose for _ in self.gps]])
         self.bias, self.last, self.weights, self.since = pose - decoded, np.array(pose, dtype=np.float64), None, 0
         return np.asarray(self._weights() @ estimates)
 
@@ -156,11 +206,16 @@ class GapPredictors:
         for pose in np.asarray(poses, dtype=np.float64):
             for k in self.kalmans:
                 k.tick(pose)
+            for g in self.gps:
+                g.tick(pose)
         self.last = np.array(poses[-1], dtype=np.float64)
 
     def lost(self, decoded: np.ndarray) -> np.ndarray:
         """A lost tick: the blend's pose (`decoded`: the decoder's continuation this tick), not renormalized."""
-        predicted = np.stack([decoded + self.bias, *[k.tick(None) for k in self.kalmans], self.last])
+        gps = [renormalize(g.predict()) for g in self.gps]
+        for g in self.gps:
+            g.tick(None)
+        predicted = np.stack([decoded + self.bias, *[k.tick(None) for k in self.kalmans], self.last, *gps])
         self.since += 1
         self.weights = self._gap_weights(self.since)
         return np.asarray(self.weights @ predicted)

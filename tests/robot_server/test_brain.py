@@ -209,12 +209,14 @@ def test_the_pipeline_owns_rate_and_seed(setup):
     assert draws[0] == draws[1] != draws[2]
 
 
-@pytest.mark.parametrize(("gap_fill", "profile"), [("predictors", "min_jerk"), ("predictors", "exponential"),
-                                                  ("continuation", "min_jerk")])
-def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill, profile):
+@pytest.mark.parametrize(("gap_fill", "profile", "gp_ells"), [
+    ("predictors", "min_jerk", ()), ("predictors", "exponential", ()), ("continuation", "min_jerk", ()),
+    ("predictors", "min_jerk", (3.0, 4.0, 6.0, 8.0))])
+def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill, profile, gp_ells):
     """Anchored: fresh ticks follow the received pose; after a 20-frame gap the command glides back, no step larger
-    than the truth's largest frame-to-frame step (the gap filled by the predictors' blend, or by the decoder; the
-    glide a minimum-jerk ramp, which ends within reanchor_s, or an exponential approach)."""
+    than the truth's largest frame-to-frame step (the gap filled by the predictors' blend, with the Gaussian-process
+    predictors or without, or by the decoder; the glide a minimum-jerk ramp, which ends within reanchor_s, or an
+    exponential approach)."""
     from dataclasses import replace
 
     from robot_server.pipeline import Pipeline, PipelineConfig
@@ -228,7 +230,7 @@ def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill,
     z = m.gesture_encoder.encode_sequence(feats)
     assoc = Associator(AssociatorConfig(sizes=(16, 16, z.shape[1])))
     cfg = PipelineConfig.offline(mode="anchored")
-    brain_cfg = replace(cfg.brain, gap_fill=gap_fill, reanchor_profile=profile)
+    brain_cfg = replace(cfg.brain, gap_fill=gap_fill, reanchor_profile=profile, gap_gp_ells=gp_ells)
     pipe = Pipeline(m, assoc, replace(cfg, brain=brain_cfg), boundary=UNBOUNDED)
     pipe.start(feats[:5], z[4])
     gap = range(90, 110)

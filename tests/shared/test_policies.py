@@ -6,6 +6,7 @@ from shared.policies import (
     POLICIES,
     ConstantVelocityKalman,
     GapPredictors,
+    GaussianProcessPredictor,
     HoldLastPose,
     LinearExtrapolation,
     OneEuroHold,
@@ -149,3 +150,38 @@ def test_the_gap_fill_weights_each_gap_length_by_the_predictor_that_predicted_it
     last_gap = np.array(hold_weight[-6:])
     np.testing.assert_allclose(last_gap[:3], last_gap[0])  # lengths 2 and 3 never scored: the one-tick weights
     assert np.all(np.diff(last_gap[2:]) > 0) and last_gap[-1] < g._weights(4)[-1]  # gliding towards the hold
+
+
+def test_the_gaussian_process_predicts_a_still_pose_as_it_is_and_a_motion_from_the_poses_that_came():
+    """A pose at rest is predicted as it is (the constant in its kernel: the level is free); a smooth motion is
+    predicted one tick ahead from whichever of the last ticks' poses were received, far better than holding the last
+    and better than extrapolating it at constant velocity. In the gap fill's bank, on that clean motion, a Gaussian
+    process takes the weight."""
+    x = _stream(150)
+    still = GaussianProcessPredictor(x[0], ell=4.0)
+    for _ in range(5):
+        still.tick(x[0])
+    np.testing.assert_allclose(still.predict(), x[0], atol=1e-6)
+    received = np.random.default_rng(3).random(150) < 0.6
+    received[:10] = True
+    gp = GaussianProcessPredictor(x[0], ell=6.0)
+    ticks = [0]
+    errors: dict[str, list[float]] = {"gp": [], "hold": [], "velocity": []}
+    for t in range(1, 150):
+        predicted = gp.predict()
+        if received[t]:
+            a, b = ticks[-1], ticks[-2] if len(ticks) > 1 else ticks[-1]
+            velocity = (x[a] - x[b]) / max(a - b, 1)
+            errors["gp"].append(float(np.abs(predicted - x[t]).max()))
+            errors["hold"].append(float(np.abs(x[a] - x[t]).max()))
+            errors["velocity"].append(float(np.abs(x[a] + (t - a) * velocity - x[t]).max()))
+            ticks.append(t)
+        gp.tick(x[t] if received[t] else None)
+    assert np.mean(errors["gp"][10:]) < 0.2 * np.mean(errors["hold"][10:])
+    assert np.mean(errors["gp"][10:]) < 0.7 * np.mean(errors["velocity"][10:])
+    g = GapPredictors(x[0], process_noise=1e-2, measurement_noise=(1e-5, 1e-1), error_frames=45,
+                      gp_ells=(3.0, 6.0))
+    decoded = np.roll(x, 3, axis=0)  # a decoder three frames behind
+    for t in range(150):
+        g.received(x[t], decoded[t]) if received[t] else g.lost(decoded[t])
+    assert np.argmax(g._weights(1)) >= 4  # decoder, two filters, hold, then the processes
