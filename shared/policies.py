@@ -173,7 +173,8 @@ class GapPredictors:
         self.weights: np.ndarray | None = None  # the gap's weights at its last tick, once it starts
 
     def _predictions(self, decoded: np.ndarray) -> np.ndarray:
-        """Each predictor's pose for this tick (decoder, the filters, hold), without taking a tick."""
+        """Each predictor's pose for this tick (decoder, the filters, hold, the Gaussian processes), without taking a
+        tick."""
         filters = [renormalize(k.x[0] + k.x[1]) for k in self.kalmans]
         gps = [renormalize(g.predict()) for g in self.gps]
         return np.stack([decoded + self.bias, *filters, self.last, *gps])
