@@ -65,6 +65,12 @@ class BrainConfig:
     # this tick (the motion goes on) or from the last command (the command stands still a tick)
     reanchor_gap_frames: int = 8  # ... after a gap of at least this many frames (a shorter one is followed at once:
     # its fill is close, and a glide costs accuracy on every frame it lasts)
+    reanchor_keep: float = 0.27  # ... after a shorter gap, the command on the returning tick keeps this fraction of
+    # the fill's offset from the received pose (the fill's pose for the tick minus the received one), and this
+    # fraction of what is left on each tick after: a geometric glide that starts on the returning tick. 0: the
+    # received pose at once (before 2026-12-23). On the 62 Bandai validation takes (two masks, medians): jerk 10-35%
+    # lower at P 0.1-0.9 for 0-8% more raw MSE at P <= 0.5 (17-44% at P >= 0.7, where it is small); on the synthetic
+    # validation sets (a noisy sensor) jerk 8-30% lower, `mse_clean` up to 3.3% higher (experiments/NOTES.md)
     gap_fill: Literal["predictors", "continuation"] = "predictors"  # anchored decoding through a gap: the decoder's
     # continuation, a bank of Kalman filters and the held pose, each weighted by how well it predicted the received
     # poses; continuation: the decoder's alone (with --brain.reanchor-s 0.2 --brain.reanchor-gap-frames 3, the mode
@@ -119,6 +125,8 @@ class BrainConfig:
         require_positive("--brain.gap-error-s", self.gap_error_s)
         if not self.search_fresh_s >= 0:
             raise ConfigError(f"--brain.search-fresh-s must be at least 0 (inf: always), got {self.search_fresh_s}")
+        if not 0.0 <= self.reanchor_keep < 1.0:
+            raise ConfigError(f"--brain.reanchor-keep must be in [0, 1), got {self.reanchor_keep}")
         if not 0.0 < self.gap_weight_rate <= 1.0:
             raise ConfigError(f"--brain.gap-weight-rate must be in (0, 1], got {self.gap_weight_rate}")
         require_positive("--brain.gap-process-noise", self.gap_process_noise)
@@ -409,6 +417,7 @@ class Brain:
             self.dec.anchor(self.state, self.dec.pose_std.apply(received))
             start: np.ndarray | None = None  # where the command glides from after a gap
             tau_s, ramp = cfg.reanchor_s, cfg.reanchor_profile == "min_jerk"
+            keep: float | None = None  # a short gap's geometric glide
             if self._handed_over:  # the fill stood still meanwhile: it starts again from this pose; the command
                 # may be far from it, so it glides back as slowly as it left
                 start, tau_s = self._last_command, cfg.recall_smoothing_s
@@ -420,6 +429,10 @@ class Brain:
                     start = self._last_command
                 else:
                     start = renormalize(self._gap_fill.predict(predicted)) if self._gap_fill is not None else predicted
+            elif self._gap_frames > 0 and cfg.reanchor_keep > 0:
+                start = renormalize(self._gap_fill.predict(predicted)) if self._gap_fill is not None else predicted
+                ramp, keep = False, cfg.reanchor_keep
+                tau_s = -1.0 / (self.tick_hz * np.log(keep))
             base = received
             if self._gap_fill is not None:
                 estimate = self._gap_fill.received(received, predicted)
@@ -430,6 +443,8 @@ class Brain:
                 self._ramp = (self._offset, 0) if ramp else None
                 if ramp:
                     self._offset = self._offset * _min_jerk_rest(1, self.tick_hz * tau_s)
+                elif keep is not None:
+                    self._offset = self._offset * keep
             self._gap_frames = 0
         command = renormalize(base + self._offset)
         if self._ramp is not None:

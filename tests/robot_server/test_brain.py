@@ -252,6 +252,41 @@ def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill,
     np.testing.assert_allclose(out[-1], truth[-1], atol=0.02)  # re-anchored
 
 
+def test_a_short_gap_ends_in_a_geometric_glide_that_keeps_the_return_smooth(setup):
+    """Anchored, a gap shorter than reanchor_gap_frames: with reanchor_keep k the command on the returning tick keeps
+    k of the fill's offset from the received pose and k of what is left each tick after, so it is back on the
+    received poses within a few ticks; the third difference (jerk) around the return is smaller than when the
+    command jumps onto the received pose at once (k = 0, which leaves no offset)."""
+    from dataclasses import replace
+
+    from robot_server.pipeline import Pipeline, PipelineConfig
+
+    m, feats, z = _anchored_wave(setup, 5.0, 4)
+    gap = range(60, 64)
+    shipped = BrainConfig().reanchor_keep
+    assert 0.0 < shipped < 1.0
+    runs = {}
+    for keep in (0.0, shipped):
+        cfg = PipelineConfig.offline(mode="anchored")
+        cfg = replace(cfg, brain=replace(cfg.brain, reanchor_keep=keep))
+        pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z.shape[1]))), cfg, boundary=UNBOUNDED)
+        pipe.start(feats[:5], z[4])
+        out, offset = [], []
+        for t in range(5, 90):
+            out.append(pipe.step(None if t in gap else StyleInput(z[t], None, pose=feats[t])).brain.pose)
+            offset.append(pipe.brain._offset.copy())
+        runs[keep] = (np.array(out), np.array(offset))
+    ret = 64 - 5  # the returning tick's index
+    assert np.abs(runs[0.0][1]).max() == 0.0  # no glide: the received pose at once
+    out, offset = runs[shipped]
+    assert np.abs(offset[ret - 1]).max() == 0.0 and np.abs(offset[ret]).max() > 1e-4  # the glide starts on return
+    for k in range(ret, ret + 6):  # ... and what is left shrinks by k each tick
+        np.testing.assert_allclose(offset[k + 1], shipped * offset[k], rtol=1e-9, atol=1e-15)
+    jerk = {keep: np.abs(np.diff(o[ret - 6 : ret + 8], n=3, axis=0)).sum() for keep, (o, _) in runs.items()}
+    assert jerk[shipped] < 0.8 * jerk[0.0], jerk
+    np.testing.assert_allclose(out[ret + 12 :], runs[0.0][0][ret + 12 :], atol=1e-3)  # back on the received poses
+
+
 def _anchored_wave(setup, seconds: float, seed: int):
     """The models (skipping without an anchored decoder), a clean synthetic right-hand wave and its styles."""
     from shared.data.synth_gestures import GestureSynth, Segment, Subject
