@@ -34,6 +34,7 @@ class StopFlag:
 
     def __init__(self, install: bool = True, stuck_s: float = STUCK_STOP_S) -> None:
         self._event = threading.Event()
+        self._signalled = False  # set by the signal handler itself (lock-free)
         self.signal: int | None = None
         self.stuck_s = stuck_s
         self._armed = False
@@ -42,8 +43,16 @@ class StopFlag:
                 signal.signal(sig, self._handle)
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
+        # A handler runs on the main thread between two bytecodes, possibly inside `Event.wait` holding the event's
+        # own lock: `Event.set` here would wait for that lock forever (a robot hung on SIGTERM until killed, its
+        # summary lost). So the handler only sets a plain flag, and a helper thread sets the event, which wakes a
+        # waiter once the lock is free.
         self.signal = signum
-        self._event.set()
+        self._signalled = True
+        try:
+            threading.Thread(target=self._event.set, name="stop-signal", daemon=True).start()
+        except RuntimeError:  # at interpreter shutdown: the flag alone (a waiter's timeout is a tick or so)
+            pass
         if not self._armed:
             import faulthandler
 
@@ -63,11 +72,11 @@ class StopFlag:
         self._event.set()
 
     def __bool__(self) -> bool:
-        return self._event.is_set()
+        return self._signalled or self._event.is_set()
 
     def wait(self, timeout_s: float) -> bool:
         """Sleep up to `timeout_s`, waking early when stopped; True if stopped."""
-        return self._event.wait(timeout_s)
+        return self._signalled or self._event.wait(timeout_s)
 
 
 class RateTimer:

@@ -2,6 +2,7 @@
 flag's watchdog for a stop that hangs."""
 
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -79,6 +80,29 @@ def test_a_stop_that_hangs_writes_every_threads_stack_and_a_finished_one_does_no
     assert out.stdout.strip() == "done"  # the dump does not end the process
     dumped = "Timeout (0:00:00" in out.stderr and "most recent call first" in out.stderr
     assert dumped is not disarm, out.stderr
+
+
+def test_a_stop_signal_that_lands_inside_the_flags_own_wait_does_not_deadlock():
+    """A signal handler runs on the main thread between two bytecodes, possibly while `Event.wait` holds the event's
+    lock (re-acquiring it on waking): the handler must not take that lock (it did: a robot hung on SIGTERM until
+    killed, in `plbm-lab scale`). Here the handler runs with the lock held, as it would there."""
+    from shared.process import StopFlag
+
+    stop = StopFlag(install=False, stuck_s=600.0)
+    done = threading.Event()
+
+    def land_inside_wait() -> None:
+        with stop._event._cond:  # what `Event.wait` holds between waking and returning
+            stop._handle(signal.SIGTERM, None)
+            assert stop  # the loops see the stop at once
+        done.set()
+
+    t = threading.Thread(target=land_inside_wait, daemon=True)
+    t.start()
+    t.join(5.0)
+    stop.disarm()
+    assert done.is_set(), "the signal handler blocked on the stop flag's own lock"
+    assert stop.wait(5.0) and stop._event.wait(5.0)  # and the event is set once the lock is free, waking waiters
 
 
 _CRASH = textwrap.dedent("""
