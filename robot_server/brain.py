@@ -424,15 +424,15 @@ class Brain:
                 ramp = False
                 self._gap_fill = self._new_gap_fill(received) if blend else None
                 self._handed_over = False
-            elif self._gap_frames >= cfg.reanchor_gap_frames:
-                if cfg.reanchor_from == "command" and self._last_command is not None:
+            elif self._gap_frames >= cfg.reanchor_gap_frames or (self._gap_frames > 0 and cfg.reanchor_keep > 0):
+                long_gap = self._gap_frames >= cfg.reanchor_gap_frames
+                if long_gap and cfg.reanchor_from == "command" and self._last_command is not None:
                     start = self._last_command
                 else:
                     start = renormalize(self._gap_fill.predict(predicted)) if self._gap_fill is not None else predicted
-            elif self._gap_frames > 0 and cfg.reanchor_keep > 0:
-                start = renormalize(self._gap_fill.predict(predicted)) if self._gap_fill is not None else predicted
-                ramp, keep = False, cfg.reanchor_keep
-                tau_s = -1.0 / (self.tick_hz * np.log(keep))
+                if not long_gap:  # a short gap's geometric glide: k of the offset left each tick
+                    ramp, keep = False, cfg.reanchor_keep
+                    tau_s = -1.0 / (self.tick_hz * np.log(keep))
             base = received
             if self._gap_fill is not None:
                 estimate = self._gap_fill.received(received, predicted)
