@@ -213,10 +213,11 @@ class GapPredictors:
 
     def lost(self, decoded: np.ndarray) -> np.ndarray:
         """A lost tick: the blend's pose (`decoded`: the decoder's continuation this tick), not renormalized."""
-        gps = [renormalize(g.predict()) for g in self.gps]
+        predicted = self._predictions(decoded)  # a filter's lost tick is its prediction
+        for k in self.kalmans:
+            k.tick(None)
         for g in self.gps:
             g.tick(None)
-        predicted = np.stack([decoded + self.bias, *[k.tick(None) for k in self.kalmans], self.last, *gps])
         self.since += 1
         self.weights = self._gap_weights(self.since)
         return np.asarray(self.weights @ predicted)
