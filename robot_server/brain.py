@@ -71,6 +71,10 @@ class BrainConfig:
     # received pose at once (before 2026-12-23). On the 62 Bandai validation takes (two masks, medians): jerk 10-35%
     # lower at P 0.1-0.9 for 0-8% more raw MSE at P <= 0.5 (17-44% at P >= 0.7, where it is small); on the synthetic
     # validation sets (a noisy sensor) jerk 8-30% lower, `mse_clean` up to 3.3% higher (experiments/NOTES.md)
+    reanchor_keep_of: Literal["received", "filtered"] = "received"  # ... k of the offset from the received pose
+    # or from the filtered one: "received", k of the fill's offset from the received pose in all (on a noisy sensor
+    # the filtered pose already keeps a share of it, which counts); "filtered", k of the fill's offset from the
+    # filtered pose on top of what that keeps (2026-12-23)
     gap_fill: Literal["predictors", "continuation"] = "predictors"  # anchored decoding through a gap: the decoder's
     # continuation, a bank of Kalman filters and the held pose, each weighted by how well it predicted the received
     # poses; continuation: the decoder's alone (with --brain.reanchor-s 0.2 --brain.reanchor-gap-frames 3, the mode
@@ -176,6 +180,15 @@ def _min_jerk_rest(k: int, ticks: float) -> float:
     x = k / (ticks + 1)); 0 from the end on."""
     x = min(k / (max(ticks, 0.0) + 1.0), 1.0)
     return 1.0 - x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+
+
+def _keep_of_received(keep: float, start: np.ndarray, estimate: np.ndarray, received: np.ndarray) -> float:
+    """The share of the offset `start - estimate` a glide keeps so that the command keeps `keep` of `start -
+    received` in all: the estimate (a filtered pose) already leans a share a of the way from the received pose
+    towards `start` (its offset projected on start's, 0 to 1), so the share is max(keep - a, 0) / (1 - a)."""
+    span = start - received
+    lean = float(np.clip(np.dot(estimate - received, span) / max(float(np.dot(span, span)), 1e-12), 0.0, 0.999))
+    return max(keep - lean, 0.0) / (1.0 - lean)
 
 
 def rest_pose(seed: int = 0) -> np.ndarray:
@@ -444,6 +457,8 @@ class Brain:
                 if ramp:
                     self._offset = self._offset * _min_jerk_rest(1, self.tick_hz * tau_s)
                 elif keep is not None:
+                    if cfg.reanchor_keep_of == "received":
+                        keep = _keep_of_received(keep, start, base, received)
                     self._offset = self._offset * keep
             self._gap_frames = 0
         command = renormalize(base + self._offset)

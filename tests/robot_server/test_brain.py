@@ -6,7 +6,7 @@ from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED
 from shared.data.playback import Playback
 from shared.face_features import face_features
-from shared.features import arm_points
+from shared.features import arm_points, renormalize
 from shared.metrics import collision_points
 from shared.models.bundle import Models
 from shared.search import count_outside
@@ -285,6 +285,60 @@ def test_a_short_gap_ends_in_a_geometric_glide_that_keeps_the_return_smooth(setu
     jerk = {keep: np.abs(np.diff(o[ret - 6 : ret + 8], n=3, axis=0)).sum() for keep, (o, _) in runs.items()}
     assert jerk[shipped] < 0.8 * jerk[0.0], jerk
     np.testing.assert_allclose(out[ret + 12 :], runs[0.0][0][ret + 12 :], atol=1e-3)  # back on the received poses
+
+
+def test_a_glide_keeps_its_share_of_the_offset_from_the_received_pose_counting_what_the_filter_keeps():
+    """reanchor_keep_of "received": a filtered estimate that already leans a share a of the way from the received
+    pose towards the fill's pose leaves the glide max(k - a, 0) / (1 - a) of its own offset, so the command keeps k
+    of the fill's offset from the received pose in all (what is off the line between them counts nothing)."""
+    from robot_server.brain import _keep_of_received
+
+    rng = np.random.default_rng(0)
+    k = 0.27
+    for lean in (0.0, 0.1, 0.2, 0.26, 0.3, 0.8):
+        received, start = rng.normal(size=18), rng.normal(size=18)
+        span = start - received
+        side = rng.normal(size=18)
+        side -= side @ span / (span @ span) * span
+        estimate = received + lean * span + 0.3 * side
+        share = _keep_of_received(k, start, estimate, received)
+        command = estimate + share * (start - estimate)
+        kept = (command - received) @ span / (span @ span)
+        assert kept == pytest.approx(max(k, lean), abs=1e-9), (lean, share)
+        assert 0.0 <= share <= k
+    received = rng.normal(size=18)
+    assert _keep_of_received(k, received, received, received) == pytest.approx(k)  # no offset: nothing to count
+
+
+def test_on_a_noisy_sensor_the_returning_command_counts_what_the_filtered_pose_keeps(setup):
+    """Anchored, a short gap on a noisy sensor: the filtered pose on the returning tick already leans towards the
+    fill, so with reanchor_keep_of "received" the command there is nearer the received pose than with "filtered"
+    (which keeps k of the filtered pose's offset on top); on a clean sensor the filter leans next to nothing and
+    the two are the same within a fraction of the offset."""
+    from dataclasses import replace
+
+    from robot_server.pipeline import Pipeline, PipelineConfig
+
+    m, clean, _ = _anchored_wave(setup, 6.0, 5)
+    noisy = renormalize(clean + np.random.default_rng(1).normal(scale=0.05, size=clean.shape))
+    gaps = [range(40 + 15 * i, 43 + 15 * i) for i in range(8)]  # 3-frame gaps, then 12 received
+    returns = [g.stop for g in gaps]
+    near = {}
+    for name, feats in (("noisy", noisy), ("clean", clean)):
+        zs = m.gesture_encoder.encode_sequence(feats)
+        for of in ("received", "filtered"):
+            cfg = PipelineConfig.offline(mode="anchored")
+            cfg = replace(cfg, brain=replace(cfg.brain, reanchor_keep_of=of))
+            pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, zs.shape[1]))), cfg, boundary=UNBOUNDED)
+            pipe.start(feats[:5], zs[4])
+            out = {}
+            for t in range(5, returns[-1] + 1):
+                lost = any(t in g for g in gaps)
+                out[t] = pipe.step(None if lost else StyleInput(zs[t], None, pose=feats[t])).brain.pose
+            near[name, of] = np.array([np.linalg.norm(out[t] - feats[t]) for t in returns])
+    assert near["noisy", "received"].mean() < 0.9 * near["noisy", "filtered"].mean(), near
+    assert np.all(near["noisy", "received"] <= near["noisy", "filtered"] + 1e-9)
+    np.testing.assert_allclose(near["clean", "received"], near["clean", "filtered"], rtol=0.1, atol=1e-4)
 
 
 def _anchored_wave(setup, seconds: float, seed: int):
