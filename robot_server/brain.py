@@ -71,10 +71,11 @@ class BrainConfig:
     # received pose at once (before 2026-12-23). On the 62 Bandai validation takes (two masks, medians): jerk 10-35%
     # lower at P 0.1-0.9 for 0-8% more raw MSE at P <= 0.5 (17-44% at P >= 0.7, where it is small); on the synthetic
     # validation sets (a noisy sensor) jerk 8-30% lower, `mse_clean` up to 3.3% higher (experiments/NOTES.md)
-    reanchor_keep_of: Literal["received", "filtered"] = "received"  # ... k of the offset from the received pose
-    # or from the filtered one: "received", k of the fill's offset from the received pose in all (on a noisy sensor
-    # the filtered pose already keeps a share of it, which counts); "filtered", k of the fill's offset from the
-    # filtered pose on top of what that keeps (2026-12-23)
+    reanchor_keep_of: Literal["received", "filtered"] = "filtered"  # ... k of the offset from the filtered pose
+    # or from the received one: "filtered", k of the fill's offset from the filtered pose, on top of the share of it
+    # a noisy sensor's filtered pose already keeps; "received", k of the fill's offset from the received pose in all.
+    # The same on a clean tracker; on a noisy one "received" is 0-1.5% nearer the noise-free motion and 2-16%
+    # jerkier (synthetic validation sets), so the smoother one is the default (experiments/NOTES.md, 2026-12-23)
     gap_fill: Literal["predictors", "continuation"] = "predictors"  # anchored decoding through a gap: the decoder's
     # continuation, a bank of Kalman filters and the held pose, each weighted by how well it predicted the received
     # poses; continuation: the decoder's alone (with --brain.reanchor-s 0.2 --brain.reanchor-gap-frames 3, the mode
