@@ -74,7 +74,7 @@ class BrainConfig:
     reanchor_keep_of: Literal["received", "filtered"] = "filtered"  # ... k of the offset from the filtered pose
     # or from the received one: "filtered", k of the fill's offset from the filtered pose, on top of the share of it
     # a noisy sensor's filtered pose already keeps; "received", k of the fill's offset from the received pose in all.
-    # The same on a clean tracker; on a noisy one "received" is 0-1.5% nearer the noise-free motion and 2-16%
+    # The same on a clean tracker; on a noisy one "received" is 0-3% nearer the noise-free motion and 2-16%
     # jerkier (synthetic validation sets), so the smoother one is the default (experiments/NOTES.md, 2026-12-23)
     gap_fill: Literal["predictors", "continuation"] = "predictors"  # anchored decoding through a gap: the decoder's
     # continuation, a bank of Kalman filters and the held pose, each weighted by how well it predicted the received
