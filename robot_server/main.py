@@ -78,7 +78,7 @@ def load_associator(path: Path | None, sizes: tuple[int, int, int], log: Any) ->
         try:
             a = Associator.load(path)
         except CheckpointError as exc:
-            raise ConfigError(f"--associator {path}: {exc}. The robot saves what it learns there, so it does not "
+            raise ConfigError(f"--associator: {exc}. The robot saves what it learns there, so it does not "
                               "overwrite a file it cannot read: give another path, or move the file away") from exc
         if tuple(a.cfg.sizes) == sizes:
             log(f"robot: restored associator from {path} ({a.n} nodes)")

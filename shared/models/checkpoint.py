@@ -42,6 +42,8 @@ def load_npz(path: str | Path, kind: str) -> tuple[dict[str, Any], dict[str, np.
     """Read a file written by `save_npz` and check that its header says `kind`."""
     path = Path(path)
     try:
+        if path.is_file() and not zipfile.is_zipfile(path):  # numpy would take it for a pickle and say so
+            raise CheckpointError(f"{path}: not a readable checkpoint (not an .npz archive)")
         with np.load(path, allow_pickle=False) as z:
             header = json.loads(str(z["__header__"]))
             arrays = {k: z[k] for k in z.files if k != "__header__"}

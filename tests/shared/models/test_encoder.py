@@ -70,8 +70,9 @@ def test_checkpoint_round_trip_and_errors(small_encoder, tmp_path):
         Encoder.from_checkpoint(tmp_path / "missing.encoder.npz")
     bad = tmp_path / "bad.encoder.npz"
     bad.write_bytes(b"not a zip file")
-    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+    with pytest.raises(CheckpointError, match="not a readable checkpoint") as err:
         Encoder.from_checkpoint(bad)
+    assert "not an .npz archive" in str(err.value) and "pickle" not in str(err.value)  # not numpy's advice
 
 
 def test_config_checks():
