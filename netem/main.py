@@ -17,7 +17,7 @@ from shared.errors import require_positive
 from shared.loss import Delivery, LossModel, make_loss
 from shared.process import StopFlag, entry_point, write_json
 from shared.wire import MAX_FRAME_BYTES, key_netem_style, key_operator_style
-from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config
+from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config, open_session
 
 
 @dataclass
@@ -146,7 +146,7 @@ def run(cfg: NetemConfig, stop: StopFlag | None = None, log: Any = print) -> dic
                       cfg.reorder_rate)
     conf = build_config(cfg.zenoh, default_listen=[EPHEMERAL_LOOPBACK], default_connect=[ROBOT_ENDPOINT])
     t0 = time.monotonic()
-    with zenoh.open(conf) as session:
+    with open_session(conf) as session:
         pub = session.declare_publisher(key_netem_style(cfg.session), congestion_control=zenoh.CongestionControl.DROP,
                                         priority=zenoh.Priority.REAL_TIME, express=True)
         relay = Relay(model, pub.put)

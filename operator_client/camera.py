@@ -136,7 +136,8 @@ class VideoFrames(Frames):
         super().__init__(width)
         cv2 = _cv2()
         if not Path(path).is_file():
-            raise ConfigError(f"video {path!r}: no such file")
+            raise ConfigError(f"video {path!r}: " + ("a folder, not a video file" if Path(path).is_dir()
+                                                     else "no such file"))
         # one decoding thread: a 1080p H.264 stream costs a core's half either way, and the tracker needs the rest
         self.cap = cv2.VideoCapture(path, cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
         ok, first = self.cap.read() if self.cap.isOpened() else (False, None)

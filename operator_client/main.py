@@ -24,7 +24,7 @@ from shared.metrics import Window
 from shared.models.bundle import Models
 from shared.process import RateTimer, StopFlag, compute_slice, entry_point, freeze_heap, write_json
 from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
-from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config
+from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config, open_session
 
 Flat = tyro.conf.arg(name="", prefix_name=False)
 
@@ -229,7 +229,7 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
     run_id = secrets.randbits(64)
     conf = build_config(cfg.zenoh, default_listen=[EPHEMERAL_LOOPBACK], default_connect=[ROBOT_ENDPOINT])
     t_start = time.monotonic()
-    with zenoh.open(conf) as session:
+    with open_session(conf) as session:
         playback = None
         if "synthetic" in (cfg.skeleton.split(":")[0], face_spec(cfg).split(":")[0]):
             playback = Playback.build(cfg.scenario, cfg.seed, cfg.scenario_sequences, cfg.fps)

@@ -26,7 +26,7 @@ from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
 from shared.process import StopFlag, compute_slice, entry_point, write_json
 from shared.wire import encode_state, key_netem_style, key_operator_style, key_robot_state
-from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config
+from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config, open_session
 
 Flat = tyro.conf.arg(name="", prefix_name=False)
 
@@ -143,7 +143,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
     t_start = time.monotonic()
     finished = False
     try:
-        with zenoh.open(conf) as session:
+        with open_session(conf) as session:
             sub = session.declare_subscriber(key, receiver.on_sample)
             state_pub = session.declare_publisher(key_robot_state(cfg.session),
                                                   congestion_control=zenoh.CongestionControl.DROP)

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from shared.process import StopFlag, entry_point, write_json
-from shared.zenoh_config import ROUTER_ENDPOINT, ZenohArgs, build_config
+from shared.zenoh_config import ROUTER_ENDPOINT, ZenohArgs, build_config, open_session
 
 
 @dataclass
@@ -28,12 +28,10 @@ class RouterConfig:
 
 def run(cfg: RouterConfig, stop: StopFlag | None = None, log: Any = print) -> dict[str, Any]:
     """Route until stopped; returns how long it ran."""
-    import zenoh
-
     stop = stop if stop is not None else StopFlag()
     conf = build_config(cfg.zenoh, default_listen=[ROUTER_ENDPOINT], default_connect=[])
     t0 = time.monotonic()
-    with zenoh.open(conf) as session:
+    with open_session(conf) as session:
         log(f"router: {cfg.zenoh.mode} {session.zid()} listening on {cfg.zenoh.listen or [ROUTER_ENDPOINT]}")
         last = t0
         while not stop:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -12,6 +13,26 @@ from shared.errors import ConfigError
 ROBOT_ENDPOINT = "tcp/127.0.0.1:7447"  # where plbm-robot listens by default
 EPHEMERAL_LOOPBACK = "tcp/127.0.0.1:0"  # the others listen here, so gossip can mesh them on loopback only
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"  # where plbm-router listens by default (the processes then run as clients)
+# Zenoh's link protocols, and those whose address is host:port
+PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream", "unixpipe", "serial", "vsock")
+HOST_PORT = ("tcp", "udp", "tls", "quic", "ws")
+
+
+def check_endpoint(flag: str, endpoint: str) -> None:
+    """A Zenoh endpoint, `<protocol>/<address>[?<metadata>][#<config>]`, checked before anything starts: Zenoh
+    itself takes a bad port on --connect silently (it retries for ever) and a bad --listen only once the session
+    opens."""
+    proto, sep, rest = endpoint.partition("/")
+    address = rest.split("?", 1)[0].split("#", 1)[0]
+    if not sep or not address:
+        raise ConfigError(f"{flag} {endpoint!r}: an endpoint is <protocol>/<address>, e.g. {ROBOT_ENDPOINT}")
+    if proto not in PROTOCOLS:
+        raise ConfigError(f"{flag} {endpoint!r}: unknown protocol {proto!r} (one of {', '.join(PROTOCOLS)})")
+    if proto in HOST_PORT:
+        host, colon, port = address.rpartition(":")
+        if not colon or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+            raise ConfigError(f"{flag} {endpoint!r}: a {proto} address is host:port with a port 0-65535, "
+                              f"e.g. {ROBOT_ENDPOINT}")
 
 
 @dataclass
@@ -22,6 +43,11 @@ class ZenohArgs:
     connect: list[str] = field(default_factory=list)  # endpoints to connect to, e.g. tcp/127.0.0.1:7447
     listen: list[str] = field(default_factory=list)  # endpoints to listen on
     zenoh_config: Path | None = None  # a JSON5 Zenoh config file (routers, TLS, user/password); flags override it
+
+    def __post_init__(self) -> None:
+        for flag, endpoints in (("--zenoh.connect", self.connect), ("--zenoh.listen", self.listen)):
+            for endpoint in endpoints:
+                check_endpoint(flag, endpoint)
 
 
 def build_config(args: ZenohArgs, default_listen: list[str] | None = None, default_connect: list[str] | None = None):
@@ -53,3 +79,21 @@ def build_config(args: ZenohArgs, default_listen: list[str] | None = None, defau
     if connect is not None:
         conf.insert_json5("connect/endpoints", json.dumps(connect))
     return conf
+
+
+class SessionError(OSError):
+    """Zenoh could not open its session (a port in use, an unreachable router with a connect timeout, TLS files)."""
+
+
+def open_session(conf):
+    """`zenoh.open(conf)`, with Zenoh's error said in one line, without its Rust source locations."""
+    import zenoh
+
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        text = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc)).replace("[", "").replace("]", "").strip()
+        hint = (" (another process listens there? give another --zenoh.listen)" if "in use" in text else
+                " (is a router listening there? start plbm-router, or check --zenoh.connect)"
+                if "Unable to connect" in text else "")
+        raise SessionError(f"could not open the Zenoh session: {text}{hint}") from exc

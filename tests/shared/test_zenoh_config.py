@@ -1,0 +1,50 @@
+"""The Zenoh flags every process takes: endpoints are checked when the flags are parsed, before anything starts."""
+
+import re
+import socket
+
+import pytest
+
+from shared.errors import ConfigError
+from shared.zenoh_config import SessionError, ZenohArgs, build_config, open_session
+
+
+@pytest.mark.parametrize("endpoint", ["tcp/127.0.0.1:7447", "tcp/[::1]:0", "tls/robot.site:7447", "udp/10.0.0.2:7447",
+                                      "tcp/127.0.0.1:7447#iface=lo", "unixsock-stream//run/plbm/router.sock"])
+def test_a_well_formed_endpoint_is_taken(endpoint):
+    args = ZenohArgs(connect=[endpoint], listen=[endpoint])
+    assert args.connect == [endpoint]
+
+
+@pytest.mark.parametrize(("endpoint", "says"), [
+    ("foo", "<protocol>/<address>"),
+    ("tcp/", "<protocol>/<address>"),
+    ("bogus/x", "unknown protocol 'bogus'"),
+    ("tcp/127.0.0.1:notaport", "port 0-65535"),
+    ("tcp/127.0.0.1:70000", "port 0-65535"),
+    ("tcp/127.0.0.1", "port 0-65535"),
+    ("tcp/:7447", "port 0-65535"),
+])
+def test_a_malformed_endpoint_is_refused_with_the_flag_that_gave_it(endpoint, says):
+    with pytest.raises(ConfigError, match=re.escape("--zenoh.connect")) as err:
+        ZenohArgs(connect=[endpoint])
+    assert says in str(err.value)
+    with pytest.raises(ConfigError, match=re.escape("--zenoh.listen")):
+        ZenohArgs(listen=[endpoint])
+
+
+def test_the_config_keeps_multicast_scouting_off_and_the_endpoints_given():
+    conf = build_config(ZenohArgs(mode="client", connect=["tcp/127.0.0.1:7447"]))
+    assert conf.get_json("scouting/multicast/enabled") == "false"
+    assert conf.get_json("connect/endpoints") == '["tcp/127.0.0.1:7447"]'
+
+
+def test_a_port_in_use_is_one_line_that_names_it_without_zenohs_source_locations():
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(SessionError, match="in use") as err:
+            open_session(build_config(ZenohArgs(listen=[f"tcp/127.0.0.1:{port}"])))
+    text = str(err.value)
+    assert str(port) in text and "--zenoh.listen" in text and ".rs:" not in text and "\n" not in text
