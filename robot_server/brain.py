@@ -71,6 +71,14 @@ class BrainConfig:
     # received pose at once (before 2026-12-23). On the 62 Bandai validation takes (two masks, medians): jerk 10-35%
     # lower at P 0.1-0.9 for 0-8% more raw MSE at P <= 0.5 (17-44% at P >= 0.7, where it is small); on the synthetic
     # validation sets (a noisy sensor) jerk 8-30% lower, `mse_clean` up to 3.3% higher (experiments/NOTES.md)
+    reanchor_keep_lossy: float = 0.65  # ... the same, when the link delivers few frames: at most the first of
+    # `reanchor_lossy_band` of them (the fill's error there dwarfs what the glide adds), and in between the two
+    # keeps blended linearly; `reanchor_keep` at or above the second. The delivered share is the ticks with a received
+    # pose, averaged over `reanchor_loss_window_s`. On the Bandai validation takes (31 of them, two masks) at P 0.1
+    # raw MSE +2.5% for 8.5% less jerk, unchanged at P 0.4 and 0.6; on the synthetic validation sets `mse_clean`
+    # +0.7% / +2.1% for 20% / 23% less jerk at P 0.1 / 0.2 (experiments/NOTES.md, 2026-12-23). 0.27: off
+    reanchor_lossy_band: tuple[float, float] = (0.2, 0.3)
+    reanchor_loss_window_s: float = 2.0
     reanchor_keep_of: Literal["received", "filtered"] = "filtered"  # ... k of the offset from the filtered pose
     # or from the received one: "filtered", k of the fill's offset from the filtered pose, on top of the share of it
     # a noisy sensor's filtered pose already keeps; "received", k of the fill's offset from the received pose in all.
@@ -130,8 +138,13 @@ class BrainConfig:
         require_positive("--brain.gap-error-s", self.gap_error_s)
         if not self.search_fresh_s >= 0:
             raise ConfigError(f"--brain.search-fresh-s must be at least 0 (inf: always), got {self.search_fresh_s}")
-        if not 0.0 <= self.reanchor_keep < 1.0:
-            raise ConfigError(f"--brain.reanchor-keep must be in [0, 1), got {self.reanchor_keep}")
+        for name in ("reanchor_keep", "reanchor_keep_lossy"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ConfigError(f"--brain.{name.replace('_', '-')} must be in [0, 1), got {getattr(self, name)}")
+        lo, hi = self.reanchor_lossy_band
+        if not 0.0 <= lo < hi <= 1.0:
+            raise ConfigError(f"--brain.reanchor-lossy-band needs 0 <= LOW < HIGH <= 1 (shares), got {lo} {hi}")
+        require_positive("--brain.reanchor-loss-window-s", self.reanchor_loss_window_s)
         if not 0.0 < self.gap_weight_rate <= 1.0:
             raise ConfigError(f"--brain.gap-weight-rate must be in (0, 1], got {self.gap_weight_rate}")
         require_positive("--brain.gap-process-noise", self.gap_process_noise)
@@ -235,6 +248,8 @@ class Brain:
         # ticks since
         self._handed_over = False  # anchored: past hold_s or decoupled, the decoder's own motion has the command
         self._gap_frames = 0
+        self._delivered = 1.0  # anchored: the share of recent ticks with a received pose (`reanchor_keep_lossy`)
+        self._delivered_n = 0  # ... ticks averaged so far
         self._gap_fill: GapPredictors | None = None  # anchored, gap_fill "predictors": what fills a gap
         self._last_command: np.ndarray | None = None
         self.dec = decoder
@@ -405,6 +420,14 @@ class Brain:
                              horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate,
                              gp_ells=cfg.gap_gp_ells)
 
+    def _keep(self) -> float:
+        """A short gap's glide keep: `reanchor_keep_lossy` on a link that delivers few frames, `reanchor_keep` on
+        one that delivers more, blended across `reanchor_lossy_band` (the share of recent ticks with a pose)."""
+        cfg = self.cfg
+        lo, hi = cfg.reanchor_lossy_band
+        w = min(max((self._delivered - lo) / (hi - lo), 0.0), 1.0)  # 0: lossy, 1: not
+        return cfg.reanchor_keep_lossy + w * (cfg.reanchor_keep - cfg.reanchor_keep_lossy)
+
     def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None, fill: bool = True) -> np.ndarray:
         """Anchored decoding: a received pose replaces the decoder's own in its context, and the command follows it
         (filtered as `GapPredictors` has it, with `fresh_pose` "filtered"; gliding from the gap's fill when a long
@@ -413,6 +436,12 @@ class Brain:
         motion takes the command over from the fill, gliding like a recalled style, as in `style` decoding."""
         cfg = self.cfg
         blend = cfg.gap_fill == "predictors"
+        posed = frame is not None and frame.pose is not None
+        window = self.tick_hz * cfg.reanchor_loss_window_s
+        self._delivered_n += 1  # a link is trusted until it drops frames: the share starts at 1 with the weight of a
+        # sixth of the window, then is the mean of the ticks since, then of the window's
+        rate = max(1.0 / (self._delivered_n + window / 6.0), 1.0 / window)
+        self._delivered += rate * (float(posed) - self._delivered)
         if blend and self._gap_fill is None:
             self._gap_fill = self._new_gap_fill(predicted)
         if frame is None or frame.pose is None:
@@ -438,14 +467,14 @@ class Brain:
                 ramp = False
                 self._gap_fill = self._new_gap_fill(received) if blend else None
                 self._handed_over = False
-            elif self._gap_frames >= cfg.reanchor_gap_frames or (self._gap_frames > 0 and cfg.reanchor_keep > 0):
+            elif self._gap_frames >= cfg.reanchor_gap_frames or (self._gap_frames > 0 and self._keep() > 0):
                 long_gap = self._gap_frames >= cfg.reanchor_gap_frames
                 if long_gap and cfg.reanchor_from == "command" and self._last_command is not None:
                     start = self._last_command
                 else:
                     start = renormalize(self._gap_fill.predict(predicted)) if self._gap_fill is not None else predicted
                 if not long_gap:  # a short gap's geometric glide: k of the offset left each tick
-                    ramp, keep = False, cfg.reanchor_keep
+                    ramp, keep = False, self._keep()
                     tau_s = -1.0 / (self.tick_hz * np.log(keep))
             base = received
             if self._gap_fill is not None:

@@ -5,6 +5,7 @@ from robot_server.brain import Brain, BrainConfig, StyleInput, rest_pose, rest_s
 from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY, UNBOUNDED
 from shared.data.playback import Playback
+from shared.errors import ConfigError
 from shared.face_features import face_features
 from shared.features import arm_points, renormalize
 from shared.metrics import collision_points
@@ -285,6 +286,39 @@ def test_a_short_gap_ends_in_a_geometric_glide_that_keeps_the_return_smooth(setu
     jerk = {keep: np.abs(np.diff(o[ret - 6 : ret + 8], n=3, axis=0)).sum() for keep, (o, _) in runs.items()}
     assert jerk[shipped] < 0.8 * jerk[0.0], jerk
     np.testing.assert_allclose(out[ret + 12 :], runs[0.0][0][ret + 12 :], atol=1e-3)  # back on the received poses
+
+
+def test_on_a_lossy_link_a_short_gaps_glide_keeps_the_lossy_share_and_on_a_good_one_the_usual(setup):
+    """reanchor_keep_lossy: while the link delivers at most the band's low share of the frames (here 1 in 6), a short
+    gap's glide keeps reanchor_keep_lossy of the offset each tick; once every frame arrives again for a window, it
+    keeps reanchor_keep; in between the two blend."""
+    from dataclasses import replace
+
+    from robot_server.pipeline import Pipeline, PipelineConfig
+
+    m, feats, z = _anchored_wave(setup, 14.0, 4)
+    cfg = PipelineConfig.offline(mode="anchored")
+    cfg = replace(cfg, brain=replace(cfg.brain, reanchor_keep_lossy=0.6))
+    assert cfg.brain.reanchor_keep == pytest.approx(0.27) and cfg.brain.reanchor_lossy_band == (0.2, 0.3)
+    pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z.shape[1]))), cfg, boundary=UNBOUNDED)
+    pipe.start(feats[:5], z[4])
+    offsets, keeps = [], []
+    for t in range(5, 245):  # 8 s at 1 frame in 6 (gaps of 5: short); the share starts at 1
+        got = t % 6 == 0
+        pipe.step(StyleInput(z[t], None, pose=feats[t]) if got else None)
+        offsets.append(pipe.brain._offset.copy())
+        keeps.append(pipe.brain._keep())
+    assert keeps[0] == pytest.approx(0.27) and keeps[-1] == pytest.approx(0.6)  # trusted until it drops frames
+    with pytest.raises(ConfigError, match="reanchor-lossy-band"):
+        BrainConfig(reanchor_lossy_band=(0.3, 0.2))
+    ret = max(i for i in range(len(offsets) - 1) if (i + 5) % 6 == 0)  # the last returning tick
+    assert np.abs(offsets[ret]).max() > 1e-4
+    np.testing.assert_allclose(offsets[ret + 1], 0.6 * offsets[ret], rtol=1e-9, atol=1e-15)
+    for t in range(245, 365):  # 4 s with every frame
+        pipe.step(StyleInput(z[t], None, pose=feats[t]))
+    assert pipe.brain._keep() == pytest.approx(0.27)
+    pipe.brain._delivered = 0.25  # halfway across the band
+    assert pipe.brain._keep() == pytest.approx(0.5 * (0.6 + 0.27))
 
 
 def test_a_glide_keeps_its_share_of_the_offset_from_the_received_pose_counting_what_the_filter_keeps():
