@@ -71,14 +71,15 @@ class BrainConfig:
     # received pose at once (before 2026-12-23). On the 62 Bandai validation takes (two masks, medians): jerk 10-35%
     # lower at P 0.1-0.9 for 0-8% more raw MSE at P <= 0.5 (17-44% at P >= 0.7, where it is small); on the synthetic
     # validation sets (a noisy sensor) jerk 8-30% lower, `mse_clean` up to 3.3% higher (experiments/NOTES.md)
-    reanchor_keep_lossy: float = 0.65  # ... the same, when the link delivers few frames: at most the first of
-    # `reanchor_lossy_band` of them (the fill's error there dwarfs what the glide adds), and in between the two
-    # keeps blended linearly; `reanchor_keep` at or above the second. The delivered share is the ticks with a received
-    # pose, averaged over `reanchor_loss_window_s`. On the Bandai validation takes (31 of them, two masks) at P 0.1
-    # raw MSE +2.5% for 8.5% less jerk, unchanged at P 0.4 and 0.6; on the synthetic validation sets `mse_clean`
-    # +0.7% / +2.1% for 20% / 23% less jerk at P 0.1 / 0.2 (experiments/NOTES.md, 2026-12-23). 0.27: off
-    reanchor_lossy_band: tuple[float, float] = (0.2, 0.3)
-    reanchor_loss_window_s: float = 2.0
+    reanchor_keep_lossy: float = 0.65  # ... the glide's keep where the link delivers few frames (the lossy band)
+    # Where the delivered share is at most the first of `reanchor_lossy_band` (the fill's error there dwarfs what
+    # the glide adds); `reanchor_keep` at or above the second; in between the two keeps blended linearly. The
+    # delivered share is the ticks with a received pose, averaged over `reanchor_loss_window_s`. On the Bandai
+    # validation takes (31 of them, two masks) at P 0.1 raw MSE +2.5% for 8.5% less jerk, unchanged at P 0.4 and
+    # 0.6; on the synthetic validation sets `mse_clean` +0.7% / +2.1% for 20% / 23% less jerk at P 0.1 / 0.2
+    # (experiments/NOTES.md, 2026-12-23). 0.27: off
+    reanchor_lossy_band: tuple[float, float] = (0.2, 0.3)  # ... delivered shares: lossy keep below, usual above
+    reanchor_loss_window_s: float = 2.0  # ... the delivered share is the ticks with a received pose, over this long [s]
     reanchor_keep_of: Literal["received", "filtered"] = "filtered"  # ... k of the offset from the filtered pose
     # or from the received one: "filtered", k of the fill's offset from the filtered pose, on top of the share of it
     # a noisy sensor's filtered pose already keeps; "received", k of the fill's offset from the received pose in all.
