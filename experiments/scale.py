@@ -135,14 +135,32 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
     }
 
 
+def judge(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The target over the conditions (sorted by their session count): each one's transport p99 over a single
+    session's, the most sessions' ratio, whether it is at most 2x, and how many sessions this machine carried within
+    that bound (the largest count up to which every condition's p99 stayed within 2x). Without a single-session
+    condition there is nothing to compare with: the ratios and the check are None."""
+    one = next((r for r in rows if r["sessions"] == 1), None)
+    carried: int | None = None
+    base = None if one is None else max(one["transport_ms_p99"], 1e-9)
+    for r in rows:
+        r["p99_over_one"] = None if base is None else round(r["transport_ms_p99"] / base, 3)
+    if one is not None:
+        for r in rows:
+            if r["p99_over_one"] > 2.0:
+                break
+            carried = r["sessions"]
+    ratio = rows[-1]["p99_over_one"]
+    return {"p99_ratio_most_over_one": ratio, "sessions_within_2x": carried,
+            "checks": {"p99_at_most_2x": None if ratio is None else ratio <= 2.0,
+                       "no_frame_crossed_sessions": all(r["frames_wrong_session"] == 0 for r in rows)}}
+
+
 def run_scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem: bool = False,
               out: Path | None = None, probes: bool = False) -> dict[str, Any]:
-    """Every condition, and the target: transport p99 at the most sessions at most 2x a single session's."""
+    """Every condition, fewest sessions first, and the target: transport p99 at the most sessions at most 2x a
+    single session's (`judge`)."""
     out = out or Path(tempfile.mkdtemp(prefix="plbm-scale-"))
-    rows = [run_sessions(n, seconds, netem, out / f"n{n}", probes=probes) for n in sessions]
-    one, most = rows[0], rows[-1]
-    ratio = most["transport_ms_p99"] / max(one["transport_ms_p99"], 1e-9)
-    return {"results": rows, "netem": netem, "probes": probes, "seconds_per_condition": seconds,
-            "p99_ratio_most_over_one": round(ratio, 3),
-            "checks": {"p99_at_most_2x": ratio <= 2.0, "no_frame_crossed_sessions": all(
-                r["frames_wrong_session"] == 0 for r in rows)}, "out": str(out)}
+    rows = [run_sessions(n, seconds, netem, out / f"n{n}", probes=probes) for n in sorted(set(sessions))]
+    return {"results": rows, "netem": netem, "probes": probes, "seconds_per_condition": seconds, **judge(rows),
+            "out": str(out)}

@@ -210,3 +210,22 @@ def test_follow_reduced(models, seqs, tmp_path):
     assert r["winner"] == max(("style", "anchored"), key=wins.count)
     assert r["checks"]["anchored_zero_executed_collisions_and_contacts"]
     assert json.loads((tmp_path / "follow.json").read_text())["winner"] == r["winner"]
+
+
+def test_the_scale_target_compares_every_condition_with_a_single_session():
+    """`plbm-lab scale`'s verdict: each condition's p99 over one session's, the most sessions' ratio, and the most
+    sessions carried within 2x (up to the first condition past it); without a single session nothing is judged."""
+    from experiments.scale import judge
+
+    def rows(*p99s: tuple[int, float]) -> list[dict[str, object]]:
+        return [{"sessions": n, "transport_ms_p99": p, "frames_wrong_session": 0} for n, p in p99s]
+
+    got = rows((1, 0.7), (2, 1.3), (4, 1.5), (8, 5.6))
+    r = judge(got)
+    assert [row["p99_over_one"] for row in got] == [1.0, 1.857, 2.143, 8.0]
+    assert r["p99_ratio_most_over_one"] == 8.0 and r["checks"]["p99_at_most_2x"] is False
+    assert r["sessions_within_2x"] == 2  # 4 sessions were past 2x already
+    assert judge(rows((1, 0.7), (8, 1.2)))["checks"] == {"p99_at_most_2x": True, "no_frame_crossed_sessions": True}
+    alone = judge(rows((4, 1.0), (8, 1.5)))
+    assert alone["p99_ratio_most_over_one"] is None and alone["checks"]["p99_at_most_2x"] is None
+    assert alone["sessions_within_2x"] is None

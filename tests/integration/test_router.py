@@ -22,6 +22,7 @@ def test_two_sessions_through_one_router_stay_apart(tmp_path):
         assert row["age_at_use_ms_p50"] > row["transport_ms_p50"]  # capture -> tick holds the transport and more
         assert row["age_at_use_ms_p99"] >= row["age_at_use_ms_p50"]
     assert r["checks"]["no_frame_crossed_sessions"]
+    assert r["results"][0]["p99_over_one"] == 1.0 and r["sessions_within_2x"] in (1, 2)
 
 
 def test_the_probes_hear_every_sessions_frames_and_their_own_messages_through_the_router(tmp_path):
