@@ -429,7 +429,7 @@ def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem
     """N operator-robot sessions through one Zenoh router on this machine: latency, leaks, CPU per session.
 
     Args:
-        sessions: the numbers of sessions to run, one condition each.
+        sessions: the numbers of sessions to run, one condition each, fewest first.
         seconds: operator frames per condition [s].
         netem: a netem relay per session (30% loss) as well.
         probes: a passive listener of every session's frames and an idle probe publisher on the router as well: the

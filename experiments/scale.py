@@ -137,15 +137,16 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
 
 def judge(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The target over the conditions (sorted by their session count): each one's transport p99 over a single
-    session's, the most sessions' ratio, whether it is at most 2x, and how many sessions this machine carried within
-    that bound (the largest count up to which every condition's p99 stayed within 2x). Without a single-session
-    condition there is nothing to compare with: the ratios and the check are None."""
+    session's (written into its row as `p99_over_one`), the most sessions' ratio, whether it is at most 2x, and how
+    many sessions this machine carried within that bound (the largest count up to which every condition's p99 stayed
+    within 2x). Without a single-session condition there is nothing to compare with: the ratios and the check are
+    None."""
     one = next((r for r in rows if r["sessions"] == 1), None)
-    carried: int | None = None
     base = None if one is None else max(one["transport_ms_p99"], 1e-9)
     for r in rows:
         r["p99_over_one"] = None if base is None else round(r["transport_ms_p99"] / base, 3)
-    if one is not None:
+    carried: int | None = None
+    if base is not None:
         for r in rows:
             if r["p99_over_one"] > 2.0:
                 break
