@@ -176,6 +176,16 @@ class FrameRate:
         return abs(ratio - round(ratio)) > self.tolerance * ratio
 
 
+def status_timing(slowest_ms: float, latest_ms: float, period_s: float) -> str:
+    """The status line's timing: the slowest tick and the latest wake-up since the last line, and a plain word when
+    the ticks fell behind the rate by more than a period (a machine whose cores other work keeps busy: a frame then
+    waits too, docs/deployment.md)."""
+    text = f"slowest tick {slowest_ms:.1f} ms, latest wake-up {latest_ms:.1f} ms"
+    if latest_ms > 1e3 * period_s:
+        text += " (behind the tick rate: the machine's cores are busy)"
+    return text
+
+
 def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience: Any, face_stream: Any,
                recorder: Any, stop: StopFlag, timing: LoopTiming = LoopTiming(), keep_qpos: bool = False,
                publish_state: Callable[[dict[str, Any]], None] | None = None,
@@ -198,6 +208,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     run: int | None = None
     frame_rate = out.frame_rate = FrameRate(tick_hz)
     tick = 0
+    slowest_ms = latest_ms = 0.0  # the slowest tick and the latest wake-up since the last status line
     while not stop:
         now = time.monotonic()
         if timing.duration_s is not None and now - t0 >= timing.duration_s:
@@ -241,6 +252,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         out.shadow_jerk.add(std.apply(shadow_clamp(shadow_hold.tick(None if frame is None else frame.pose))[0]))
         compute_ms = (time.perf_counter_ns() - t_tick) / 1e6
         out.tick_ms.add(compute_ms)
+        slowest_ms = max(slowest_ms, compute_ms)
         out.add_source(tick, result.source)
         out.jerk.add(std.apply(result.pose))
         if out.keep_qpos:
@@ -287,11 +299,15 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
             t = brain.counters.ticks
             log(f"robot: tick {tick}, source {result.source}; fresh {t['fresh']} last {t['last']} recalled "
                 f"{t['recalled']} rest {t['rest']}; rejected {sum(receiver.rejected.values())}; replans "
-                f"{brain.counters.replans}; nodes {brain.associator.n}")
+                f"{brain.counters.replans}; nodes {brain.associator.n}; "
+                + status_timing(slowest_ms, latest_ms, timer.period_s))
+            slowest_ms = latest_ms = 0.0
         if lock is not None:
             timer.shift(lock.correction_s(receiver.arrivals(), timer.deadline))
             out.phase_locked_ticks += int(lock.locked)
-        out.late_ms.add(timer.wait(stop) * 1e3)
+        late_ms = timer.wait(stop) * 1e3
+        out.late_ms.add(late_ms)
+        latest_ms = max(latest_ms, late_ms)
         tick += 1
     return out
 

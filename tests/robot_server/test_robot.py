@@ -204,3 +204,14 @@ def test_the_batched_retargeting_starts_from_the_given_angles():
         q_live = rt(p)
         q_batch = retarget_batch(p[None], JointLimits.default(), expected)[0]
         np.testing.assert_allclose(q_batch, q_live, atol=1e-9)
+
+
+def test_the_status_line_says_when_the_ticks_fall_behind_the_rate():
+    """The robot's status line gives the slowest tick and the latest wake-up since the last line, and says in words
+    when the ticks fell more than a period behind (a machine whose cores are busy)."""
+    from robot_server.loop import status_timing
+
+    on_time = status_timing(4.21, 0.3, 1 / 30)
+    assert on_time == "slowest tick 4.2 ms, latest wake-up 0.3 ms"
+    assert "behind the tick rate" in status_timing(4.2, 41.0, 1 / 30)
+    assert "behind" not in status_timing(4.2, 30.0, 1 / 30)  # late, but within a period
