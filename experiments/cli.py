@@ -447,15 +447,16 @@ def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem
     if json_out:
         print(json.dumps(result, indent=2))
         return
-    keys = ("sessions", "transport_ms_p50", "transport_ms_p99", "p99_over_one", "operator_put_ms_p99",
+    keys = ("sessions", "transport_ms_p50", "transport_ms_p99", "p99_over_one", "transport_ms_p99_worst_session",
+            "worst_p99_over_one", "operator_put_ms_p99",
             "tick_late_ms_p99", "age_at_use_ms_p99", "frames_sent", "frames_received",
             "frames_rejected", "frames_wrong_session", "robot_cpu_pct_per_session", "operator_cpu_pct_per_session",
             "router_cpu_pct", *(("listener_ms_p99", "probe_ms_p99") if probes else ()))
     print(" ".join(f"{k:>14s}" for k in keys))
     for row in result["results"]:
         print(" ".join(f"{row[k]!s:>14s}" for k in keys))
-    print(json.dumps(result["checks"]), f"p99 ratio {result['p99_ratio_most_over_one']}, sessions within 2x "
-          f"{result['sessions_within_2x']}")
+    print(json.dumps(result["checks"]), f"p99 ratio {result['p99_ratio_most_over_one']} (the slowest session's "
+          f"{result['worst_session_p99_ratio_most_over_one']}), sessions within 2x {result['sessions_within_2x']}")
 
 
 def main(argv: list[str] | None = None) -> int:

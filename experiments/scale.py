@@ -99,6 +99,7 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
         foreign = sum(1 for run, _ in rb.get("accepted_seqs", []) if run != op["run"])
         wrong += foreign + rb["rejected"].get("wrong_session", 0)
     transport = [rb["stages_ms"]["transport"] for rb in robo]
+    pooled = np.concatenate([np.asarray(rb["transport_ms_each"], dtype=float) for rb in robo])
     probed: dict[str, Any] = {}
     if probes:
         if not (out / "netlisten.json").is_file():
@@ -111,8 +112,12 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
     per_session_cpu = [cpu.get(f"robot{k}", 0.0) + cpu.get(f"netem{k}", 0.0) for k in range(n)]
     return {
         "sessions": n,
-        "transport_ms_p50": round(float(np.median([t["p50"] for t in transport])), 3),
-        "transport_ms_p99": round(float(max(t["p99"] for t in transport)), 3),
+        # over every frame of every session: the latency a frame sees at this many sessions (the target's figure)
+        "transport_ms_p50": round(float(np.percentile(pooled, 50)), 3) if len(pooled) else None,
+        "transport_ms_p99": round(float(np.percentile(pooled, 99)), 3) if len(pooled) else None,
+        # the slowest session's own p99 (600 frames in 20 s): the worst-off operator's, and of n noisy estimates
+        # the largest, so above the pooled p99 even when every session's latency is alike
+        "transport_ms_p99_worst_session": round(float(max(t["p99"] for t in transport)), 3),
         "tick_late_ms_p99": round(float(max(rb["timer_late_ms"]["p99"] for rb in robo)), 3),
         # the sender's share of the transport: an operator's msgpack encoding and its Zenoh put call, the slowest
         "operator_put_ms_p99": round(float(max(op["publish_us_p99"] for op in ops)) / 1e3, 3),
@@ -136,24 +141,31 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
 
 
 def judge(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The target over the conditions (sorted by their session count): each one's transport p99 over a single
-    session's (written into its row as `p99_over_one`), the most sessions' ratio, whether it is at most 2x, and how
-    many sessions this machine carried within that bound (the largest count up to which every condition's p99 stayed
-    within 2x). Without a single-session condition there is nothing to compare with: the ratios and the check are
-    None."""
+    """The target over the conditions (sorted by their session count): each one's transport p99 (over all its
+    frames) over a single session's, written into its row as `p99_over_one` (and the slowest session's p99 over it as
+    `worst_p99_over_one`), the most sessions' ratio, whether it is at most 2x, and how many sessions this machine
+    carried within that bound (the largest count up to which every condition's p99 stayed within 2x). Without a
+    single-session condition there is nothing to compare with: the ratios and the check are None; a condition that
+    received no frame has no p99 and fails."""
     one = next((r for r in rows if r["sessions"] == 1), None)
-    base = None if one is None else max(one["transport_ms_p99"], 1e-9)
+    base = None if one is None or one["transport_ms_p99"] is None else max(one["transport_ms_p99"], 1e-9)
+
+    def over(ms: float | None) -> float | None:
+        return None if base is None or ms is None else round(ms / base, 3)
+
     for r in rows:
-        r["p99_over_one"] = None if base is None else round(r["transport_ms_p99"] / base, 3)
+        r["p99_over_one"] = over(r["transport_ms_p99"])
+        r["worst_p99_over_one"] = over(r["transport_ms_p99_worst_session"])
     carried: int | None = None
     if base is not None:
         for r in rows:
-            if r["p99_over_one"] > 2.0:
+            if r["p99_over_one"] is None or r["p99_over_one"] > 2.0:
                 break
             carried = r["sessions"]
     ratio = rows[-1]["p99_over_one"]
-    return {"p99_ratio_most_over_one": ratio, "sessions_within_2x": carried,
-            "checks": {"p99_at_most_2x": None if ratio is None else ratio <= 2.0,
+    return {"p99_ratio_most_over_one": ratio, "worst_session_p99_ratio_most_over_one": rows[-1]["worst_p99_over_one"],
+            "sessions_within_2x": carried,
+            "checks": {"p99_at_most_2x": None if base is None else ratio is not None and ratio <= 2.0,
                        "no_frame_crossed_sessions": all(r["frames_wrong_session"] == 0 for r in rows)}}
 
 

@@ -58,7 +58,8 @@ class RobotConfig:
     summary: Path | None = None  # write the exit summary here (default <out>/summary.json)
     state_hz: float = 5.0  # robot/state publish rate
     status_every_s: float = 5.0
-    log_seqs: bool = False  # list every accepted (run, seq) in the summary (to compare with offline loss masks)
+    log_seqs: bool = False  # list every accepted (run, seq) in the summary (to compare with offline loss masks), and
+    # every accepted frame's transport [ms] (to pool the latencies of several sessions)
     json: bool = False  # print the exit summary as JSON (otherwise a few lines; the summary file is JSON either way)
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 
@@ -132,7 +133,9 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
         log(f"robot: stopped after {seconds:.1f} s")
         summary = {
             **summarize(receiver, pipeline, robot, ticks, seconds),
-            **({"accepted_seqs": [[f"{r:016x}", q] for r, q in receiver.accepted_ids]} if cfg.log_seqs else {}),
+            **({"accepted_seqs": [[f"{r:016x}", q] for r, q in receiver.accepted_ids],
+                "transport_ms_each": [round(float(ms), 3) for ms in receiver.stage_ms["transport"].values()]}
+               if cfg.log_seqs else {}),
             "artifacts": {"rrd": str(rrd) if cfg.rerun == "file" else None, "video": None,
                           "summary": str(summary_path)},
         }

@@ -213,19 +213,26 @@ def test_follow_reduced(models, seqs, tmp_path):
 
 
 def test_the_scale_target_compares_every_condition_with_a_single_session():
-    """`plbm-lab scale`'s verdict: each condition's p99 over one session's, the most sessions' ratio, and the most
-    sessions carried within 2x (up to the first condition past it); without a single session nothing is judged."""
+    """`plbm-lab scale`'s verdict: each condition's p99 (over all its frames) over one session's, the slowest
+    session's beside it, the most sessions' ratio, and the most sessions carried within 2x (up to the first condition
+    past it); without a single session nothing is judged, and a condition with no frame fails."""
     from experiments.scale import judge
 
-    def rows(*p99s: tuple[int, float]) -> list[dict[str, object]]:
-        return [{"sessions": n, "transport_ms_p99": p, "frames_wrong_session": 0} for n, p in p99s]
+    def rows(*p99s: tuple[int, float | None]) -> list[dict[str, object]]:
+        return [{"sessions": n, "transport_ms_p99": p, "transport_ms_p99_worst_session": None if p is None else 2 * p,
+                 "frames_wrong_session": 0} for n, p in p99s]
 
     got = rows((1, 0.7), (2, 1.3), (4, 1.5), (8, 5.6))
     r = judge(got)
     assert [row["p99_over_one"] for row in got] == [1.0, 1.857, 2.143, 8.0]
+    assert [row["worst_p99_over_one"] for row in got] == [2.0, 3.714, 4.286, 16.0]  # over the pooled single p99
     assert r["p99_ratio_most_over_one"] == 8.0 and r["checks"]["p99_at_most_2x"] is False
+    assert r["worst_session_p99_ratio_most_over_one"] == 16.0
     assert r["sessions_within_2x"] == 2  # 4 sessions were past 2x already
     assert judge(rows((1, 0.7), (8, 1.2)))["checks"] == {"p99_at_most_2x": True, "no_frame_crossed_sessions": True}
+    silent = judge(rows((1, 0.7), (8, None)))  # no frame reached a robot: no latency to be within anything
+    assert silent["checks"]["p99_at_most_2x"] is False and silent["sessions_within_2x"] == 1
+    assert silent["p99_ratio_most_over_one"] is None
     alone = judge(rows((4, 1.0), (8, 1.5)))
     assert alone["p99_ratio_most_over_one"] is None and alone["checks"]["p99_at_most_2x"] is None
     assert alone["sessions_within_2x"] is None
