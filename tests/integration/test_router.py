@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import time
+
 import numpy as np
 import pytest
 
+from experiments.launch import free_port
 from experiments.scale import run_scale
 
 pytestmark = pytest.mark.integration
@@ -50,3 +54,46 @@ def test_the_raw_zenoh_baselines_of_the_transport_bench_measure_every_frame():
     assert len(oneway) == 40 and len(ping) >= 38
     for sample in (oneway, ping):
         assert np.all(sample > 0) and np.median(sample) < 20.0
+
+
+def test_a_mesh_of_two_site_routers_carries_a_session_and_says_who_connected(launcher, tmp_path):
+    """docs/deployment.md's multi-site layout: the robot a client of its site's router, the operator a client of
+    another router that connects to the first (every link checked by user and password). The frames cross both
+    routers, and each router's log names who connected and from where."""
+    creds = tmp_path / "credentials.txt"
+    creds.write_text("robot:robotpw\noperator:oppw\nsite-a:sitepw\nsite-b:sitepw\n")
+
+    def conf(name: str, user: str, password: str, dictionary: bool = False) -> str:
+        auth = {"user": user, "password": password, **({"dictionary_file": str(creds)} if dictionary else {})}
+        (tmp_path / name).write_text(json.dumps({"transport": {"auth": {"usrpwd": auth}}}))
+        return str(tmp_path / name)
+
+    a, b = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
+    site_a = launcher.start("router-a", "router.main", "--zenoh.listen", a, "--summary", str(tmp_path / "a.json"),
+                            "--zenoh.zenoh-config", conf("a.json5", "site-a", "sitepw", dictionary=True))
+    site_a.wait_for("router: router", 30)
+    site_b = launcher.start("router-b", "router.main", "--zenoh.listen", b, "--zenoh.connect", a,
+                            "--zenoh.zenoh-config", conf("b.json5", "site-b", "sitepw", dictionary=True))
+    site_b.wait_for("router: router", 30)
+    site_a.wait_for("(0 clients, 0 peers, 1 router)", 30)  # the mesh is up
+    out = tmp_path / "robot"
+    robot = launcher.start("robot", "robot_server.main", "--session", "lobby", "--zenoh.mode", "client",
+                           "--zenoh.connect", a, "--zenoh.zenoh-config", conf("robot.json5", "robot", "robotpw"),
+                           "--out", str(out), "--rerun", "off", "--associator", str(out / "assoc.npz"),
+                           "--summary", str(out / "summary.json"))
+    robot.wait_for("robot: listening", 60)
+    site_a.wait_for("(1 client, 0 peers, 1 router)", 30)
+    assert "router: client" in site_a.text() and "connected from tcp/127.0.0.1:" in site_a.text()
+    operator = launcher.start("operator", "operator_client.main", "--session", "lobby", "--zenoh.mode", "client",
+                              "--zenoh.connect", b, "--zenoh.zenoh-config", conf("op.json5", "operator", "oppw"),
+                              "--no-keyboard", "--duration-s", "4")
+    assert operator.popen.wait(60) == 0, operator.text()
+    assert "router: client" in site_b.text() and "(1 client, 0 peers, 1 router)" in site_b.text()
+    time.sleep(0.3)
+    robot.stop(60)
+    got = json.loads((out / "summary.json").read_text())
+    assert got["accepted"] > 30 and got["ticks"]["fresh"] > 30 and not got["rejected"]  # across both routers
+    assert site_a.stop(30) == 0
+    summary = json.loads((tmp_path / "a.json").read_text())
+    assert summary["connections_seen"] == {"client": 1, "peer": 0, "router": 1}
+    assert summary["peak_connected"]["client"] == 1
