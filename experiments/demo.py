@@ -14,6 +14,12 @@ from shared.loss import make_loss
 from shared.wire import key_operator_style
 
 
+def _why(text: str) -> list[str]:
+    """What a failed process said about its failure: its error lines, or else the last three of its log."""
+    lines = text.strip().splitlines()
+    return [line for line in lines if ": error:" in line] or lines[-3:]
+
+
 def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = None, seed: int = 0,
              video: bool = True, decouple: str = "", robot_args: tuple[str, ...] = (),
              skeleton: str = "synthetic", face: str = "auto", view: str = "off", view_port: int = 9090,
@@ -59,7 +65,7 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
         # the robot renders its video after the session (about 20 frames a second here, slower beside a browser)
         codes = {"operator": operator.popen.returncode, "netem": netem.stop(),
                  "robot": robot.stop(timeout_s=120.0 + (4.0 * duration_s if video else 0.0))}
-        failed = {name: proc.text().strip().splitlines()[-3:] for name, proc in
+        failed = {name: _why(proc.text()) for name, proc in
                   (("operator", operator), ("netem", netem), ("robot", robot)) if codes[name] != 0}
     if not summary_path.exists():
         raise PlbmError(f"the robot wrote no summary; its log:\n{robot.text()}")

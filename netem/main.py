@@ -15,9 +15,16 @@ import msgpack
 
 from shared.errors import require_positive
 from shared.loss import Delivery, LossModel, make_loss
-from shared.process import StopFlag, entry_point, write_json
+from shared.process import StopFlag, entry_point, say, write_json
 from shared.wire import MAX_FRAME_BYTES, key_netem_style, key_operator_style
-from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config, open_session
+from shared.zenoh_config import (
+    EPHEMERAL_LOOPBACK,
+    ROBOT_ENDPOINT,
+    ZenohArgs,
+    build_config,
+    open_session,
+    watch_connections,
+)
 
 
 @dataclass
@@ -137,7 +144,7 @@ class Relay:
         self._worker.join(timeout=1.0)
 
 
-def run(cfg: NetemConfig, stop: StopFlag | None = None, log: Any = print) -> dict[str, Any]:
+def run(cfg: NetemConfig, stop: StopFlag | None = None, log: Any = say) -> dict[str, Any]:
     """Relay until stopped; returns the counts."""
     import zenoh
 
@@ -147,6 +154,7 @@ def run(cfg: NetemConfig, stop: StopFlag | None = None, log: Any = print) -> dic
     conf = build_config(cfg.zenoh, default_listen=[EPHEMERAL_LOOPBACK], default_connect=[ROBOT_ENDPOINT])
     t0 = time.monotonic()
     with open_session(conf) as session:
+        links = watch_connections(session, "netem", log)
         pub = session.declare_publisher(key_netem_style(cfg.session), congestion_control=zenoh.CongestionControl.DROP,
                                         priority=zenoh.Priority.REAL_TIME, express=True)
         relay = Relay(model, pub.put)
@@ -162,6 +170,7 @@ def run(cfg: NetemConfig, stop: StopFlag | None = None, log: Any = print) -> dic
             sub.undeclare()
             relay.close()
             pub.undeclare()
+            links.undeclare()
     summary = {"seconds": round(time.monotonic() - t0, 2), **relay.counts.as_dict(),
                "loss_rate_observed": round(relay.counts.dropped / max(relay.counts.received, 1), 4)}
     write_json(cfg.summary, summary)

@@ -22,9 +22,16 @@ from shared.errors import ConfigError, require_positive
 from shared.face_features import face_features
 from shared.metrics import Window
 from shared.models.bundle import Models
-from shared.process import RateTimer, StopFlag, compute_slice, entry_point, freeze_heap, write_json
+from shared.process import RateTimer, StopFlag, compute_slice, entry_point, freeze_heap, say, write_json
 from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
-from shared.zenoh_config import EPHEMERAL_LOOPBACK, ROBOT_ENDPOINT, ZenohArgs, build_config, open_session
+from shared.zenoh_config import (
+    EPHEMERAL_LOOPBACK,
+    ROBOT_ENDPOINT,
+    ZenohArgs,
+    build_config,
+    open_session,
+    watch_connections,
+)
 
 Flat = tyro.conf.arg(name="", prefix_name=False)
 
@@ -133,7 +140,7 @@ class OperatorStats:
 
 
 def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSource, models: Models, publish: Any,
-                  decoupling: Decoupling, stop: StopFlag, run: int, log: Any = print) -> OperatorStats:
+                  decoupling: Decoupling, stop: StopFlag, run: int, log: Any = say) -> OperatorStats:
     """Capture, encode and publish at a fixed rate until stopped; `publish(bytes)` sends one frame."""
     gesture_stream = models.gesture_encoder.stream()
     face_stream = models.face_encoder.stream()
@@ -219,7 +226,7 @@ def _keyboard(decoupling: Decoupling, stop: StopFlag, log: Any) -> None:
         termios.tcsetattr(fd, termios.TCSADRAIN, old)
 
 
-def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> dict[str, Any]:
+def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = say) -> dict[str, Any]:
     """Build, connect, loop, and always disconnect; returns the exit summary."""
     import zenoh
 
@@ -230,6 +237,7 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
     conf = build_config(cfg.zenoh, default_listen=[EPHEMERAL_LOOPBACK], default_connect=[ROBOT_ENDPOINT])
     t_start = time.monotonic()
     with open_session(conf) as session:
+        links = watch_connections(session, "operator", log)
         playback = None
         if "synthetic" in (cfg.skeleton.split(":")[0], face_spec(cfg).split(":")[0]):
             playback = Playback.build(cfg.scenario, cfg.seed, cfg.scenario_sequences, cfg.fps)
@@ -277,6 +285,7 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = print) -> 
                 stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log)
         finally:
             matching.undeclare()
+            links.undeclare()
             control.undeclare()
             publisher.undeclare()
             skeleton.close()

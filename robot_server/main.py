@@ -24,9 +24,9 @@ from shared.errors import ConfigError, require_positive
 from shared.loss import make_loss
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
-from shared.process import StopFlag, compute_slice, entry_point, write_json
+from shared.process import StopFlag, compute_slice, entry_point, say, write_json
 from shared.wire import encode_state, key_netem_style, key_operator_style, key_robot_state
-from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config, open_session
+from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config, open_session, watch_connections
 
 Flat = tyro.conf.arg(name="", prefix_name=False)
 
@@ -92,7 +92,7 @@ def load_associator(path: Path | None, sizes: tuple[int, int, int], log: Any) ->
     return Associator(cfg)
 
 
-def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dict[str, Any]:
+def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[str, Any]:
     """Build, connect, tick, and always disconnect and save; returns the exit summary."""
     import zenoh
 
@@ -147,6 +147,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
     finished = False
     try:
         with open_session(conf) as session:
+            links = watch_connections(session, "robot", log)
             sub = session.declare_subscriber(key, receiver.on_sample)
             state_pub = session.declare_publisher(key_robot_state(cfg.session),
                                                   congestion_control=zenoh.CongestionControl.DROP)
@@ -164,6 +165,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = print) -> dic
             log("robot: closing the Zenoh session")
             sub.undeclare()
             state_pub.undeclare()
+            links.undeclare()
     finally:
         if not finished:  # the loop or Zenoh failed: what was learned is kept
             recorder.close()

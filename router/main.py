@@ -8,16 +8,21 @@ so each session's keys (`plbm/<session>/...`) reach only that session's processe
 
 from __future__ import annotations
 
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shared.process import StopFlag, entry_point, write_json
-from shared.zenoh_config import ROUTER_ENDPOINT, ZenohArgs, build_config, open_session
-
-KINDS = ("client", "peer", "router")  # Zenoh's kinds of node, as its `WhatAmI` prints them
+from shared.process import StopFlag, entry_point, say, write_json
+from shared.zenoh_config import (
+    ROUTER_ENDPOINT,
+    Connections,
+    ZenohArgs,
+    build_config,
+    describe,
+    open_session,
+    watch_connections,
+)
 
 
 @dataclass
@@ -30,77 +35,15 @@ class RouterConfig:
     summary: Path | None = None  # write the exit summary here as JSON
 
 
-class Connections:
-    """The nodes connected to the router, by Zenoh id, from its transport events (Zenoh's threads call `opened` and
-    `closed`; the status line reads `counts`)."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._open: dict[str, str] = {}  # zid -> kind
-        self.seen = dict.fromkeys(KINDS, 0)  # connections opened since the start, by kind
-        self.peak = dict.fromkeys(KINDS, 0)  # the most connected at once, by kind
-
-    def opened(self, zid: str, kind: str) -> None:
-        with self._lock:
-            self._open[zid] = kind
-            self.seen[kind] = self.seen.get(kind, 0) + 1
-            now = self._counts()
-            self.peak[kind] = max(self.peak.get(kind, 0), now.get(kind, 0))
-
-    def closed(self, zid: str) -> str | None:
-        """Forget `zid`; the kind it had (None when it was never seen open)."""
-        with self._lock:
-            return self._open.pop(zid, None)
-
-    def _counts(self) -> dict[str, int]:
-        out = dict.fromkeys(KINDS, 0)
-        for kind in self._open.values():
-            out[kind] = out.get(kind, 0) + 1
-        return out
-
-    def counts(self) -> dict[str, int]:
-        """How many nodes of each kind are connected now."""
-        with self._lock:
-            return self._counts()
-
-
-def describe(counts: dict[str, int]) -> str:
-    """'3 clients, 0 peers, 1 router'."""
-    return ", ".join(f"{n} {kind}{'' if n == 1 else 's'}" for kind, n in counts.items())
-
-
-def _where(info: Any, zid: Any) -> str:
-    """' from tcp/1.2.3.4:5678' for the node `zid`'s link, as far as Zenoh tells."""
-    try:
-        dst = next((str(link.dst) for link in info.links() if link.zid == zid), None)
-    except Exception:  # a detail of a log line: never worth the router
-        return ""
-    return "" if dst is None else f" from {dst}"
-
-
-def run(cfg: RouterConfig, stop: StopFlag | None = None, log: Any = print) -> dict[str, Any]:
+def run(cfg: RouterConfig, stop: StopFlag | None = None, log: Any = say) -> dict[str, Any]:
     """Route until stopped, saying who connects and leaves; returns how long it ran and who connected."""
-    import zenoh
-
     stop = stop if stop is not None else StopFlag()
     conf = build_config(cfg.zenoh, default_listen=[ROUTER_ENDPOINT], default_connect=[])
     connections = Connections()
     t0 = time.monotonic()
     with open_session(conf) as session:
-        info = session.info
-
-        def on_transport(event: Any) -> None:
-            zid, kind = str(event.transport.zid), str(event.transport.whatami).lower()
-            if event.kind == zenoh.SampleKind.PUT:
-                connections.opened(zid, kind)
-                log(f"router: {kind} {zid} connected{_where(info, event.transport.zid)} "
-                    f"({describe(connections.counts())})")
-            else:
-                connections.closed(zid)
-                log(f"router: {kind} {zid} left ({describe(connections.counts())})")
-
-        listener = info.declare_transport_events_listener(on_transport, history=True)
         log(f"router: {cfg.zenoh.mode} {session.zid()} listening on {cfg.zenoh.listen or [ROUTER_ENDPOINT]}")
+        listener = watch_connections(session, "router", log, connections, client_of_routers=False)
         last = t0
         while not stop:
             now = time.monotonic()

@@ -293,6 +293,17 @@ def entry_point(prog: str, config_type: type[T], run: Callable[[T], object], des
     return cli_main(prog, body)
 
 
+_SAY_LOCK = threading.Lock()
+
+
+def say(message: str) -> None:
+    """A process's log line on stdout, whole: `print` writes the text and its newline apart, so two threads (the
+    loop and a Zenoh callback) could run their lines together."""
+    with _SAY_LOCK:
+        sys.stdout.write(f"{message}\n")
+        sys.stdout.flush()
+
+
 def write_json(path: Path | None, data: object) -> None:
     """Write `data` as indented JSON to `path` (folders made as needed); nothing when `path` is None."""
     import json

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import re
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from shared.errors import ConfigError
 
@@ -97,3 +99,79 @@ def open_session(conf):
                 " (is a router listening there? start plbm-router, or check --zenoh.connect)"
                 if "Unable to connect" in text else "")
         raise SessionError(f"could not open the Zenoh session: {text}{hint}") from exc
+
+
+KINDS = ("client", "peer", "router")  # Zenoh's kinds of node, as its `WhatAmI` prints them
+
+
+class Connections:
+    """The nodes a session is connected to, by Zenoh id, from its transport events (Zenoh's threads call `opened`
+    and `closed`; a status line reads `counts`)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._open: dict[str, str] = {}  # zid -> kind
+        self.seen = dict.fromkeys(KINDS, 0)  # connections opened since the start, by kind
+        self.peak = dict.fromkeys(KINDS, 0)  # the most connected at once, by kind
+
+    def opened(self, zid: str, kind: str) -> None:
+        with self._lock:
+            self._open[zid] = kind
+            self.seen[kind] = self.seen.get(kind, 0) + 1
+            self.peak[kind] = max(self.peak.get(kind, 0), self._counts().get(kind, 0))
+
+    def closed(self, zid: str) -> str | None:
+        """Forget `zid`; the kind it had (None when it was never seen open)."""
+        with self._lock:
+            return self._open.pop(zid, None)
+
+    def _counts(self) -> dict[str, int]:
+        out = dict.fromkeys(KINDS, 0)
+        for kind in self._open.values():
+            out[kind] = out.get(kind, 0) + 1
+        return out
+
+    def counts(self) -> dict[str, int]:
+        """How many nodes of each kind are connected now."""
+        with self._lock:
+            return self._counts()
+
+
+def describe(counts: dict[str, int]) -> str:
+    """'3 clients, 0 peers, 1 router'."""
+    return ", ".join(f"{n} {kind}{'' if n == 1 else 's'}" for kind, n in counts.items())
+
+
+def _remote_address(info: Any, zid: Any) -> str | None:
+    """The address of the node `zid`'s link, as far as Zenoh tells."""
+    try:
+        return next((str(link.dst) for link in info.links() if link.zid == zid), None)
+    except Exception:  # a detail of a log line: never worth the process
+        return None
+
+
+def watch_connections(session: Any, prog: str, log: Callable[[str], None],
+                      connections: Connections | None = None, client_of_routers: bool = True) -> Any:
+    """Log every node `session` connects to or loses (its kind, Zenoh id and address), the counts of `connections`
+    (kept up to date when given) after each; returns the listener, to undeclare. A process that connects to routers
+    (`client_of_routers`) connects again by itself once a lost one is back; its line says so, since its frames stop
+    meanwhile."""
+    import zenoh
+
+    info = session.info
+
+    def on_event(event: Any) -> None:
+        zid, kind = str(event.transport.zid), str(event.transport.whatami).lower()
+        if event.kind == zenoh.SampleKind.PUT:
+            if connections is not None:
+                connections.opened(zid, kind)
+            where = _remote_address(info, event.transport.zid)
+            line = f"{prog}: {kind} {zid} connected" + (f" from {where}" if where else "")
+        else:
+            if connections is not None:
+                connections.closed(zid)
+            line = f"{prog}: {kind} {zid} left" + (
+                "; Zenoh connects again once it is back" if kind == "router" and client_of_routers else "")
+        log(line + (f" ({describe(connections.counts())})" if connections is not None else ""))
+
+    return info.declare_transport_events_listener(on_event, history=True)

@@ -97,3 +97,39 @@ def test_a_mesh_of_two_site_routers_carries_a_session_and_says_who_connected(lau
     summary = json.loads((tmp_path / "a.json").read_text())
     assert summary["connections_seen"] == {"client": 1, "peer": 0, "router": 1}
     assert summary["peak_connected"]["client"] == 1
+
+
+def test_a_restarted_router_is_connected_to_again_and_the_frames_resume(launcher, tmp_path):
+    """A site's router stops and starts again on its address: the robot and the operator, its clients, say they
+    lost it, Zenoh connects them again by itself, and the operator's later frames reach the robot."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    client = ("--session", "lobby", "--zenoh.mode", "client", "--zenoh.connect", endpoint)
+    router = launcher.start("router-1", "router.main", "--zenoh.listen", endpoint)
+    router.wait_for("router: router", 30)
+    out = tmp_path / "robot"
+    robot = launcher.start("robot", "robot_server.main", *client, "--out", str(out), "--rerun", "off",
+                           "--associator", str(out / "assoc.npz"), "--summary", str(out / "summary.json"),
+                           "--log-seqs")
+    robot.wait_for("robot: listening", 60)
+    operator = launcher.start("operator", "operator_client.main", *client, "--no-keyboard", "--duration-s", "16",
+                              "--summary", str(tmp_path / "operator.json"))
+    operator.wait_for("operator: a robot is subscribed", 60)
+    time.sleep(3.0)
+    assert router.stop(30) == 0
+    robot.wait_for("left; Zenoh connects again once it is back", 15)
+    operator.wait_for("left; Zenoh connects again once it is back", 15)
+    time.sleep(1.0)
+    again = launcher.start("router-2", "router.main", "--zenoh.listen", endpoint)
+    again.wait_for("(2 clients, 0 peers, 0 routers)", 30)  # both came back by themselves
+    assert operator.popen.wait(60) == 0, operator.text()
+    time.sleep(0.3)
+    robot.stop(60)
+    got = json.loads((out / "summary.json").read_text())
+    sent = json.loads((tmp_path / "operator.json").read_text())["frames_sent"]
+    seqs = sorted(q for _, q in got["accepted_seqs"])
+    gaps = np.diff(seqs)
+    assert gaps.max() >= 30  # the outage: at least a second of frames went nowhere
+    after = [q for q in seqs if q > seqs[int(np.argmax(gaps))]]
+    assert len(after) > 60 and max(after) >= sent - 15  # two seconds and more after it, up to the operator's end
+    lines = [line for line in robot.text().splitlines() if line.startswith("robot: router ")]
+    assert [line.split()[-1] if "left" not in line else "left" for line in lines] == [endpoint, "left", endpoint]

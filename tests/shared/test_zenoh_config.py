@@ -1,4 +1,5 @@
-"""The Zenoh flags every process takes: endpoints are checked when the flags are parsed, before anything starts."""
+"""The Zenoh flags every process takes: endpoints are checked when the flags are parsed, before anything starts; the
+account of who a session is connected to."""
 
 import re
 import socket
@@ -6,7 +7,7 @@ import socket
 import pytest
 
 from shared.errors import ConfigError
-from shared.zenoh_config import SessionError, ZenohArgs, build_config, open_session
+from shared.zenoh_config import Connections, SessionError, ZenohArgs, build_config, describe, open_session
 
 
 @pytest.mark.parametrize("endpoint", ["tcp/127.0.0.1:7447", "tcp/[::1]:0", "tls/robot.site:7447", "udp/10.0.0.2:7447",
@@ -48,3 +49,17 @@ def test_a_port_in_use_is_one_line_that_names_it_without_zenohs_source_locations
             open_session(build_config(ZenohArgs(listen=[f"tcp/127.0.0.1:{port}"])))
     text = str(err.value)
     assert str(port) in text and "--zenoh.listen" in text and ".rs:" not in text and "\n" not in text
+
+
+def test_the_router_counts_who_is_connected_by_kind_with_the_peak_and_every_connection_seen():
+    c = Connections()
+    c.opened("a", "client")
+    c.opened("b", "client")
+    c.opened("r", "router")
+    assert c.counts() == {"client": 2, "peer": 0, "router": 1}
+    assert c.closed("a") == "client" and c.closed("a") is None  # a second close of the same node: nothing to forget
+    c.opened("a", "client")  # it came back
+    c.closed("b")
+    assert c.counts() == {"client": 1, "peer": 0, "router": 1}
+    assert c.seen == {"client": 3, "peer": 0, "router": 1} and c.peak == {"client": 2, "peer": 0, "router": 1}
+    assert describe(c.counts()) == "1 client, 0 peers, 1 router"
