@@ -452,9 +452,10 @@ def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem
             "tick_late_ms_p99", "age_at_use_ms_p99", "frames_sent", "frames_received",
             "frames_rejected", "frames_wrong_session", "robot_cpu_pct_per_session", "operator_cpu_pct_per_session",
             "router_cpu_pct", *(("listener_ms_p99", "probe_ms_p99") if probes else ()))
-    print(" ".join(f"{k:>14s}" for k in keys))
-    for row in result["results"]:
-        print(" ".join(f"{row[k]!s:>14s}" for k in keys))
+    cells = [list(keys), *[[str(row[k]) for k in keys] for row in result["results"]]]
+    widths = [max(len(line[i]) for line in cells) for i in range(len(keys))]
+    for line in cells:
+        print("  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)))
     print(json.dumps(result["checks"]), f"p99 ratio {result['p99_ratio_most_over_one']} (the slowest session's "
           f"{result['worst_session_p99_ratio_most_over_one']}), sessions within 2x {result['sessions_within_2x']}")
 
