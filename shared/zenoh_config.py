@@ -1,4 +1,5 @@
-"""The one place a `zenoh.Config` is built (DESIGN §2): loopback endpoints, peer mode, multicast scouting off."""
+"""The one place a `zenoh.Config` is built (DESIGN §2): loopback endpoints, peer mode, multicast scouting off; and the
+account of who a session is connected to, for the processes' logs."""
 
 from __future__ import annotations
 
