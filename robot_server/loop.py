@@ -280,10 +280,9 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                               "contacts": robot.contacts.table + robot.contacts.audience + robot.contacts.self,
                               "last_line_cuts": 0 if pipeline.guard is None else pipeline.guard.cut,
                               "replans": brain.counters.replans})
-        for event in receiver.events:
+        for event in receiver.take_events():
             recorder.event(tick, event)
             log(f"robot: {event}")
-        receiver.events.clear()
         if publish_state is not None and now - last_state >= 1.0 / timing.state_hz:
             last_state = now
             publish_state({"tick": tick, "t_ns": time.time_ns(), "source": result.source,

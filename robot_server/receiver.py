@@ -102,7 +102,9 @@ class Receiver:
             if reason is not None:
                 self.rejected[reason] = self.rejected.get(reason, 0) + 1
                 return
-            if previous_run is not None and frame.run != previous_run:
+            if previous_run is None:
+                self.events.append(f"the operator's frames are arriving (run {frame.run:016x})")
+            elif frame.run != previous_run:
                 self.events.append(f"run {frame.run:016x} took over from {previous_run:016x}")
             self.accepted += 1
             if frame.run == previous_run:
@@ -120,6 +122,12 @@ class Receiver:
             if self._slot is not None:
                 self.overwritten += 1
             self._slot = Received(frame, recv_ns, stages, self._lost)
+
+    def take_events(self) -> list[str]:
+        """What happened on the link since the last call (a first run's frames, a run taking over), oldest first."""
+        with self._lock:
+            out, self.events = self.events, []
+        return out
 
     def close(self) -> None:
         """Take no more frames: the session's figures are final from here, even while Zenoh still delivers."""

@@ -164,3 +164,16 @@ def test_the_frame_rate_is_read_from_the_frames_and_an_unlockable_one_is_named()
     r = fed(25.0, 6.0)
     r.add(2, 0, int(200e9))  # another operator run: its rate is not known yet
     assert r.run == 2 and r.hz is None
+
+
+def test_the_link_says_when_the_operators_frames_start_and_when_another_run_takes_over():
+    r = Receiver("default", SIZES, NoLoss())
+    r.on_bytes(b"\xff")  # a reject is counted, not told
+    assert r.take_events() == []
+    r.on_bytes(_frame(1, run=0xA))
+    r.on_bytes(_frame(2, run=0xA))
+    assert r.take_events() == [f"the operator's frames are arriving (run {0xA:016x})"]
+    assert r.take_events() == []  # taken once
+    r.filter.takeover_ns = 0  # the run counts as silent at once: a restarted operator takes over
+    r.on_bytes(_frame(1, run=0xB))
+    assert r.take_events() == [f"run {0xB:016x} took over from {0xA:016x}"]
