@@ -116,7 +116,7 @@ def run_sessions(n: int, seconds: float, netem: bool, out: Path, loss_rate: floa
         "transport_ms_p50": round(float(np.percentile(pooled, 50)), 3) if len(pooled) else None,
         "transport_ms_p99": round(float(np.percentile(pooled, 99)), 3) if len(pooled) else None,
         # the slowest session's own p99 (600 frames in 20 s): the worst-off operator's, and of n noisy estimates
-        # the largest, so above the pooled p99 even when every session's latency is alike
+        # the largest, so it tends to lie above the pooled p99 even when every session's latency is alike
         "transport_ms_p99_worst_session": round(float(max(t["p99"] for t in transport)), 3),
         "tick_late_ms_p99": round(float(max(rb["timer_late_ms"]["p99"] for rb in robo)), 3),
         # the sender's share of the transport: an operator's msgpack encoding and its Zenoh put call, the slowest
