@@ -15,7 +15,7 @@ import msgpack
 
 from shared.errors import require_positive
 from shared.loss import Delivery, LossModel, make_loss
-from shared.process import StopFlag, entry_point, say, write_json
+from shared.process import StopFlag, check_writable, entry_point, say, write_json
 from shared.wire import MAX_FRAME_BYTES, key_netem_style, key_operator_style
 from shared.zenoh_config import (
     EPHEMERAL_LOOPBACK,
@@ -149,6 +149,7 @@ def run(cfg: NetemConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
     import zenoh
 
     stop = stop if stop is not None else StopFlag()
+    check_writable("--summary", cfg.summary)
     model = make_loss(cfg.loss_rate, cfg.burst_len, cfg.seed, cfg.delay_ms, cfg.jitter_ms, cfg.duplicate_rate,
                       cfg.reorder_rate)
     conf = build_config(cfg.zenoh, default_listen=[EPHEMERAL_LOOPBACK], default_connect=[ROBOT_ENDPOINT])

@@ -22,7 +22,16 @@ from shared.errors import ConfigError, require_positive
 from shared.face_features import face_features
 from shared.metrics import Window
 from shared.models.bundle import Models
-from shared.process import RateTimer, StopFlag, compute_slice, entry_point, freeze_heap, say, write_json
+from shared.process import (
+    RateTimer,
+    StopFlag,
+    check_writable,
+    compute_slice,
+    entry_point,
+    freeze_heap,
+    say,
+    write_json,
+)
 from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
 from shared.zenoh_config import (
     EPHEMERAL_LOOPBACK,
@@ -231,6 +240,8 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = say) -> di
     import zenoh
 
     stop = stop if stop is not None else StopFlag()
+    check_writable("--summary", cfg.summary)
+    check_writable("--preview", cfg.preview)
     models = Models.load(cfg.models, cfg.face_models)
     decoupling = Decoupling(parse_schedule(cfg.decouple))
     run_id = secrets.randbits(64)

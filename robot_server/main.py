@@ -24,7 +24,7 @@ from shared.errors import ConfigError, require_positive
 from shared.loss import make_loss
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
-from shared.process import StopFlag, compute_slice, entry_point, say, write_json
+from shared.process import StopFlag, check_writable, compute_slice, entry_point, say, write_json
 from shared.wire import encode_state, key_netem_style, key_operator_style, key_robot_state
 from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config, open_session, watch_connections
 
@@ -98,7 +98,9 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
 
     stop = stop if stop is not None else StopFlag()
     out_dir = cfg.out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    for flag, target in (("--summary", cfg.summary), ("--associator", cfg.associator), ("--video", cfg.video)):
+        check_writable(flag, target)
+    check_writable("--out", out_dir, folder=True)
     models = Models.load(cfg.models, cfg.face_models)
     sizes = (models.face_encoder.style_size, models.face_encoder.style_size, models.gesture_encoder.style_size)
     associator = load_associator(cfg.associator, sizes, log)

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shared.process import StopFlag, entry_point, say, write_json
+from shared.errors import ConfigError, require_positive
+from shared.process import StopFlag, check_writable, entry_point, say, write_json
 from shared.zenoh_config import (
     ROUTER_ENDPOINT,
     Connections,
@@ -34,10 +35,18 @@ class RouterConfig:
     status_every_s: float = 30.0  # one status line this often
     summary: Path | None = None  # write the exit summary here as JSON
 
+    def __post_init__(self) -> None:
+        require_positive("--status-every-s", self.status_every_s)
+        require_positive("--duration-s", self.duration_s, "run until stopped")
+        if self.zenoh.mode == "client":
+            raise ConfigError("--zenoh.mode client: plbm-router is the router the clients connect to; run it as "
+                              "a router (the default) or a peer")
+
 
 def run(cfg: RouterConfig, stop: StopFlag | None = None, log: Any = say) -> dict[str, Any]:
     """Route until stopped, saying who connects and leaves; returns how long it ran and who connected."""
     stop = stop if stop is not None else StopFlag()
+    check_writable("--summary", cfg.summary)
     conf = build_config(cfg.zenoh, default_listen=[ROUTER_ENDPOINT], default_connect=[])
     connections = Connections()
     t0 = time.monotonic()

@@ -10,6 +10,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -302,6 +303,26 @@ def say(message: str) -> None:
     with _SAY_LOCK:
         sys.stdout.write(f"{message}\n")
         sys.stdout.flush()
+
+
+def check_writable(flag: str, path: Path | None, folder: bool = False) -> None:
+    """A file a process will write (a summary, what the robot learns, a video), or with `folder` a folder it writes
+    into, can be written there: the folder is made now and a scratch file tried in it, so a bad path fails at the
+    start with a clear error, not at the end of a session whose figures it would lose."""
+    from shared.errors import ConfigError
+
+    if path is None:
+        return
+    path = Path(path)
+    if not folder and path.is_dir():
+        raise ConfigError(f"{flag} {path}: that is a folder; give a file's name")
+    where = path if folder else path.parent
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=where, prefix=".plbm-write-check-"):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"{flag} {path}: cannot write there ({exc.strerror or exc})") from None
 
 
 def write_json(path: Path | None, data: object) -> None:

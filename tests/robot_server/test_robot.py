@@ -134,6 +134,7 @@ def test_out_of_range_robot_flags_are_one_clear_line_and_exit_2(flags, message, 
 @pytest.mark.parametrize(("flags", "message"), [
     (["--state-hz", "0"], "--state-hz must be positive"),
     (["--duration-s", "-1"], "--duration-s must be positive"),
+    (["--summary", "/proc/plbm/summary.json"], "--summary /proc/plbm/summary.json: cannot write there"),
 ])
 def test_out_of_range_server_flags_are_one_clear_line_and_exit_2(flags, message, capsys):
     from robot_server.main import main

@@ -163,3 +163,21 @@ def test_a_process_stuck_in_native_code_writes_its_stacks_before_the_launcher_ki
         if popen.poll() is None:
             popen.kill()
             popen.wait(5)
+
+
+def test_a_file_a_process_will_write_is_checked_where_it_goes_before_the_session(tmp_path):
+    """`check_writable`: its folder is made and tried at once; a folder given for a file, or a place no file can go,
+    is one clear error; nothing is left behind."""
+    from shared.errors import ConfigError
+    from shared.process import check_writable
+
+    check_writable("--summary", tmp_path / "new" / "deeper" / "summary.json")
+    assert (tmp_path / "new" / "deeper").is_dir() and not list((tmp_path / "new" / "deeper").iterdir())
+    check_writable("--out", tmp_path / "runs" / "today", folder=True)
+    assert (tmp_path / "runs" / "today").is_dir()
+    check_writable("--summary", None)  # not asked for: nothing to check
+    with pytest.raises(ConfigError, match="that is a folder"):
+        check_writable("--summary", tmp_path)
+    (tmp_path / "a-file").write_text("x")
+    with pytest.raises(ConfigError, match=r"--associator .*a-file/assoc.npz: cannot write there"):
+        check_writable("--associator", tmp_path / "a-file" / "assoc.npz")  # under a file, no folder can be made

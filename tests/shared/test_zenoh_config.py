@@ -63,3 +63,16 @@ def test_the_router_counts_who_is_connected_by_kind_with_the_peak_and_every_conn
     assert c.counts() == {"client": 1, "peer": 0, "router": 1}
     assert c.seen == {"client": 3, "peer": 0, "router": 1} and c.peak == {"client": 2, "peer": 0, "router": 1}
     assert describe(c.counts()) == "1 client, 0 peers, 1 router"
+
+
+@pytest.mark.parametrize(("flags", "message"), [
+    (["--status-every-s", "0"], "--status-every-s must be positive"),
+    (["--duration-s", "-1"], "--duration-s must be positive"),
+    (["--zenoh.mode", "client"], "--zenoh.mode client: plbm-router is the router the clients connect to"),
+])
+def test_bad_router_flags_are_one_clear_line_and_exit_2(flags, message, capsys):
+    from router.main import main
+
+    assert main(flags) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith(f"plbm-router: error: {message}"), last
