@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
 import tyro
 
-from shared.process import cli_main
+from shared.process import check_writable, cli_main
 
 JsonFlag = Annotated[bool, tyro.conf.arg(name="json")]
 
@@ -460,6 +463,23 @@ def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem
           f"{result['worst_session_p99_ratio_most_over_one']}), sessions within 2x {result['sessions_within_2x']}")
 
 
+def _out_checked(command: Callable[..., None]) -> Callable[..., None]:
+    """`command` with its `--out` (a folder, or a file such as the report's) tried before it runs: an experiment
+    can take an hour, and one whose results cannot be written should fail before, not after."""
+    signature = inspect.signature(command)
+
+    @functools.wraps(command)
+    def checked(*args: Any, **kwargs: Any) -> None:
+        bound = signature.bind_partial(*args, **kwargs)
+        bound.apply_defaults()
+        out = bound.arguments.get("out")
+        if out is not None:
+            check_writable("--out", Path(out), folder=not Path(out).suffix)
+        command(*args, **kwargs)
+
+    return checked
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `plbm-lab`."""
     np.seterr(all="ignore")
@@ -467,6 +487,7 @@ def main(argv: list[str] | None = None) -> int:
                                 "predictability": predictability, "associator": associator,
                                 "datastats": datastats, "reconstruct": reconstruct, "bench": bench,
                                 "report": report, "faults": faults, "soak": soak, "scale": scale}
+    commands = {name: _out_checked(fn) for name, fn in commands.items()}
     return cli_main("plbm-lab", lambda: tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab"))
 
 

@@ -185,6 +185,9 @@ def test_decoder_settles_into_a_style_from_a_wrong_start(models):
     (["soak", "--minutes", "-1"], "--minutes must be positive, got -1"),
     (["predictability", "--lags", "0"], "--lags must be at least 1, got 0"),
     (["report", "--collect", "/no/such/run"], "--collect /no/such/run: no such folder"),
+    (["dropout", "--out", "/proc/plbm"], "--out /proc/plbm: cannot write there (No such file or directory)"),
+    (["report", "--out", "/proc/plbm/RESULTS.md"],
+     "--out /proc/plbm/RESULTS.md: cannot write there (No such file or directory)"),
 ])
 def test_the_labs_bad_flags_are_one_clear_line_before_any_work(argv, message, capsys):
     from experiments.cli import main
