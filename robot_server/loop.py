@@ -176,6 +176,29 @@ class FrameRate:
         return abs(ratio - round(ratio)) > self.tolerance * ratio
 
 
+class Silence:
+    """Says when the operator's frames have stopped for the watchdog's rest time (the arms go to rest) and when they
+    come back, for the robot's log: the status line every 5 s shows the source, not since when."""
+
+    def __init__(self, rest_s: float) -> None:
+        self.rest_s = rest_s
+        self.last_frame_s: float | None = None
+        self.silent = False
+
+    def update(self, now_s: float, got_frame: bool) -> str | None:
+        """This tick's line, if any: the rest reached, or the frames back after it."""
+        if got_frame:
+            line = None
+            if self.silent and self.last_frame_s is not None:
+                line = f"the operator's frames are back after {now_s - self.last_frame_s:.1f} s"
+            self.silent, self.last_frame_s = False, now_s
+            return line
+        if self.last_frame_s is None or self.silent or now_s - self.last_frame_s < self.rest_s:
+            return None
+        self.silent = True
+        return f"no frame from the operator for {self.rest_s:g} s: the arms rest until frames come back"
+
+
 def status_timing(slowest_ms: float, latest_ms: float, period_s: float) -> str:
     """The status line's timing: the slowest tick and the latest wake-up since the last line, and a plain word when
     the ticks fell behind the rate by more than a period (a machine whose cores other work keeps busy: a frame then
@@ -207,6 +230,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     operator_frame = 0  # the scenario frame the operator is at (its seq), advanced by ticks between frames
     run: int | None = None
     frame_rate = out.frame_rate = FrameRate(tick_hz)
+    silence = Silence(brain.cfg.rest_s)
     tick = 0
     slowest_ms = latest_ms = 0.0  # the slowest tick and the latest wake-up since the last status line
     while not stop:
@@ -233,6 +257,10 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
             out.handover_ms.add((taken_ns - got.recv_ns) / 1e6)
         else:
             operator_frame += 1
+        told = silence.update(now, got is not None)
+        if told is not None:
+            recorder.event(tick, told)
+            log(f"robot: {told}")
         landmarks = audience.read(operator_frame)
         z_a = None if landmarks is None else face_stream.push(landmarks)
         previous_q = pipeline.joints.safety.last

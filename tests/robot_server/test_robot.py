@@ -216,3 +216,16 @@ def test_the_status_line_says_when_the_ticks_fall_behind_the_rate():
     assert on_time == "slowest tick 4.2 ms, latest wake-up 0.3 ms"
     assert "behind the tick rate" in status_timing(4.2, 41.0, 1 / 30)
     assert "behind" not in status_timing(4.2, 30.0, 1 / 30)  # late, but within a period
+
+
+def test_the_robot_says_once_when_the_operators_frames_stop_for_the_rest_time_and_when_they_return():
+    from robot_server.loop import Silence
+
+    s = Silence(rest_s=4.0)
+    assert s.update(0.0, False) is None  # no frame ever: nothing stopped
+    assert s.update(1.0, True) is None
+    assert [s.update(t, False) for t in (2.0, 4.9)] == [None, None]  # holding, recalling: within the rest time
+    assert s.update(5.0, False) == "no frame from the operator for 4 s: the arms rest until frames come back"
+    assert s.update(9.0, False) is None  # said once
+    assert s.update(12.5, True) == "the operator's frames are back after 11.5 s"
+    assert s.update(12.6, True) is None
