@@ -228,7 +228,6 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     t0 = time.monotonic()
     last_status = last_state = last_save = t0
     operator_frame = 0  # the scenario frame the operator is at (its seq), advanced by ticks between frames
-    run: int | None = None
     frame_rate = out.frame_rate = FrameRate(tick_hz)
     silence = Silence(brain.cfg.rest_s)
     tick = 0
@@ -242,9 +241,6 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         frame = None
         if got is not None:
             f = got.frame
-            if f.run != run:
-                run = f.run
-                recorder.event(tick, f"new operator run {f.run:016x}")
             operator_frame = f.seq
             frame_rate.add(f.run, f.seq, f.t_ns)
             hint = frame_rate.hint()
