@@ -31,7 +31,7 @@ from shared.zenoh_config import (
 class NetemConfig:
     """The loss shim."""
 
-    session: str = "default"
+    session: str = "default"  # Zenoh session name in the key expressions (the operator's and the robot's)
     loss_rate: float = 0.0  # Bernoulli loss probability (or the stationary loss rate with --burst-len)
     burst_len: float | None = None  # Gilbert-Elliott bursts with this mean length [frames]
     delay_ms: float = 0.0  # fixed delay
@@ -39,8 +39,8 @@ class NetemConfig:
     duplicate_rate: float = 0.0  # probability a frame is delivered twice
     reorder_rate: float = 0.0  # probability a frame is held back behind later ones
     seed: int = 0  # the decisions are a function of (seed, run, seq)
-    duration_s: float | None = None
-    summary: Path | None = None
+    duration_s: float | None = None  # stop after this long; None runs until SIGINT/SIGTERM
+    summary: Path | None = None  # write the exit summary (the counts) here as JSON
     json: bool = False  # print the exit summary as JSON (the summary file is JSON either way)
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 

@@ -45,11 +45,11 @@ class RobotConfig:
     loss_seed: int = 0  # seed of the in-process loss decisions
     audience: str = "synthetic"  # synthetic | file:PATH (OpenFace CSV) | none: the robot camera's view of the audience
     scenario: ScenarioKind = "demo"  # the synthetic audience's scenario (as the operator's; seed: --seed)
-    scenario_sequences: int = 2
+    scenario_sequences: int = 2  # scenes of the audience's scenario played back to back, looped (as the operator's)
     models: str = "default"  # gesture checkpoint name or path prefix
-    face_models: str = "default"
+    face_models: str = "default"  # face encoder checkpoint name or path prefix
     associator: Path | None = Path("runs/associator.npz")  # learned associations, restored at start and saved
-    associator_save_every_s: float = 10.0
+    associator_save_every_s: float = 10.0  # save the learned associations this often, and at exit
     out: Path | None = None  # session folder; default runs/<time>/
     rerun: str = "file"  # file | spawn | connect ADDR | off
     # the live page's flags without a prefix: --view web, --view-host, --view-port, --view-camera-every-s
@@ -57,7 +57,7 @@ class RobotConfig:
     video: Path | None = None  # render the robot offscreen into this .mp4 after the session
     summary: Path | None = None  # write the exit summary here (default <out>/summary.json)
     state_hz: float = 5.0  # robot/state publish rate
-    status_every_s: float = 5.0
+    status_every_s: float = 5.0  # one status line in the log this often [s]
     log_seqs: bool = False  # list every accepted (run, seq) in the summary (to compare with offline loss masks), and
     # every accepted frame's transport [ms] (to pool the latencies of several sessions)
     json: bool = False  # print the exit summary as JSON (otherwise a few lines; the summary file is JSON either way)

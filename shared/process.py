@@ -271,6 +271,9 @@ def cli_main(prog: str, body: Callable[[], object], blas_threads: int | None = B
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # whoever read the output has gone (`--help | head`): nothing left to tell them
+        stdout_to_devnull()
+        return 141  # as a process the pipe's signal ended (128 + SIGPIPE)
     except Exception as exc:  # a process edge: say what went wrong and exit cleanly
         print(f"{prog}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
@@ -297,12 +300,28 @@ def entry_point(prog: str, config_type: type[T], run: Callable[[T], object], des
 _SAY_LOCK = threading.Lock()
 
 
+def stdout_to_devnull() -> None:
+    """Point stdout at /dev/null, once its reader has gone: a later write, and the interpreter's flush at exit,
+    then do nothing instead of raising BrokenPipeError again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # stdout is no file (a test's capture): nothing to redirect
+        pass
+
+
 def say(message: str) -> None:
     """A process's log line on stdout, whole: `print` writes the text and its newline apart, so two threads (the
-    loop and a Zenoh callback) could run their lines together."""
+    loop and a Zenoh callback) could run their lines together. When the log's reader has gone (a pipe closed), the
+    lines go nowhere and the process runs on: its session, what it learns and its summary file do not depend on
+    who reads its log."""
     with _SAY_LOCK:
-        sys.stdout.write(f"{message}\n")
-        sys.stdout.flush()
+        try:
+            sys.stdout.write(f"{message}\n")
+            sys.stdout.flush()
+        except BrokenPipeError:
+            stdout_to_devnull()
 
 
 def check_writable(flag: str, path: Path | None, folder: bool = False) -> None:

@@ -34,7 +34,7 @@ class SearchConfig:
     mutation_sigma: float = 0.6  # sigma of eq. (14), in standardized style units
     crossover_frac: float = 0.35  # share of a generation made by mask crossover, eq. (15)
     gamma: float = 0.5  # stop once some F_i < gamma (one collision point costs 1, so F < 0.5 means none)
-    max_iterations: int = 12
+    max_iterations: int = 12  # generations per replan at most (the budget may stop it sooner)
     budget_ms: float | None = 25.0  # wall-clock budget per replan (the p99 of its time); None: the iteration cap alone
     limit_ms: float = 30.0  # hard wall-clock limit per replan, kept through a stall of --search.stall-ms
     stall_ms: float = 7.0  # the pause a generation may suffer when the machine takes the core away

@@ -25,7 +25,7 @@ class DecoderTrainConfig:
     steps: int = 4000  # optimizer steps
     batch_size: int = 32  # sequences per step
     rollout_frames: tuple[int, int] = (20, 120)  # free-running length, growing from the first to the second
-    lr: float = 3e-3
+    lr: float = 3e-3  # Adam's learning rate at the start
     lr_final_frac: float = 0.1  # cosine decay to this fraction of lr
     band_frames: int = 25  # Sakoe-Chiba band of the DTW alignment (T)
     raw_mse_weight: float = 0.0  # unaligned MSE on top (0: the paper's eq. 29 alone; more damps the motion)
@@ -36,8 +36,8 @@ class DecoderTrainConfig:
     lost_mse_weight: float = 1.0  # anchored: raw MSE on the lost frames (the continuation the robot commands)
     anchored_dtw_weight: float = 1.0  # anchored: weight of the DTW-aligned MSE of the commanded sequence
     anchor_noise_std: float = 0.15  # anchored: the received poses carry tracker noise up to this std (standardized)
-    grad_clip: float = 1.0
-    threads: int = 2
+    grad_clip: float = 1.0  # the gradient's norm is clipped to this
+    threads: int = 2  # torch's CPU threads while training
     seed: int = 0
 
     def __post_init__(self) -> None:

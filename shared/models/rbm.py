@@ -14,16 +14,16 @@ import torch
 class RBMConfig:
     """How to train one RBM layer."""
 
-    n_hidden: int
+    n_hidden: int  # hidden units: the layer's output size
     hidden: Literal["binary", "relu"] = "binary"  # relu: noisy rectified units (Nair & Hinton, 2010)
     cd_steps: int = 1  # k of CD-k
-    epochs: int = 20
-    batch_size: int = 128
-    lr: float = 0.005
-    momentum: float = 0.9
-    weight_decay: float = 1e-4
+    epochs: int = 20  # passes over the training windows
+    batch_size: int = 128  # windows per gradient step
+    lr: float = 0.005  # learning rate of the contrastive-divergence step
+    momentum: float = 0.9  # of the gradient steps
+    weight_decay: float = 1e-4  # L2 pull of the weights towards 0
     sparsity_target: float = 0.1  # mean hidden activation to aim for; 0 turns it off
-    sparsity_cost: float = 0.05
+    sparsity_cost: float = 0.05  # weight of the pull towards sparsity_target
     seed: int = 0
 
 

@@ -31,8 +31,8 @@ class TrackerModel:
     model: Literal["pose_face", "holistic"] = "pose_face"  # pose_face (fast) or holistic (with hand models)
     model_complexity: int = 1  # the pose model; 1 is the only one inside the wheel (0 and 2 are downloaded)
     refine_face: bool = True  # the face mesh with irises and refined lips and eyes
-    min_detection_confidence: float = 0.5
-    min_tracking_confidence: float = 0.5
+    min_detection_confidence: float = 0.5  # MediaPipe's: the least score at which a person is found
+    min_tracking_confidence: float = 0.5  # MediaPipe's: below this the person is searched for again
 
 
 @contextmanager

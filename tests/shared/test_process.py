@@ -1,6 +1,7 @@
 """The process edge: the scheduler request (a short slice for the thread and every thread it starts), and the stop
 flag's watchdog for a stop that hangs."""
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -181,3 +182,39 @@ def test_a_file_a_process_will_write_is_checked_where_it_goes_before_the_session
     (tmp_path / "a-file").write_text("x")
     with pytest.raises(ConfigError, match=r"--associator .*a-file/assoc.npz: cannot write there"):
         check_writable("--associator", tmp_path / "a-file" / "assoc.npz")  # under a file, no folder can be made
+
+
+
+@contextlib.contextmanager
+def stdout_to_a_gone_reader():
+    """stdout a pipe whose reading end is already closed, as when `| head` has exited (set inside the test: pytest
+    puts its own capture back on sys.stdout between a fixture's set-up and the test)."""
+    read, write = os.pipe()
+    os.close(read)
+    out, before = open(write, "w", buffering=1), sys.stdout
+    sys.stdout = out
+    try:
+        yield out
+    finally:
+        sys.stdout = before
+        out.close()
+
+
+def test_a_log_line_to_a_reader_that_has_gone_is_dropped_and_the_process_runs_on():
+    from shared.process import say
+
+    with stdout_to_a_gone_reader() as out:
+        say("robot: a line nobody reads")  # EPIPE (Python ignores SIGPIPE, so the write raises): say keeps it
+        say("robot: the next one")  # stdout now leads to /dev/null
+        assert os.path.samefile(f"/proc/self/fd/{out.fileno()}", os.devnull)
+
+
+def test_a_command_whose_output_reader_has_gone_ends_quietly(capsys):
+    from shared.process import cli_main
+
+    def body():
+        print("usage: plbm-lab ...", flush=True)
+
+    with stdout_to_a_gone_reader():
+        assert cli_main("plbm-lab", body, blas_threads=None) == 141
+    assert "error" not in capsys.readouterr().err
