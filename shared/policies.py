@@ -63,64 +63,97 @@ class LinearExtrapolation(PosePolicy):
         return renormalize(self.last + self.velocity * min(self.since, self.max_ticks))
 
 
+class KalmanBank:
+    """Constant-velocity Kalman filters per feature that differ in the sensor noise they assume, run as one: every
+    tick predicts, a received pose corrects. A filter's covariance does not depend on the poses, so it is one 2 x 2
+    per filter for all features. State x (K, 2, F): position and velocity per tick."""
+
+    def __init__(self, initial: np.ndarray, process_noise: float, measurement_noise: tuple[float, ...] | list[float]
+                 ) -> None:
+        k = len(measurement_noise)
+        assert k >= 1, "at least one filter"
+        self.x = np.zeros((k, 2, NUM_FEATURES))
+        self.x[:, 0] = np.asarray(initial, dtype=np.float64)
+        self.p = np.tile(np.eye(2), (k, 1, 1))  # (K, 2, 2)
+        self.q = process_noise * np.array([[0.25, 0.5], [0.5, 1.0]])  # white-acceleration model, dt = 1 tick
+        self.r = np.asarray(measurement_noise, dtype=np.float64)  # (K,)
+
+    def tick(self, pose: np.ndarray | None) -> np.ndarray:
+        """Predict, then update with the pose when there is one; every filter's position estimate (K, F), raw."""
+        x, p = self.x, self.p
+        x[:, 0] += x[:, 1]  # F = [[1, 1], [0, 1]]
+        p00, p01, p10, p11 = p[:, 0, 0], p[:, 0, 1], p[:, 1, 0], p[:, 1, 1]
+        p = np.stack([np.stack([p00 + p01 + p10 + p11, p01 + p11], -1), np.stack([p10 + p11, p11], -1)], 1) + self.q
+        if pose is not None:
+            innov = np.asarray(pose, dtype=np.float64) - x[:, 0]  # (K, F)
+            gain = p[:, :, 0] / (p[:, 0, 0] + self.r)[:, None]  # (K, 2)
+            x += gain[:, :, None] * innov[:, None, :]
+            p = p - gain[:, :, None] * p[:, None, 0, :]
+        self.p = p
+        return x[:, 0].copy()
+
+    def predictions(self) -> np.ndarray:
+        """Every filter's pose for the next tick (K, F), renormalized, without taking a tick."""
+        return renormalize(self.x[:, 0] + self.x[:, 1])
+
+
 class ConstantVelocityKalman(PosePolicy):
-    """A constant-velocity Kalman filter per feature: predicts every tick, corrects when a pose arrives.
+    """A constant-velocity Kalman filter per feature: predicts every tick, corrects when a pose arrives (a bank of
+    one `KalmanBank` filter).
 
     The noise defaults are placeholders: the experiments tune both on validation clips (experiments/tuning.py).
     """
 
     def __init__(self, initial: np.ndarray, process_noise: float = 1e-3, measurement_noise: float = 1e-4) -> None:
         super().__init__(initial)
-        self.x = np.stack([self.initial, np.zeros(NUM_FEATURES)])  # (2, F): position, velocity per tick
-        self.p = np.tile(np.eye(2)[:, :, None], (1, 1, NUM_FEATURES)) * 1.0  # (2, 2, F)
-        self.q = process_noise * np.array([[0.25, 0.5], [0.5, 1.0]])  # white-acceleration model, dt = 1 tick
-        self.r = measurement_noise
+        self.bank = KalmanBank(self.initial, process_noise, [measurement_noise])
+
+    @property
+    def x(self) -> np.ndarray:
+        """(2, F): position and velocity per tick."""
+        return self.bank.x[0]
 
     def tick(self, pose: np.ndarray | None) -> np.ndarray:
         """Predict, then update with the pose when there is one."""
-        f = np.array([[1.0, 1.0], [0.0, 1.0]])
-        self.x = f @ self.x
-        self.p = np.einsum("ij,jkf,lk->ilf", f, self.p, f) + self.q[:, :, None]
-        if pose is not None:
-            innov = np.asarray(pose, dtype=np.float64) - self.x[0]
-            s = self.p[0, 0] + self.r
-            gain = self.p[:, 0] / s  # (2, F)
-            self.x = self.x + gain * innov
-            self.p = self.p - gain[:, None] * self.p[0][None]
-        return renormalize(self.x[0])
+        return renormalize(self.bank.tick(pose)[0])
 
 
-class GaussianProcessPredictor:
-    """The next pose as a Gaussian process's mean given the last `lags` received poses at the ticks they came: a
-    squared-exponential kernel of length scale `ell` ticks (how long the motion keeps its course) around an unknown
-    constant level (ordinary kriging: the weights sum to one, so a pose at rest is predicted as it is), each feature
-    alike. A linear predictor of the received poses that needs no two of them on consecutive ticks: lost frames are
-    simply not among its samples. The length scale that fits a motion depends on how fast it changes at the tick
-    rate, so the gap fill holds a few and weighs them by how well they predict (`GapPredictors`). The weights depend
-    only on the sample ticks, so they are kept per pattern."""
+class GaussianProcessBank:
+    """The next pose as a Gaussian process's mean given the last `lags` received poses at the ticks they came, one
+    per length scale: a squared-exponential kernel of length scale `ell` ticks (how long the motion keeps its course)
+    around an unknown constant level (ordinary kriging: the weights sum to one, so a pose at rest is predicted as it
+    is), each feature alike. A linear predictor of the received poses that needs no two of them on consecutive ticks:
+    lost frames are simply not among its samples. The length scale that fits a motion depends on how fast it changes
+    at the tick rate, so the gap fill holds a few and weighs them by how well they predict (`GapPredictors`); they
+    share their samples. The weights depend only on the sample ticks, so they are kept per pattern."""
 
-    def __init__(self, initial: np.ndarray, ell: float, lags: int = 8, noise: float = 1e-5) -> None:
-        assert ell > 0 and lags >= 1, f"bad length scale {ell} or lags {lags}"
-        self.ell, self.lags, self.noise = ell, lags, noise
+    def __init__(self, initial: np.ndarray, ells: tuple[float, ...] | list[float], lags: int = 8,
+                 noise: float = 1e-5) -> None:
+        assert all(ell > 0 for ell in ells) and lags >= 1, f"bad length scales {ells} or lags {lags}"
+        self.ells, self.lags, self.noise = tuple(float(e) for e in ells), lags, noise
         self.t = 0  # this tick
         self.ticks: list[int] = [0]  # the received poses' ticks, oldest first
         self.poses: list[np.ndarray] = [np.asarray(initial, dtype=np.float64)]
         self._weights: dict[tuple[int, ...], np.ndarray] = {}
 
-    def _kernel(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return np.asarray(np.exp(-((a[:, None] - b[None, :]) ** 2) / (2.0 * self.ell**2)))
+    def _solve(self, ago: tuple[int, ...]) -> np.ndarray:
+        """The kriging weights of the samples `ago` ticks before the predicted one, per length scale (E, n)."""
+        x = -np.asarray(ago, dtype=np.float64)
+        n = len(x)
+        out = np.empty((len(self.ells), n))
+        for e, ell in enumerate(self.ells):
+            system = np.ones((n + 1, n + 1))
+            system[:n, :n] = np.exp(-((x[:, None] - x[None, :]) ** 2) / (2.0 * ell**2)) + self.noise * np.eye(n)
+            system[n, n] = 0.0
+            out[e] = np.linalg.solve(system, np.r_[np.exp(-(x**2) / (2.0 * ell**2)), 1.0])[:n]
+        return out
 
     def predict(self) -> np.ndarray:
-        """The next tick's pose (F,), without taking a tick."""
+        """The next tick's pose per length scale (E, F), without taking a tick."""
         ago = tuple(self.t + 1 - k for k in self.ticks)  # how many ticks before the predicted one each sample is
         w = self._weights.get(ago)
         if w is None:
-            x = -np.asarray(ago, dtype=np.float64)
-            n = len(x)
-            system = np.ones((n + 1, n + 1))
-            system[:n, :n] = self._kernel(x, x) + self.noise * np.eye(n)
-            system[n, n] = 0.0
-            w = np.linalg.solve(system, np.r_[self._kernel(np.zeros(1), x)[0], 1.0])[:n]
+            w = self._solve(ago)
             if len(self._weights) < 4096:
                 self._weights[ago] = w
         return np.asarray(w @ np.asarray(self.poses))
@@ -132,6 +165,18 @@ class GaussianProcessPredictor:
             self.ticks.append(self.t)
             self.poses.append(np.asarray(pose, dtype=np.float64))
             del self.ticks[: -self.lags], self.poses[: -self.lags]
+
+
+class GaussianProcessPredictor(GaussianProcessBank):
+    """One length scale of `GaussianProcessBank`: `predict` gives its pose (F,)."""
+
+    def __init__(self, initial: np.ndarray, ell: float, lags: int = 8, noise: float = 1e-5) -> None:
+        super().__init__(initial, (ell,), lags, noise)
+        self.ell = ell
+
+    def predict(self) -> np.ndarray:
+        """The next tick's pose (F,), without taking a tick."""
+        return super().predict()[0]
 
 
 class GapPredictors:
@@ -156,12 +201,13 @@ class GapPredictors:
                  gp_ells: tuple[float, ...] = ()) -> None:
         assert len(measurement_noise) >= 1, "at least one Kalman filter"
         assert horizons >= 1, "at least one horizon"
-        self.kalmans = [ConstantVelocityKalman(initial, process_noise, r) for r in measurement_noise]
-        self.gps = [GaussianProcessPredictor(initial, ell) for ell in gp_ells]
+        self.kalmans = KalmanBank(initial, process_noise, measurement_noise)
+        self.gps = GaussianProcessBank(initial, gp_ells) if gp_ells else None
+        self.n_gps = len(gp_ells)
         self.smoothest = int(np.argmax(measurement_noise))  # the filter that trusts the sensor least
         # mean squared prediction error of each predictor (as `_predictions`) h ticks after the last received pose,
         # h = 1 ... horizons (the last also for every longer gap), scored on the received poses at that horizon
-        self.error = np.full((horizons, len(self.kalmans) + 2 + len(self.gps)), 1e-3)
+        self.error = np.full((horizons, len(measurement_noise) + 2 + self.n_gps), 1e-3)
         self.rate = 1.0 - float(np.exp(-1.0 / error_frames))
         self.scored = np.zeros(horizons, dtype=np.int64)  # poses scored per horizon: the mean is over these until
         # there are `error_frames` of them
@@ -175,9 +221,10 @@ class GapPredictors:
     def _predictions(self, decoded: np.ndarray) -> np.ndarray:
         """Each predictor's pose for this tick (decoder, the filters, hold, the Gaussian processes), without taking a
         tick."""
-        filters = [renormalize(k.x[0] + k.x[1]) for k in self.kalmans]
-        gps = [renormalize(g.predict()) for g in self.gps]
-        return np.stack([decoded + self.bias, *filters, self.last, *gps])
+        rows = [(decoded + self.bias)[None], self.kalmans.predictions(), self.last[None]]
+        if self.gps is not None:
+            rows.append(renormalize(self.gps.predict()))
+        return np.concatenate(rows)
 
     def _weights(self, h: int = 1) -> np.ndarray:
         """The predictors' weights h ticks after the last received pose: by their errors at that horizon, or at the
@@ -195,29 +242,28 @@ class GapPredictors:
         self.scored[b] += 1
         miss = np.sum((self._predictions(decoded) - pose) ** 2, axis=1)
         self.error[b] += max(self.rate, 1.0 / self.scored[b]) * (miss - self.error[b])
-        filtered = [k.tick(pose) for k in self.kalmans]
-        for g in self.gps:
-            g.tick(pose)
-        estimates = np.stack([pose, *filtered, filtered[self.smoothest], *[pose for _ in self.gps]])
+        filtered = renormalize(self.kalmans.tick(pose))
+        if self.gps is not None:
+            self.gps.tick(pose)
+        estimates = np.concatenate([pose[None], filtered, filtered[self.smoothest][None],
+                                    np.broadcast_to(pose, (self.n_gps, len(pose)))])
         self.bias, self.last, self.weights, self.since = pose - decoded, np.array(pose, dtype=np.float64), None, 0
         return np.asarray(self._weights() @ estimates)
 
     def seed(self, poses: np.ndarray) -> None:
         """Take in poses already known (a decoder's context): the filters' states and the held pose."""
         for pose in np.asarray(poses, dtype=np.float64):
-            for k in self.kalmans:
-                k.tick(pose)
-            for g in self.gps:
-                g.tick(pose)
+            self.kalmans.tick(pose)
+            if self.gps is not None:
+                self.gps.tick(pose)
         self.last = np.array(poses[-1], dtype=np.float64)
 
     def lost(self, decoded: np.ndarray) -> np.ndarray:
         """A lost tick: the blend's pose (`decoded`: the decoder's continuation this tick), not renormalized."""
         predicted = self._predictions(decoded)  # a filter's lost tick is its prediction
-        for k in self.kalmans:
-            k.tick(None)
-        for g in self.gps:
-            g.tick(None)
+        self.kalmans.tick(None)
+        if self.gps is not None:
+            self.gps.tick(None)
         self.since += 1
         self.weights = self._gap_weights(self.since)
         return np.asarray(self.weights @ predicted)

@@ -6,8 +6,10 @@ from shared.policies import (
     POLICIES,
     ConstantVelocityKalman,
     GapPredictors,
+    GaussianProcessBank,
     GaussianProcessPredictor,
     HoldLastPose,
+    KalmanBank,
     LinearExtrapolation,
     OneEuroHold,
     ReactiveClamp,
@@ -185,3 +187,59 @@ def test_the_gaussian_process_predicts_a_still_pose_as_it_is_and_a_motion_from_t
     for t in range(150):
         g.received(x[t], decoded[t]) if received[t] else g.lost(decoded[t])
     assert np.argmax(g._weights(1)) >= 4  # decoder, two filters, hold, then the processes
+
+
+def _reference_kalman(initial, q, r, poses, received):
+    """A constant-velocity Kalman filter written out per feature with its full (2, 2, F) covariance: what the bank's
+    one 2 x 2 per filter must reproduce."""
+    f = np.array([[1.0, 1.0], [0.0, 1.0]])
+    x = np.stack([np.asarray(initial, dtype=float), np.zeros(len(initial))])
+    p = np.tile(np.eye(2)[:, :, None], (1, 1, len(initial)))
+    qm = q * np.array([[0.25, 0.5], [0.5, 1.0]])
+    out = []
+    for pose, ok in zip(poses, received, strict=True):
+        x = f @ x
+        p = np.einsum("ij,jkf,lk->ilf", f, p, f) + qm[:, :, None]
+        if ok:
+            gain = p[:, 0] / (p[0, 0] + r)
+            x = x + gain * (pose - x[0])
+            p = p - gain[:, None] * p[0][None]
+        out.append(x.copy())
+    return np.asarray(out)
+
+
+def test_the_kalman_bank_runs_each_filter_as_one_alone_would():
+    rng = np.random.default_rng(3)
+    poses = renormalize(np.cumsum(rng.normal(size=(120, 18)) * 0.05, axis=0) + 1.0)
+    received = rng.random(120) > 0.3
+    noises = (1e-5, 1e-3, 3e-2, 1e-1)
+    bank = KalmanBank(poses[0], 1e-2, noises)
+    states = []
+    for pose, ok in zip(poses, received, strict=True):
+        estimate = bank.tick(pose if ok else None)
+        assert np.array_equal(estimate, bank.x[:, 0])  # what tick returns is the position, and a copy of it
+        estimate += 1.0
+        states.append(bank.x.copy())
+    states = np.asarray(states)  # (T, K, 2, F)
+    for k, r in enumerate(noises):
+        np.testing.assert_allclose(states[:, k], _reference_kalman(poses[0], 1e-2, r, poses, received), atol=1e-12)
+    single = ConstantVelocityKalman(poses[0], 1e-2, 3e-2)
+    np.testing.assert_allclose(single.run(poses, received),
+                               renormalize(_reference_kalman(poses[0], 1e-2, 3e-2, poses, received)[:, 0]),
+                               atol=1e-12)
+
+
+def test_the_gaussian_process_bank_predicts_as_each_length_scale_alone():
+    rng = np.random.default_rng(4)
+    poses = renormalize(np.cumsum(rng.normal(size=(60, 18)) * 0.05, axis=0) + 1.0)
+    ells = (3.0, 4.0, 6.0, 8.0)
+    bank = GaussianProcessBank(poses[0], ells)
+    alone = [GaussianProcessPredictor(poses[0], ell) for ell in ells]
+    for t, pose in enumerate(poses):
+        got = bank.predict()
+        for e, g in enumerate(alone):
+            np.testing.assert_allclose(got[e], g.predict(), atol=1e-12)
+        seen = pose if t % 3 else None  # every third pose lost
+        bank.tick(seen)
+        for g in alone:
+            g.tick(seen)
