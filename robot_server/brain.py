@@ -96,7 +96,7 @@ class BrainConfig:
     # errors at the gap's length so far (1: one error for every length, the weights fixed for a gap)
     gap_weight_rate: float = 0.3  # ... how far the weights move each lost tick towards the gap length's (1: at once)
     gap_gp_ells: tuple[float, ...] = (3.0, 4.0, 6.0, 8.0)  # ... and Gaussian-process predictors, one a length scale
-    # [ticks] (`shared.policies.GaussianProcessPredictor`, of the last received poses; empty: none, the blend before
+    # [ticks] (`shared.policies.GaussianProcessBank`, of the last received poses; empty: none, the blend before
     # 2026-12-23). On the 62 Bandai validation takes (two masks, medians): raw MSE 2.5-38% lower and jerk 8-21% lower
     # at P 0.3-0.9, 3% more error at P 0.1; on the synthetic validation sets (a noisy sensor) within 3%
     fresh_pose: Literal["filtered", "received"] = "filtered"  # anchored, gap_fill "predictors": on a fresh tick the

@@ -167,18 +167,6 @@ class GaussianProcessBank:
             del self.ticks[: -self.lags], self.poses[: -self.lags]
 
 
-class GaussianProcessPredictor(GaussianProcessBank):
-    """One length scale of `GaussianProcessBank`: `predict` gives its pose (F,)."""
-
-    def __init__(self, initial: np.ndarray, ell: float, lags: int = 8, noise: float = 1e-5) -> None:
-        super().__init__(initial, (ell,), lags, noise)
-        self.ell = ell
-
-    def predict(self) -> np.ndarray:
-        """The next tick's pose (F,), without taking a tick."""
-        return super().predict()[0]
-
-
 class GapPredictors:
     """Fills a gap in the received poses with a blend of predictors, each weighted by how well it predicted the
     received poses: the decoder's continuation (given each tick, offset by its error at the last received pose), a

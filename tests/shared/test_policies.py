@@ -7,7 +7,6 @@ from shared.policies import (
     ConstantVelocityKalman,
     GapPredictors,
     GaussianProcessBank,
-    GaussianProcessPredictor,
     HoldLastPose,
     KalmanBank,
     LinearExtrapolation,
@@ -160,17 +159,17 @@ def test_the_gaussian_process_predicts_a_still_pose_as_it_is_and_a_motion_from_t
     and better than extrapolating it at constant velocity. In the gap fill's bank, on that clean motion, a Gaussian
     process takes the weight."""
     x = _stream(150)
-    still = GaussianProcessPredictor(x[0], ell=4.0)
+    still = GaussianProcessBank(x[0], (4.0,))
     for _ in range(5):
         still.tick(x[0])
-    np.testing.assert_allclose(still.predict(), x[0], atol=1e-6)
+    np.testing.assert_allclose(still.predict()[0], x[0], atol=1e-6)
     received = np.random.default_rng(3).random(150) < 0.6
     received[:10] = True
-    gp = GaussianProcessPredictor(x[0], ell=6.0)
+    gp = GaussianProcessBank(x[0], (6.0,))
     ticks = [0]
     errors: dict[str, list[float]] = {"gp": [], "hold": [], "velocity": []}
     for t in range(1, 150):
-        predicted = gp.predict()
+        predicted = gp.predict()[0]
         if received[t]:
             a, b = ticks[-1], ticks[-2] if len(ticks) > 1 else ticks[-1]
             velocity = (x[a] - x[b]) / max(a - b, 1)
@@ -229,17 +228,30 @@ def test_the_kalman_bank_runs_each_filter_as_one_alone_would():
                                atol=1e-12)
 
 
+def _reference_kriging(ago, ell, poses, noise=1e-5):
+    """Ordinary kriging with a squared-exponential kernel, written out for one length scale: the prediction from
+    the samples `ago` ticks before it."""
+    x = -np.asarray(ago, dtype=float)
+    n = len(x)
+    a = np.ones((n + 1, n + 1))
+    a[:n, :n] = np.exp(-np.subtract.outer(x, x) ** 2 / (2 * ell**2)) + noise * np.eye(n)
+    a[n, n] = 0.0
+    w = np.linalg.solve(a, np.r_[np.exp(-(x**2) / (2 * ell**2)), 1.0])[:n]
+    return w @ np.asarray(poses)
+
+
 def test_the_gaussian_process_bank_predicts_as_each_length_scale_alone():
     rng = np.random.default_rng(4)
     poses = renormalize(np.cumsum(rng.normal(size=(60, 18)) * 0.05, axis=0) + 1.0)
     ells = (3.0, 4.0, 6.0, 8.0)
-    bank = GaussianProcessBank(poses[0], ells)
-    alone = [GaussianProcessPredictor(poses[0], ell) for ell in ells]
-    for t, pose in enumerate(poses):
+    bank = GaussianProcessBank(poses[0], ells, lags=8)
+    ticks, kept = [0], [poses[0]]
+    for t, pose in enumerate(poses[1:], start=1):
         got = bank.predict()
-        for e, g in enumerate(alone):
-            np.testing.assert_allclose(got[e], g.predict(), atol=1e-12)
-        seen = pose if t % 3 else None  # every third pose lost
-        bank.tick(seen)
-        for g in alone:
-            g.tick(seen)
+        for e, ell in enumerate(ells):
+            np.testing.assert_allclose(got[e], _reference_kriging([t - k for k in ticks], ell, kept), atol=1e-12)
+        if t % 3:  # every third pose lost
+            bank.tick(pose)
+            ticks, kept = [*ticks, t][-8:], [*kept, pose][-8:]
+        else:
+            bank.tick(None)
