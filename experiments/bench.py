@@ -42,11 +42,28 @@ def bench_models() -> dict[str, float]:
     z = np.zeros(dec.config.n_style)
     dec_us = timeit_us(lambda: dec.step(state, z), 2000)
     zs = np.random.default_rng(0).normal(size=(64, dec.config.n_style))
-    roll_us = timeit_us(lambda: dec.rollout(state, zs, 20), 100, warmup=5)
+    # the baseline: the rollout's 20 gate GEMMs alone ((64, p*18 + H) @ (p*18 + H, 4H) float32, what no code around
+    # them can avoid), timed in turn with the rollout so that both see the machine at the same speed
+    c = dec.config
+    x = np.random.default_rng(1).standard_normal((64, c.context_frames * c.n_pose + c.hidden)).astype(np.float32)
+    w = np.random.default_rng(2).standard_normal((x.shape[1], 4 * c.hidden)).astype(np.float32)
+    gates = np.empty((64, 4 * c.hidden), dtype=np.float32)
+
+    def gemms() -> None:
+        for _ in range(20):
+            np.matmul(x, w, out=gates)
+
+    roll_us, gemm_us = np.empty(100), np.empty(100)
+    for k in range(-5, 100):
+        r, g = timeit_us(lambda: dec.rollout(state, zs, 20), 1, warmup=0), timeit_us(gemms, 1, warmup=0)
+        if k >= 0:
+            roll_us[k], gemm_us[k] = r[0], g[0]
     return {
         "encoder_step_us_p50": pct(enc_us, 50), "encoder_step_us_p99": pct(enc_us, 99),
         "decoder_step_us_p50": pct(dec_us, 50), "decoder_step_us_p99": pct(dec_us, 99),
         "decoder_rollout_ms_p50": pct(roll_us / 1e3, 50), "decoder_rollout_ms_p99": pct(roll_us / 1e3, 99),
+        "decoder_rollout_gemm_ms_p50": pct(gemm_us / 1e3, 50),
+        "decoder_rollout_over_gemm_p50": round(float(np.median(roll_us) / np.median(gemm_us)), 3),
     }
 
 
