@@ -60,7 +60,9 @@ def _live_pixels(png: bytes) -> tuple[int, int]:
     """Pixels of the table's wood and of the robot's blue shell: neither is on a blank or loading page."""
     import cv2
 
-    im = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)
+    decoded = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    assert decoded is not None, "the screenshot is no image"
+    im = decoded[:, :, ::-1].astype(int)
     r, g, b = im[..., 0], im[..., 1], im[..., 2]
     wood = (r > 100) & (g > 60) & (g < 125) & (b < 80) & (r - b > 50)
     blue = (b > r + 40) & (b > 120)
@@ -134,7 +136,9 @@ def test_the_operator_page_shows_the_camera_and_the_tracked_skeleton(launcher, t
     import cv2
 
     def seen(png: bytes) -> tuple[int, int]:
-        im = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)
+        decoded = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+        assert decoded is not None, "the screenshot is no image"
+        im = decoded[:, :, ::-1].astype(int)
         r, g, b = im[..., 0], im[..., 1], im[..., 2]
         maroon = (r > 110) & (g < 70) & (b < 100) & (r - g > 60)  # her sari and the carpet, in the camera image
         green = (g > 180) & (r < 120) & (b < 120)  # the left arm's bones drawn over it

@@ -67,7 +67,7 @@ def test_a_camera_that_stops_ends_the_client_with_a_message_and_its_frames_sent(
     cfg = TrackerConfig(camera_fail_s=0.3)
     frames = camera.CameraFrames(0, cfg.camera_fail_s, cfg.width)
     frames.start()
-    tracker = LiveTracker(frames, cfg, backend=RecordedBackend())  # type: ignore[arg-type]
+    tracker = LiveTracker(frames, cfg, backend=RecordedBackend())
     skeleton, face = TrackedSkeleton(tracker), TrackedFace(tracker, owned=False)
     sent: list[bytes] = []
     log: list[str] = []

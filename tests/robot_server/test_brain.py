@@ -85,7 +85,7 @@ def test_the_command_never_waits_for_a_replan(setup):
     in_tick = _brain(m, search=True, search_after_command=False, follow_correction=False)
     checks = []
     collisions = deferred.searcher.collisions
-    deferred.searcher.collisions = lambda *a, **k: checks.append(1) or collisions(*a, **k)  # type: ignore[method-assign]
+    deferred.searcher.collisions = lambda *a, **k: checks.append(1) or collisions(*a, **k)
     outs = []
     for t in range(len(z_g)):
         out = deferred.tick(StyleInput(z_g[t], z_f[t]), z_a[t])
@@ -123,7 +123,7 @@ def test_a_winner_is_kept_as_a_correction_the_operator_moves_under(setup):
         checked.append(style)
         return collisions(state, style, glide)
 
-    brain.searcher.collisions = counted  # type: ignore[method-assign]
+    brain.searcher.collisions = counted
     for t in range(len(z_g)):
         brain.tick(StyleInput(z_g[t], z_f[t]), z_a[t])
         assert not checked  # nothing is checked inside the tick
@@ -487,7 +487,7 @@ def test_anchored_decoding_checks_the_projection_after_fresh_ticks_only_on_a_los
                   cfg=BrainConfig(search=True, search_fresh_s=search_fresh_s), anchored=True)
     checked = []
     collisions = brain.searcher.collisions
-    brain.searcher.collisions = lambda *args, **kw: checked.append(1) or collisions(*args, **kw)  # type: ignore
+    brain.searcher.collisions = lambda *args, **kw: checked.append(1) or collisions(*args, **kw)
     kinds = ["fresh"] * 25 + ["lost"] * 3 + ["fresh"] * 20 + ["poseless"] * 2 + ["fresh"] * 3
     per_tick, expected, posed = [], [], 0
     for t, kind in enumerate(kinds):
@@ -513,7 +513,7 @@ def test_a_frame_one_tick_late_does_not_reopen_the_check_after_fresh_ticks_and_a
                   cfg=BrainConfig(search=True, search_fresh_s=0.5), anchored=True)
     checked = []
     collisions = brain.searcher.collisions
-    brain.searcher.collisions = lambda *args, **kw: checked.append(1) or collisions(*args, **kw)  # type: ignore
+    brain.searcher.collisions = lambda *args, **kw: checked.append(1) or collisions(*args, **kw)
     # (frame lost before it; None: no frame this tick)
     ticks = [0] * 20 + [None, 0] + [0] * 3 + [None, 1] + [0] * 20 + [None, None, 0] + [0] * 3
     per_tick = []

@@ -71,7 +71,7 @@ def _search_with_a_stall(models, cfg: SearchConfig, stalled: int) -> SearchResul
         calls[0] += 1
         return CollisionSearch.project(s, *a, **k)
 
-    s.project = project
+    s.project = project  # type: ignore[method-assign]
     return s.search(state, z, [], np.random.default_rng(0))
 
 
