@@ -123,6 +123,7 @@ class BodyModel:
         self._qpos_adr = model.jnt_qposadr[model.actuator_trnid[:, 0]].copy()
         gid = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g): g for g in range(model.ngeom)}
         self._pair_geoms = [(gid[a], gid[b]) for a, b in self.pair_names]
+        self._fromto = np.zeros(6)  # the distance query's nearest points (not read)
         self.levers = self._levers()
 
     def sweep_m(self, dq: np.ndarray) -> float:
@@ -274,16 +275,18 @@ class BodyModel:
 
     def _exact(self, q: np.ndarray, out: np.ndarray) -> None:
         """Replace the bound by MuJoCo's distance in `out` wherever it is within `reach_m`, in place."""
-        m, d = self.model, self._data
-        fromto = np.zeros(6)
+        m, d, reach, fromto, geoms = self.model, self._data, self.reach_m, self._fromto, self._pair_geoms
+        rows, cols = np.nonzero(out < reach)
+        found = []
         posed = -1
-        for i, k in zip(*np.nonzero(out < self.reach_m), strict=True):  # row by row
+        for i, k in zip(rows.tolist(), cols.tolist(), strict=True):  # row by row
             if i != posed:
                 d.qpos[self._qpos_adr] = q[i]
                 mujoco.mj_kinematics(m, d)
                 posed = i
-            a, b = self._pair_geoms[k]
-            out[i, k] = min(mujoco.mj_geomDistance(m, d, a, b, self.reach_m, fromto), self.reach_m)
+            a, b = geoms[k]
+            found.append(mujoco.mj_geomDistance(m, d, a, b, reach, fromto))
+        out[rows, cols] = np.minimum(found, reach)
 
     def arm_points(self, q: np.ndarray, frames: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """Elbows, wrists and hand tips (N, 2, 3, 3) in the torso frame (shoulder-centred), as eq. (32) takes them."""
