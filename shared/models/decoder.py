@@ -149,6 +149,7 @@ class Decoder:
         m, n, hdim = x.shape[0], c.n_pose, c.hidden
         t = np.empty((m, 4 * hdim), dtype=f32)  # (M, 4H): [context | g] @ W / 2
         out = np.empty((m, horizon, n), dtype=f32)
+        pre = np.empty((m, n), dtype=f32)  # the kernel's scratch: the output layer's pre-activations
         # the style's half gate term a frame is z_a + w z_b: constant (w = 0), per frame, or the glide from z0
         z_a = z_b = 0.5 * self.style_term(z if z.ndim == 2 else z[:, 0])
         if glide is not None and z.ndim == 2:
@@ -167,7 +168,7 @@ class Decoder:
             elif glide is not None and z.ndim == 2:
                 w = f32(1.0 - (1.0 - glide[1]) ** (k + 1))
             rollout_step(t, z_a, z_b, w, s_half, now, then, self._w_out_half_t, self._b_out_half, in_scale, alpha_out,
-                         c.residual, self._mean, self._std, self._inv_std, out, k)
+                         c.residual, self._mean, self._std, self._inv_std, out, k, pre)
             now, then = then, now
         if now is not x:
             x[:] = now

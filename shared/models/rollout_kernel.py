@@ -1,6 +1,6 @@
-"""The decoder's batched rollout step, compiled (Numba): eq. (5)-(13) for M candidates after the gate GEMM, in one
-loop a candidate with no temporaries. As whole-array numpy the same step is some twenty calls over small arrays,
-which cost more than the GEMM itself; the loop keeps every value of a candidate in cache.
+"""The decoder's batched rollout step, compiled (Numba): eq. (5)-(13) for M candidates after the gate GEMM, a
+candidate at a time with no temporaries but one small scratch array. As whole-array numpy the same step is some twenty
+calls over small arrays, which cost more than the GEMM itself; the loops keep a candidate's values in cache.
 
 Every logistic is a tanh of half its argument (see `Decoder.__post_init__`), and tanh is `tanh32` below: a rational
 function the compiler vectorizes (libm's scalar tanh would not be)."""
@@ -44,15 +44,21 @@ def tanh32_array(x: np.ndarray) -> None:
 def rollout_step(t: np.ndarray, z_a: np.ndarray, z_b: np.ndarray, w: np.float32, s_half: np.ndarray, x: np.ndarray,
                  x_next: np.ndarray, w_out_t: np.ndarray, b_out_half: np.ndarray, in_scale: np.float32,
                  alpha_out: np.float32, residual: bool, mean: np.ndarray, std: np.ndarray, inv_std: np.ndarray,
-                 out: np.ndarray, k: int) -> None:
+                 out: np.ndarray, k: int, pre: np.ndarray) -> None:
     """One frame of the rollout for M candidates.
 
     t (M, 4H): [context | g] @ W / 2 for this frame, without the style; the style's half gate term is
-    z_a + w z_b (z_a (1 or M, 4H), z_b (M, 4H)). s_half (M, H): s / 2, advanced in place. x (M, p*18 + H): this
-    frame's input, the context poses, then g = 2 h / alpha_cell; the next frame's goes to x_next (a second buffer:
-    the shifted context is a copy that does not overlap, and g is written where it will be read). w_out_t (18, H)
-    and b_out_half (18,): eq. (10)'s layer with its halves folded in; mean, std, inv_std (18,): the pose
-    standardization. The new standardized poses go to out[:, k] (M, horizon, 18)."""
+    z_a + w z_b (z_a (1 or M, 4H), z_b (M, 4H)). t is overwritten with the four gates' tanh. s_half (M, H): s / 2,
+    advanced in place. x (M, p*18 + H): this frame's input, the context poses, then g = 2 h / alpha_cell; the next
+    frame's goes to x_next (a second buffer: the shifted context is a copy that does not overlap, and g is written
+    where it will be read). w_out_t (18, H) and b_out_half (18,): eq. (10)'s layer with its halves folded in; mean,
+    std, inv_std (18,): the pose standardization. The new standardized poses go to out[:, k] (M, horizon, 18);
+    pre (M, 18) is scratch.
+
+    Each nonlinearity runs as one loop over a whole row (the gates) or over every candidate (the output layer's), so
+    that its tanh runs in SIMD lanes: a tanh inside a loop that does other work per element, or one per limb between
+    the output layer's dot products, waits out its own chain of dependent operations (the rollout's 20 frames 0.2-0.3
+    ms slower, 4-5% of a rollout here)."""
     m, h4 = t.shape
     hd = h4 // 4
     n = w_out_t.shape[0]
@@ -60,26 +66,32 @@ def rollout_step(t: np.ndarray, z_a: np.ndarray, z_b: np.ndarray, w: np.float32,
     shared_a = z_a.shape[0] == 1
     for i in range(m):
         ti, zai, zbi, si, xi, xo = t[i], z_a[0 if shared_a else i], z_b[i], s_half[i], x[i], x_next[i]
+        for j in range(h4):  # the gates' tanh of half their argument: input, input gate, forget gate, output gate
+            ti[j] = tanh32(ti[j] + zai[j] + w * zbi[j])
         gi = xo[p18:]
         for j in range(hd):
             # eq. (6)-(8), halved: s/2 = a_in tanh(a/2) (1 + tanh(a_i/2)) / 4 + (1 + tanh(a_f/2)) / 2 * s/2
-            a_in = tanh32(ti[j] + zai[j] + w * zbi[j])
-            a_gi = tanh32(ti[hd + j] + zai[hd + j] + w * zbi[hd + j])
-            a_gf = tanh32(ti[2 * hd + j] + zai[2 * hd + j] + w * zbi[2 * hd + j])
-            a_go = tanh32(ti[3 * hd + j] + zai[3 * hd + j] + w * zbi[3 * hd + j])
-            s = si[j] * ((a_gf + _ONE) * _HALF) + (a_gi + _ONE) * a_in * in_scale
+            s = si[j] * ((ti[2 * hd + j] + _ONE) * _HALF) + (ti[hd + j] + _ONE) * ti[j] * in_scale
             si[j] = s
-            gi[j] = tanh32(s) * (a_go + _ONE)  # eq. (9): g = tanh(s/2) (1 + tanh(a_o/2)) = 2 h / a_cell
+            gi[j] = tanh32(s) * (ti[3 * hd + j] + _ONE)  # eq. (9): g = tanh(s/2) (1 + tanh(a_o/2)) = 2 h / a_cell
         for j in range(p18 - n):  # the context shifts by one pose
             xo[j] = xi[j + n]
-        for o in range(0, n, 3):  # a limb at a time: eq. (10) a_out tanh(./2), then (11)-(12) and (27)
+        pi = pre[i]
+        for o in range(0, n, 3):  # eq. (10)'s layer, a limb at a time: three dot products in one pass over g
             w0, w1, w2 = w_out_t[o], w_out_t[o + 1], w_out_t[o + 2]
             a0, a1, a2 = b_out_half[o], b_out_half[o + 1], b_out_half[o + 2]
-            for j in range(hd):  # three dot products in one pass over g
+            for j in range(hd):
                 a0 += gi[j] * w0[j]
                 a1 += gi[j] * w1[j]
                 a2 += gi[j] * w2[j]
-            v0, v1, v2 = tanh32(a0) * alpha_out, tanh32(a1) * alpha_out, tanh32(a2) * alpha_out
+            pi[o], pi[o + 1], pi[o + 2] = a0, a1, a2
+    flat = pre.reshape(-1)
+    for j in range(flat.shape[0]):  # eq. (10): a_out tanh(./2), every candidate's at once
+        flat[j] = tanh32(flat[j]) * alpha_out
+    for i in range(m):  # then (11)-(12) and (27), a limb at a time
+        xi, xo, pi = x[i], x_next[i], pre[i]
+        for o in range(0, n, 3):
+            v0, v1, v2 = pi[o], pi[o + 1], pi[o + 2]
             if residual:
                 last, before = p18 - n + o, p18 - 2 * n + o
                 v0 += np.float32(2.0) * xi[last] - xi[before]
@@ -102,4 +114,4 @@ def compile_rollout() -> None:
     x, out = np.zeros((m, p * n + hd), f32), np.zeros((m, 1, n), f32)
     ones = np.ones(n, f32)
     rollout_step(t, z[:1], z, f32(0.0), np.zeros((m, hd), f32), x, x.copy(), np.zeros((n, hd), f32),
-                 np.zeros(n, f32), f32(0.25), f32(4.0), False, ones * 0, ones, ones, out, 0)
+                 np.zeros(n, f32), f32(0.25), f32(4.0), False, ones * 0, ones, ones, out, 0, np.zeros((m, n), f32))
