@@ -55,10 +55,10 @@ def rollout_step(t: np.ndarray, z_a: np.ndarray, z_b: np.ndarray, w: np.float32,
     std, inv_std (18,): the pose standardization. The new standardized poses go to out[:, k] (M, horizon, 18);
     pre (M, 18) is scratch.
 
-    Each nonlinearity runs as one loop over a whole row (the gates) or over every candidate (the output layer's), so
-    that its tanh runs in SIMD lanes: a tanh inside a loop that does other work per element, or one per limb between
-    the output layer's dot products, waits out its own chain of dependent operations (the rollout's 20 frames 0.2-0.3
-    ms slower, 4-5% of a rollout here)."""
+    The gates' tanh run in one loop over a whole row, and the output layer's in one loop over every candidate, so
+    that they run in SIMD lanes: a tanh among other work in its loop, or one per limb between the output layer's dot
+    products, waits out its own chain of dependent operations (the rollout's 20 frames were 0.2-0.3 ms slower so,
+    4-5% of a rollout here)."""
     m, h4 = t.shape
     hd = h4 // 4
     n = w_out_t.shape[0]
