@@ -37,15 +37,15 @@ class TrainConfig:
     synthetic: bool = True  # include the built-in synthetic corpus
     synthetic_clips: int = 24  # clips of the synthetic corpus (about 38 s each)
     mirror: bool = True  # mirroring augmentation (left/right swap), as the paper doubles its data
-    val_every: int = VALIDATION_EVERY  # one real take in k (by a hash of its name) is held out for validation; test
-    # takes (shared/data/splits.py: held-out styles, non-Bandai recordings) are never trained or validated on
+    val_every: int = VALIDATION_EVERY  # one real take in k (by a hash of its name) is held out for validation
+    # test takes (shared/data/splits.py: held-out styles, non-Bandai recordings) are never trained or validated on
     out: Path = Path("runs/train")  # checkpoints, report.json and curves.png go here
     name: str = "gesture"  # checkpoint base name: <name>.encoder.npz, <name>.decoder.npz
     face: bool = True  # also train the face encoder (face.encoder.npz)
     search: bool = True  # pick encoder sizes by objective (28) on validation data
     encoder_from: str | None = None  # reuse this checkpoint's gesture encoder, with the pooling configured below
     decoder_from: str | None = None  # reuse this checkpoint's decoder untrained (with --encoder-from: a repooled pair)
-    seed: int = 0
+    seed: int = 0  # the built-in synthetic corpora: the gestures' (with --synthetic) and the faces'
     encoder: EncoderTrainConfig = EncoderTrainConfig()
     decoder: DecoderTrainConfig = DecoderTrainConfig()
 

@@ -27,6 +27,9 @@ class TrackerConfig:
     models: TrackerModel = field(default_factory=TrackerModel)
     mapping: TrackingConfig = field(default_factory=TrackingConfig)
     camera_fail_s: float = 2.0  # a camera that gives no frame for this long has failed
+    mirrored: bool = False  # the camera's images are mirrored (a selfie view): flip them back before tracking
+    # Some webcams and phone-camera apps send a mirror image (your right hand on the image's right); flipped back, the
+    # robot's right arm follows your right. Without it such a camera swaps the robot's arms
 
 
 def _cv2() -> Any:
@@ -41,8 +44,9 @@ class Frames(ABC):
     fps = 30.0  # the images' rate [Hz]
     name = "images"
 
-    def __init__(self, width: int) -> None:
+    def __init__(self, width: int, mirrored: bool = False) -> None:
         self.width = width
+        self.mirrored = mirrored  # flip each image left to right (`TrackerConfig.mirrored`)
         self._cond = threading.Condition()
         self._frame: np.ndarray | None = None
         self._capture_ns = 0
@@ -64,9 +68,11 @@ class Frames(ABC):
 
     def _put(self, frame: np.ndarray, capture_ns: int) -> None:
         h, w = frame.shape[:2]
-        if w != self.width:  # scaled here, on the capture thread, so the tracker's time is the tracker's
+        if w != self.width:  # scaled (and flipped) here, on the capture thread, so the tracker's time is the tracker's
             cv2 = _cv2()
             frame = cv2.resize(frame, (self.width, round(h * self.width / w)), interpolation=cv2.INTER_AREA)
+        if self.mirrored:
+            frame = np.ascontiguousarray(frame[:, ::-1])
         with self._cond:
             self.dropped += int(self._frame is not None)
             self._frame, self._capture_ns = frame, capture_ns
@@ -102,8 +108,8 @@ class Frames(ABC):
 class CameraFrames(Frames):
     """A camera through OpenCV (`camera:INDEX`, e.g. /dev/video0 is 0)."""
 
-    def __init__(self, index: int, fail_s: float, width: int) -> None:
-        super().__init__(width)
+    def __init__(self, index: int, fail_s: float, width: int, mirrored: bool = False) -> None:
+        super().__init__(width, mirrored)
         cv2 = _cv2()
         self.cap = cv2.VideoCapture(index)
         if not self.cap.isOpened():
@@ -132,8 +138,8 @@ class CameraFrames(Frames):
 class VideoFrames(Frames):
     """A video file played in real time at its own rate, as a camera would give it (`video:PATH`)."""
 
-    def __init__(self, path: str, loop: bool, width: int) -> None:
-        super().__init__(width)
+    def __init__(self, path: str, loop: bool, width: int, mirrored: bool = False) -> None:
+        super().__init__(width, mirrored)
         cv2 = _cv2()
         if not Path(path).is_file():
             raise ConfigError(f"video {path!r}: " + ("a folder, not a video file" if Path(path).is_dir()
@@ -181,11 +187,11 @@ def open_frames(spec: str, cfg: TrackerConfig, loop: bool) -> Frames:
             index = int(arg or 0)
         except ValueError:
             raise ConfigError(f"--skeleton {spec!r}: camera:INDEX takes a number, e.g. camera:0") from None
-        frames: Frames = CameraFrames(index, cfg.camera_fail_s, cfg.width)
+        frames: Frames = CameraFrames(index, cfg.camera_fail_s, cfg.width, cfg.mirrored)
     elif kind == "video":
         if not arg:
             raise ConfigError("--skeleton video:PATH needs the video's path")
-        frames = VideoFrames(arg, loop, cfg.width)
+        frames = VideoFrames(arg, loop, cfg.width, cfg.mirrored)
     else:
         raise ConfigError(f"{spec!r} is not a camera or video source")
     frames.start()

@@ -42,8 +42,8 @@ class BrainConfig:
     follow_correction: bool = True  # keep a winner as a correction on the operator's styles, checked every tick
     # (winner minus the style it replaced, added to each fresh style, so the robot goes on following the operator);
     # False: the winner itself is held for the committed ticks, unchecked (the paper)
-    correction_decay_s: float = 0.3  # fade time of a correction no longer needed (follow_correction); 0: dropped
-    # at once. A correction is kept past its committed ticks while the operator's own style would still collide
+    correction_decay_s: float = 0.3  # fade time of a correction no longer needed (follow_correction) [s]; 0: at once
+    # A correction is kept past its committed ticks while the operator's own style would still collide
     search_fresh_s: float = 2.0  # anchored: after fresh ticks, check (and search) only this long after a lost one [s]
     # After a tick without a received pose (a lost frame), the projection is checked (and replanned) after fresh
     # ticks too for this long; on a link that has delivered every pose for longer, only after the ticks of a gap,
@@ -54,20 +54,24 @@ class BrainConfig:
     # them: one self-contact tick in 208 runs, the arm's executed clearance down to 0.2 mm from 12)
     search_after_command: bool = True  # check and replan once the tick's command is out; False: the paper's order
     # (`plan`; a winner drives the ticks after; inside the tick, a replan delays that tick's command 15-25 ms)
-    style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style: a held style replaced by a
-    # fresh one glides instead of jumping; 0 turns it off
+    style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style [s]; 0 turns it off
+    # a held style replaced by a fresh one glides instead of jumping
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
-    reanchor_s: float = 0.1  # anchored decoding: when frames return after a gap, the command glides from the
-    # gap's fill onto the received pose over this long (or with this time constant, exponential) instead of jumping
-    reanchor_profile: Literal["exponential", "min_jerk"] = "min_jerk"  # ... the glide's shape: an exponential
-    # approach with time constant reanchor_s, or a minimum-jerk ramp (10x^3 - 15x^4 + 6x^5) over reanchor_s
-    reanchor_from: Literal["prediction", "command"] = "prediction"  # ... starting from the gap fill's pose for
-    # this tick (the motion goes on) or from the last command (the command stands still a tick)
-    reanchor_gap_frames: int = 8  # ... after a gap of at least this many frames (a shorter one is followed at once:
-    # its fill is close, and a glide costs accuracy on every frame it lasts)
-    reanchor_keep: float = 0.27  # ... after a shorter gap, the command on the returning tick keeps this fraction of
-    # the fill's offset from the received pose (the fill's pose for the tick minus the received one), and this
-    # fraction of what is left on each tick after: a geometric glide that starts on the returning tick. 0: the
+    reanchor_s: float = 0.1  # anchored: after a gap, the command glides onto the received pose over this long [s]
+    # when frames return after a gap, the command glides from the gap's fill onto the received pose over this long
+    # (or with this time constant, exponential) instead of jumping
+    reanchor_profile: Literal["exponential", "min_jerk"] = "min_jerk"  # ... the glide's shape (exponential, ramp)
+    # an exponential approach with time constant reanchor_s, or a minimum-jerk ramp (10x^3 - 15x^4 + 6x^5) over
+    # reanchor_s
+    reanchor_from: Literal["prediction", "command"] = "prediction"  # ... from the gap's fill or the last command
+    # prediction: the gap fill's pose for this tick (the motion goes on); command: the last command (the command
+    # stands still a tick)
+    reanchor_gap_frames: int = 8  # ... after a gap of at least this many frames (a shorter: `reanchor_keep`)
+    # a shorter gap's fill is close, and a glide costs accuracy on every frame it lasts
+    reanchor_keep: float = 0.27  # ... after a shorter gap, the share of the fill's offset kept a tick (0: none)
+    # the command on the returning tick keeps this fraction of the fill's offset from the received pose (the fill's
+    # pose for the tick minus the received one), and this fraction of what is left on each tick after: a geometric
+    # glide that starts on the returning tick. 0: the
     # received pose at once (before 2026-12-23). On the 62 Bandai validation takes (two masks, medians): jerk 10-35%
     # lower at P 0.1-0.9 for 0-8% more raw MSE at P <= 0.5 (17-44% at P >= 0.7, where it is small); on the synthetic
     # validation sets (a noisy sensor) jerk 8-30% lower, `mse_clean` up to 3.3% higher (experiments/NOTES.md)
@@ -85,35 +89,37 @@ class BrainConfig:
     # a noisy sensor's filtered pose already keeps; "received", k of the fill's offset from the received pose in all.
     # The same on a clean tracker; on a noisy one "received" is 0-3% nearer the noise-free motion and 2-16%
     # jerkier (synthetic validation sets), so the smoother one is the default (experiments/NOTES.md, 2026-12-23)
-    gap_fill: Literal["predictors", "continuation"] = "predictors"  # anchored decoding through a gap: the decoder's
-    # continuation, a bank of Kalman filters and the held pose, each weighted by how well it predicted the received
-    # poses; continuation: the decoder's alone (with --brain.reanchor-s 0.2 --brain.reanchor-gap-frames 3, the mode
-    # before 2026-12-17)
+    gap_fill: Literal["predictors", "continuation"] = "predictors"  # anchored: what fills a gap's ticks
+    # predictors: the decoder's continuation, a bank of Kalman filters and the held pose, each weighted by how well
+    # it predicted the received poses; continuation: the decoder's alone (with --brain.reanchor-s 0.2
+    # --brain.reanchor-gap-frames 3, the mode before 2026-12-17)
     gap_error_s: float = 1.5  # ... the predictors' errors averaged over this long
     gap_process_noise: float = 1e-2  # ... the Kalman filters' (the dropout experiment's tuned baseline on Bandai)
     gap_measurement_noise: tuple[float, ...] = (1e-5, 1e-3, 3e-2, 1e-1)  # ... one filter per sensor noise assumed
-    gap_horizons: int = 4  # ... the predictors scored at each gap length up to this many ticks, and weighted by their
-    # errors at the gap's length so far (1: one error for every length, the weights fixed for a gap)
+    gap_horizons: int = 4  # ... the predictors scored at each gap length up to this many ticks (1: one score)
+    # and weighted by their errors at the gap's length so far (1: one error for every length, the weights fixed for
+    # a gap)
     gap_weight_rate: float = 0.3  # ... how far the weights move each lost tick towards the gap length's (1: at once)
     gap_gp_ells: tuple[float, ...] = (3.0, 4.0, 6.0, 8.0)  # ... and Gaussian-process predictors, one a length scale
     # [ticks] (`shared.policies.GaussianProcessBank`, of the last received poses; empty: none, the blend before
     # 2026-12-23). On the 62 Bandai validation takes (two masks, medians): raw MSE 2.5-38% lower and jerk 8-21% lower
     # at P 0.3-0.9, 3% more error at P 0.1; on the synthetic validation sets (a noisy sensor) within 3%
-    fresh_pose: Literal["filtered", "received"] = "filtered"  # anchored, gap_fill "predictors": on a fresh tick the
-    # command follows the predictors' blend of estimates (a noisy sensor's pose filtered, a clean one's as it is) or
-    # the received pose itself
-    relax: bool = True  # each tick, each arm of the command moves from the search's motion towards the unconstrained
-    # one (the operator's styles decoded without the search), or its nearest safe pose, as far as its points stay in
-    # the boundary (the last line keeps it off the body); False: the search's command alone
+    fresh_pose: Literal["filtered", "received"] = "filtered"  # anchored: what a fresh tick's command follows
+    # with gap_fill "predictors": the predictors' blend of estimates (a noisy sensor's pose filtered, a clean one's
+    # as it is), or the received pose itself
+    relax: bool = True  # each tick, move each arm from the search's motion towards the operator's, within bounds
+    # each arm of the command moves from the search's motion towards the unconstrained one (the operator's styles
+    # decoded without the search), or its nearest safe pose, as far as its points stay in the boundary (the last
+    # line keeps it off the body); False: the search's command alone
     relax_return_s: float = 1.0  # the blend returns towards the unconstrained motion at most this fast (0 to 1, s)
     relax_nearest: bool = True  # near the boundary, an arm's target is its nearest safe pose (off: the unconstrained)
     # the nearest pose inside the boundary, in the decoder's standardized units, to the unconstrained pose; off: the
     # unconstrained pose itself, the blend stopping where the arm's points meet the boundary. Anchored decoding's
     # command (the received poses) gets the same
-    relax_margin_m: float = 0.03  # the relaxed command (its nearest pose and its blend) keeps the arms' points this
-    # far inside the boundary [m]: more than the last line's 2 cm (`--safety.guard-box-margin-m`), so the command
-    # leaves the last line room (Bandai validation, anchored: the last line acted on 63% of the ticks at 0.01, 14% at
-    # 0.03)
+    relax_margin_m: float = 0.03  # how far inside the boundary the relaxed command keeps the arms' points [m]
+    # (its nearest pose and its blend): more than the last line's 2 cm (`--safety.guard-box-margin-m`), so the
+    # command leaves the last line room (Bandai validation, anchored: the last line acted on 63% of the ticks at
+    # 0.01, 14% at 0.03)
     relax_inertia: float = 1.5  # relax_nearest: weight of the last command in the pose solved for (smooths flips)
     # the unconstrained pose is drawn towards the last command by this weight before its nearest safe pose is taken:
     # that pose can flip between two nearly equal ones from tick to tick

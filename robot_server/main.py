@@ -58,8 +58,8 @@ class RobotConfig:
     summary: Path | None = None  # write the exit summary here (default <out>/summary.json)
     state_hz: float = 5.0  # robot/state publish rate
     status_every_s: float = 5.0  # one status line in the log this often [s]
-    log_seqs: bool = False  # list every accepted (run, seq) in the summary (to compare with offline loss masks), and
-    # every accepted frame's transport [ms] (to pool the latencies of several sessions)
+    log_seqs: bool = False  # list every accepted frame's (run, seq) and transport [ms] in the summary
+    # the ids to compare with offline loss masks, the transport times to pool the latencies of several sessions
     json: bool = False  # print the exit summary as JSON (otherwise a few lines; the summary file is JSON either way)
     zenoh: ZenohArgs = field(default_factory=ZenohArgs)
 

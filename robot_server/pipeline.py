@@ -35,8 +35,9 @@ FOREVER_S = 1e9  # a watchdog time that never fires (offline experiments decide 
 class DecodingConfig:
     """How the decoder turns styles into motion."""
 
-    mode: Literal["style", "anchored"] = "anchored"  # anchored: every received pose re-anchors the decoder, which
-    # continues the motion from the last style while frames are lost; style: the paper, motion from the style alone.
+    mode: Literal["style", "anchored"] = "anchored"  # anchored: received poses re-anchor the decoder; style: the paper
+    # anchored: every received pose re-anchors the decoder, which continues the motion from the last style while
+    # frames are lost; style: the paper, motion from the style alone.
     # Anchored is the default because the robot executes the operator's motion more closely with it at every loss
     # rate (`plbm-lab follow`, held-out Bandai takes: raw MSE 2-3x lower, half the lag; README "Decoding modes")
 
@@ -48,7 +49,7 @@ class PipelineConfig:
     tick_hz: float = 30.0  # brain and control rate [Hz]; the watchdog's times stay in seconds at any rate
     seed: int = 0  # the collision search's random numbers (and the robot's synthetic audience scenario)
     max_joint_speed_rad_s: float = 4.0  # per-tick joint velocity limit on every command
-    robot: str = "plbm_bot"  # the robot under robot_server/assets/ whose body the safety model is read from
+    robot: str = "plbm_bot"  # the robot under robot_server/assets/ whose body the safety model reads
     decoder: DecodingConfig = field(default_factory=DecodingConfig)
     brain: BrainConfig = field(default_factory=BrainConfig)
     search: SearchConfig = field(default_factory=SearchConfig)

@@ -37,9 +37,10 @@ class SafetyConfig:
     guard_margin_m: float = 0.01  # the last line keeps the arms this far from the body and the table
     guard_box_margin_m: float = 0.02  # ... and the joint targets this far inside the boundary (fast arms overshoot)
     guard_steps: int = 4  # the last line checks this many points along each path and cuts a step into as many parts
-    guard_mode: Literal["slide", "cut"] = "slide"  # a step the last line stops: slide, each arm's step loses only its
-    # part into the limit it meets (the arm glides along the body, the table or the boundary; an arm that meets none
-    # moves on); cut, the whole step of both arms is shortened (until 2026-12-18)
+    guard_mode: Literal["slide", "cut"] = "slide"  # how the last line shortens a step it stops: slide or cut
+    # slide: each arm's step loses only its part into the limit it meets (the arm glides along the body, the table
+    # or the boundary; an arm that meets none moves on); cut: the whole step of both arms is shortened (until
+    # 2026-12-18)
 
 
 SLIDE_BUFFER_M = 0.01  # a sliding arm aims this far beyond the last line's margin: its linearization errs, and the

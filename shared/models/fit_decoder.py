@@ -38,7 +38,7 @@ class DecoderTrainConfig:
     anchor_noise_std: float = 0.15  # anchored: the received poses carry tracker noise up to this std (standardized)
     grad_clip: float = 1.0  # the gradient's norm is clipped to this
     threads: int = 2  # torch's CPU threads while training
-    seed: int = 0
+    seed: int = 0  # the initial weights, the batches and the loss masks
 
     def __post_init__(self) -> None:
         if self.steps < 1 or self.batch_size < 1 or self.threads < 1:

@@ -22,7 +22,7 @@ class EncoderTrainConfig:
     spatial: RBMConfig = RBMConfig(n_hidden=32, hidden="binary", epochs=15, lr=0.005)
     temporal: RBMConfig = RBMConfig(n_hidden=30, hidden="relu", epochs=15, lr=0.002, sparsity_target=0.2)
     max_windows: int = 40000  # windows sampled for the temporal layer
-    seed: int = 0
+    seed: int = 0  # torch's and the window sampling's random numbers, and the two RBMs' (their own seeds unused)
 
 
 def windows_of(sequences: list[np.ndarray], frames: int, stride: int = 1) -> np.ndarray:

@@ -24,7 +24,7 @@ class RBMConfig:
     weight_decay: float = 1e-4  # L2 pull of the weights towards 0
     sparsity_target: float = 0.1  # mean hidden activation to aim for; 0 turns it off
     sparsity_cost: float = 0.05  # weight of the pull towards sparsity_target
-    seed: int = 0
+    seed: int = 0  # the initial weights, the batches' order and the Gibbs samples (plbm-train: from --encoder.seed)
 
 
 class RBM:

@@ -143,3 +143,24 @@ def test_the_operators_rate_is_over_its_publishing_time_not_its_start_up():
     stats = OperatorStats(frames_sent=60, publishing_s=2.0)
     s = stats.summary(run=1, seconds=2.8)
     assert s["rate_hz"] == 30.0 and s["publishing_s"] == 2.0 and s["seconds"] == 2.8
+
+
+def test_a_mirrored_camera_is_flipped_back_before_tracking(tmp_path):
+    import cv2
+
+    image = np.zeros((48, 128, 3), dtype=np.uint8)
+    image[:, :32] = 255  # a bright band on the left of what the camera sends
+    path = tmp_path / "band.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (128, 48))
+    for _ in range(3):
+        writer.write(image)
+    writer.release()
+    for mirrored, bright_left in ((False, True), (True, False)):
+        frames = camera.open_frames(f"video:{path}", TrackerConfig(width=64, mirrored=mirrored), loop=False)
+        try:
+            got = frames.take(5.0)
+        finally:
+            frames.close()
+        assert got is not None
+        seen = got[0].mean(axis=(0, 2))  # (64,) brightness across the tracked image, scaled to its width
+        assert seen.shape == (64,) and (seen[:8].mean() > seen[-8:].mean() + 100) == bright_left
