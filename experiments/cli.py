@@ -115,7 +115,7 @@ def bench(only: list[str] | None = None, json_out: JsonFlag = False) -> None:
 
 def demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = None, seed: int = 0,
          video: bool = True, decouple: str = "12-16", skeleton: str = "synthetic", face: str = "auto",
-         view: Literal["off", "web"] = "off", view_port: int = 9090,
+         view: Literal["off", "web"] = "off", view_port: int = 9090, mirrored: bool = False,
          decoder_mode: Literal["style", "anchored"] | None = None, json_out: JsonFlag = False) -> None:
     """Launch robot server, netem and operator client on loopback, run a short session, print the summary.
 
@@ -131,6 +131,8 @@ def demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = No
         face: the operator's face source (auto: the skeleton's camera or video, else synthetic).
         view: web serves the robot's live page (rerun's web viewer) and prints its URL.
         view_port: the page's port (its data stream takes the next one).
+        mirrored: the camera's images are mirrored (a selfie view): the operator flips them back
+            (`plbm-operator --tracker.mirrored`).
         decoder_mode: the robot's --decoder.mode (default: the robot's own, anchored).
         json_out: print the summary as JSON.
     """
@@ -138,7 +140,8 @@ def demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = No
 
     robot_args = ("--decoder.mode", decoder_mode) if decoder_mode else ()
     summary = run_demo(duration_s, loss_rate, out, seed, video, decouple, robot_args, skeleton=skeleton, face=face,
-                       view=view, view_port=view_port, log=print if not json_out else (lambda *_: None))
+                       view=view, view_port=view_port, mirrored=mirrored,
+                       log=print if not json_out else (lambda *_: None))
     if json_out:
         print(json.dumps(summary, indent=2))
     else:

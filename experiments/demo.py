@@ -23,11 +23,11 @@ def _why(text: str) -> list[str]:
 def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None = None, seed: int = 0,
              video: bool = True, decouple: str = "", robot_args: tuple[str, ...] = (),
              skeleton: str = "synthetic", face: str = "auto", view: str = "off", view_port: int = 9090,
-             log: Any = print) -> dict[str, Any]:
+             mirrored: bool = False, log: Any = print) -> dict[str, Any]:
     """Launch the three processes, run `duration_s` of operator frames, stop them cleanly, return the summary.
 
     A camera or video operator (`skeleton`) is tracked by MediaPipe in the operator process; a video loops for the
-    session, and the tracked images go to `<out>/preview.mp4`.
+    session, and the tracked images go to `<out>/preview.mp4`; `mirrored` says its images are a mirror's.
 
     The robot's summary JSON gains the operator's and netem's exit summaries and the exit codes.
     """
@@ -58,7 +58,8 @@ def run_demo(duration_s: float = 20.0, loss_rate: float = 0.3, out: Path | None 
                                   str(seed), "--zenoh.connect", endpoint, "--summary", str(out / "operator.json"),
                                   "--no-keyboard", *(("--decouple", decouple) if decouple else ()),
                                   "--skeleton", skeleton, "--face", face,
-                                  *(("--loop", "--preview", str(out / "preview.mp4")) if tracked else ()))
+                                  *(("--loop", "--preview", str(out / "preview.mp4")) if tracked else ()),
+                                  *(("--tracker.mirrored",) if mirrored else ()))
         log(f"demo: robot, netem (loss {loss_rate:g}) and operator running on {endpoint}; {duration_s:g} s ...")
         operator.popen.wait(duration_s + 60.0)
         time.sleep(0.5)
