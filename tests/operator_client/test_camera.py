@@ -111,3 +111,28 @@ def test_a_file_that_is_no_video_is_refused(tmp_path):
     fake.write_text("not a video")
     with pytest.raises(ConfigError, match="cannot read it"):
         open_frames(f"video:{fake}", TrackerConfig(), loop=False)
+
+
+def test_the_tracker_holds_on_images_another_camera_would_give(tmp_path):
+    """The clip at a quarter of its pixels and darkened to a third: the same person, the same limb directions."""
+    import cv2
+
+    from shared.tracking.video import read_video, track_video
+
+    images, fps = read_video(CLIP, 640)
+    reference = track_video(CLIP).features().reshape(-1, 6, 3)
+    variants = {"small": [cv2.resize(f, (320, 180), interpolation=cv2.INTER_AREA) for f in images],
+                "dark": [(f * 0.35).astype(np.uint8) for f in images]}
+    for name, frames in variants.items():
+        path = tmp_path / f"{name}.avi"
+        h, w = frames[0].shape[:2]
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h))
+        for f in frames:
+            writer.write(f)
+        writer.release()
+        clip = track_video(path, width=w)
+        feats = clip.features().reshape(-1, 6, 3)
+        n = min(len(feats), len(reference))
+        angle = np.degrees(np.arccos(np.clip((feats[:n] * reference[:n]).sum(axis=2), -1.0, 1.0)))
+        assert clip.meta["tracked_frac"] >= 0.9 and clip.meta["face_frac"] >= 0.9, name
+        assert np.median(angle) < 10.0, f"{name}: limb directions a median {np.median(angle):.1f} deg off"
