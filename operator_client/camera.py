@@ -67,8 +67,8 @@ class Frames(ABC):
             self._end(f"{self.name} failed: {type(exc).__name__}: {exc}")
 
     def _put(self, frame: np.ndarray, capture_ns: int) -> None:
-        h, w = frame.shape[:2]
-        if w != self.width:  # scaled (and flipped) here, on the capture thread, so the tracker's time is the tracker's
+        h, w = frame.shape[:2]  # scaled and flipped here, on the capture thread, so the tracker's time is the tracker's
+        if w != self.width:
             cv2 = _cv2()
             frame = cv2.resize(frame, (self.width, round(h * self.width / w)), interpolation=cv2.INTER_AREA)
         if self.mirrored:
