@@ -19,7 +19,7 @@ import numpy as np
 
 from experiments.launch import Launcher, free_port, launched
 from shared.associator import Associator
-from shared.wire import StyleFrame, decode_state, key_operator_style, key_robot_state
+from shared.wire import StyleFrame, decode_state, key_operator_clock, key_operator_style, key_robot_state
 from shared.zenoh_config import EPHEMERAL_LOOPBACK, ZenohArgs, build_config
 
 MAX_JOINT_SPEED = 4.0  # rad/s, the robot's default limit
@@ -199,6 +199,8 @@ def case_hostile(out: Path) -> list[Case]:
         robot = _robot(launcher, endpoint, out)
         conf = build_config(ZenohArgs(), default_listen=[EPHEMERAL_LOOPBACK], default_connect=[endpoint])
         with zenoh.open(conf) as session:
+            # an operator's clock that answers garbage: counted, and the frames' figures do not take it
+            clock = session.declare_queryable(key_operator_clock(), lambda q: q.reply(q.key_expr, b"\xc1 not a clock"))
             pub = session.declare_publisher(key_operator_style())
             deadline = time.monotonic() + 10
             while not pub.matching_status.matching and time.monotonic() < deadline:  # type: ignore[attr-defined]
@@ -218,12 +220,13 @@ def case_hostile(out: Path) -> list[Case]:
             time.sleep(0.5)
             alive = robot.popen.poll() is None
             pub.undeclare()
+            clock.undeclare()
         robot.stop(60)
     s = json.loads((out / "robot.json").read_text())
-    counted = all(s["rejected"].get(k, 0) >= 1 for k in hostile)
-    return [Case("hostile frames", "each kind counted and ignored; robot alive; good frames still used",
-                 f"rejected {s['rejected']}; alive {alive}; fresh ticks {s['ticks']['fresh']}",
-                 counted and alive and s["ticks"]["fresh"] > 0)]
+    counted = all(s["rejected"].get(k, 0) >= 1 for k in hostile) and s["clock_replies_rejected"] >= 1
+    return [Case("hostile frames", "each kind counted and ignored, bad clock replies too; robot alive; good frames "
+                 "still used", f"rejected {s['rejected']}, clock replies {s['clock_replies_rejected']}; alive "
+                 f"{alive}; fresh ticks {s['ticks']['fresh']}", counted and alive and s["ticks"]["fresh"] > 0)]
 
 
 def run_faults(short: bool = False, out: Path | None = None) -> list[Case]:

@@ -32,7 +32,14 @@ from shared.process import (
     say,
     write_json,
 )
-from shared.wire import StyleFrame, key_operator_control, key_operator_style, key_tracker_skeleton
+from shared.wire import (
+    StyleFrame,
+    encode_clock,
+    key_operator_clock,
+    key_operator_control,
+    key_operator_style,
+    key_tracker_skeleton,
+)
 from shared.zenoh_config import (
     EPHEMERAL_LOOPBACK,
     ROBOT_ENDPOINT,
@@ -249,6 +256,11 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = say) -> di
     t_start = time.monotonic()
     with open_session(conf) as session:
         links = watch_connections(session, "operator", log)
+
+        def on_clock(query: Any) -> None:  # the robot asks for this process's time now and then (shared/clock.py)
+            query.reply(query.key_expr, encode_clock(run_id, time.time_ns()))
+
+        clock = session.declare_queryable(key_operator_clock(cfg.session), on_clock)
         playback = None
         if "synthetic" in (cfg.skeleton.split(":")[0], face_spec(cfg).split(":")[0]):
             playback = Playback.build(cfg.scenario, cfg.seed, cfg.scenario_sequences, cfg.fps)
@@ -296,6 +308,7 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = say) -> di
                 stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log)
         finally:
             matching.undeclare()
+            clock.undeclare()
             links.undeclare()
             control.undeclare()
             publisher.undeclare()

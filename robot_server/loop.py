@@ -249,7 +249,9 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                 log(f"robot: {hint}")
             frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose, f.head, got.lost)
             taken_ns = time.time_ns()
-            out.age_ms.add((taken_ns - f.t_ns) / 1e6)
+            age_ms = got.age_ms(taken_ns)
+            if age_ms is not None:
+                out.age_ms.add(age_ms)
             out.handover_ms.add((taken_ns - got.recv_ns) / 1e6)
         else:
             operator_frame += 1
@@ -262,8 +264,9 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         previous_q = pipeline.joints.safety.last
         command = pipeline.tick(frame, z_a, robot.qpos)  # the last line checks from where the arms are
         result, q = command.brain, command.q
-        if got is not None:  # the command is out when the joint targets go to the robot (then simulated here)
-            out.capture_to_command_ms.add((time.time_ns() - got.frame.t_ns) / 1e6)
+        command_age_ms = None if got is None else got.age_ms(time.time_ns())
+        if command_age_ms is not None:  # the command is out when the joint targets go to the robot (simulated here)
+            out.capture_to_command_ms.add(command_age_ms)
         robot.step_tick(q)
         searched = pipeline.plan()  # the command is out: a replan takes the rest of the period
         if searched is not None:
@@ -378,6 +381,9 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "age_at_use_ms": percentiles(ticks.age_ms),
         "tick_ms": percentiles(ticks.tick_ms),
         "timer_late_ms": percentiles(ticks.late_ms),
+        "operator_clock": receiver.clock_summary(),
+        "clock_replies_rejected": receiver.clock_rejected,
+        "frames_awaiting_clock": receiver.awaiting_clock,
         "operator_frame_hz": (None if ticks.frame_rate is None or ticks.frame_rate.hz is None
                               else round(ticks.frame_rate.hz, 2)),
         "phase_locked_frac": round(ticks.phase_locked_ticks / max(1, sum(brain.counters.ticks.values())), 3),

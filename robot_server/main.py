@@ -14,18 +14,19 @@ import tyro
 from robot_server.audience import AUDIENCE_SOURCES, make_audience
 from robot_server.loop import LoopTiming, TickLog, robot_loop, summarize
 from robot_server.pipeline import Pipeline, PipelineConfig
-from robot_server.receiver import Receiver
+from robot_server.receiver import ClockProbe, Receiver
 from robot_server.recording import ViewConfig, make_recorder, render_video
 from robot_server.sim import SimRobot
 from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY
+from shared.clock import QUERY_TIMEOUT_S
 from shared.data.playback import ScenarioKind
 from shared.errors import ConfigError, require_positive
 from shared.loss import make_loss
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
 from shared.process import StopFlag, check_writable, compute_slice, entry_point, say, write_json
-from shared.wire import encode_state, key_netem_style, key_operator_style, key_robot_state
+from shared.wire import encode_state, key_netem_style, key_operator_clock, key_operator_style, key_robot_state
 from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config, open_session, watch_connections
 
 Flat = tyro.conf.arg(name="", prefix_name=False)
@@ -153,6 +154,8 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
             sub = session.declare_subscriber(key, receiver.on_sample)
             state_pub = session.declare_publisher(key_robot_state(cfg.session),
                                                   congestion_control=zenoh.CongestionControl.DROP)
+            querier = session.declare_querier(key_operator_clock(cfg.session), timeout=QUERY_TIMEOUT_S)
+            clock = ClockProbe(receiver, querier.get).start()  # before the loop: not on the computing slice
             log(f"robot: {models.provenance()}")
             log(f"robot: listening on {key} (session {cfg.session!r}), ready for the operator")
             try:
@@ -161,11 +164,13 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
                                        stop, timing, cfg.video is not None,
                                        lambda st: state_pub.put(encode_state(st)), save, log)
             finally:
+                clock.close()
                 receiver.close()  # no frame counts after the figures are taken
             summary = finish(ticks)  # before Zenoh's teardown: a teardown that hangs loses nothing
             finished = True
             log("robot: closing the Zenoh session")
             sub.undeclare()
+            querier.undeclare()
             state_pub.undeclare()
             links.undeclare()
     finally:

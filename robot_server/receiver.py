@@ -1,19 +1,22 @@
 """The robot's receive path: the Zenoh callback validates each payload, applies the loss shim, filters by run and
-seq, and keeps only the newest frame for the next tick."""
+seq, and keeps only the newest frame for the next tick; the replies to the robot's clock queries say how each
+operator run's clock stands against the robot's, for the figures that span the two."""
 
 from __future__ import annotations
 
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from shared.clock import ClockOffset
 from shared.loss import LossModel
 from shared.metrics import Window
-from shared.wire import SeqFilter, StyleFrame, WireError
+from shared.wire import SeqFilter, StyleFrame, WireError, decode_clock
 
 # The stages of a frame's way, each from one stamp to the next (the operator's clock up to "publish"): the image
 # waiting for the tracker, tracking, style encoding, the publish call, then the link to this process's callback.
@@ -31,6 +34,9 @@ def frame_stages_ms(frame: StyleFrame, recv_ns: int) -> dict[str, float]:
     return {name: (times[b] - times[a]) / 1e6 for name, a, b in STAGES if a in times and b in times}
 
 ARRIVALS = 150  # arrival times kept for the tick's phase lock (5 s at 30 Hz)
+CLOCK_RUNS = 4  # the operator runs whose clocks are kept (the current one, and a few that may take over)
+CLOCK_WAIT_S = 1.0  # a new run's frames wait this long for its clock's first reply before their latency counts: a
+# run that has not answered by then (an operator from before the clock key, another publisher) counts uncorrected
 
 
 @dataclass
@@ -41,6 +47,13 @@ class Received:
     recv_ns: int
     stages_ms: dict[str, float]  # its stages so far (`frame_stages_ms`)
     lost: int | None = None  # frames of its run that never arrived since the last one taken (None: a new run)
+    clock_ns: int | None = 0  # the operator's clock minus the robot's in force when it arrived
+    # (`ClockOffset.applied_ns`); None while its run's clock was awaited: no figure spanning the two clocks
+
+    def age_ms(self, now_ns: int) -> float | None:
+        """The frame's age at `now_ns` (the robot's wall clock) since its capture (the operator's) [ms], or None
+        while its run's clock is not known."""
+        return None if self.clock_ns is None else (now_ns + self.clock_ns - self.frame.t_ns) / 1e6
 
 
 class Receiver:
@@ -70,6 +83,10 @@ class Receiver:
         self._arrivals: deque[float] = deque(maxlen=ARRIVALS)  # monotonic arrival times of the accepted frames
         self._closed = False  # set by `close`: later payloads are ignored, uncounted
         self._lost: int | None = None  # frames of the run skipped (lost, shim-dropped) since the last take
+        self._clocks: dict[int, ClockOffset] = {}  # by operator run, the newest last (at most CLOCK_RUNS)
+        self.clock_rejected = 0  # clock replies that were not valid
+        self.awaiting_clock = 0  # accepted frames whose latency did not count: their run's clock was awaited
+        self._run_since_s = 0.0  # when the run followed sent its first frame here [monotonic s]
 
     def on_sample(self, sample: Any) -> None:
         """The Zenoh callback: the arrival time first, then the payload."""
@@ -102,10 +119,15 @@ class Receiver:
             if reason is not None:
                 self.rejected[reason] = self.rejected.get(reason, 0) + 1
                 return
+            clock = self._clocks.get(frame.run)
+            if frame.run != previous_run:
+                self._run_since_s = recv_s
             if previous_run is None:
-                self.events.append(f"the operator's frames are arriving (run {frame.run:016x})")
+                self.events.append(f"the operator's frames are arriving (run {frame.run:016x})"
+                                   + ("" if clock is None else f"; {clock.describe()}"))
             elif frame.run != previous_run:
-                self.events.append(f"run {frame.run:016x} took over from {previous_run:016x}")
+                self.events.append(f"run {frame.run:016x} took over from {previous_run:016x}"
+                                   + ("" if clock is None else f"; {clock.describe()}"))
             self.accepted += 1
             if frame.run == previous_run:
                 self._lost = None if self._lost is None else self._lost + frame.seq - previous_seq - 1
@@ -114,14 +136,63 @@ class Receiver:
             self._arrivals.append(recv_s)
             if self.log_seqs:
                 self.accepted_ids.append((frame.run, frame.seq))
-            self.latency_ms.add((recv_ns - frame.t_ns) / 1e6)
-            stages = frame_stages_ms(frame, recv_ns)
-            for stage, ms in stages.items():
-                self.stage_ms[stage].add(ms)
+            shift = (clock.applied_ns if clock is not None
+                     else 0 if recv_s - self._run_since_s >= CLOCK_WAIT_S else None)
+            if shift is None:
+                self.awaiting_clock += 1
+                stages = {}
+            else:
+                self.latency_ms.add((recv_ns + shift - frame.t_ns) / 1e6)
+                stages = frame_stages_ms(frame, recv_ns + shift)
+                for stage, ms in stages.items():
+                    self.stage_ms[stage].add(ms)
             self.stage_ms["decode"].add(decode_ms)
             if self._slot is not None:
                 self.overwritten += 1
-            self._slot = Received(frame, recv_ns, stages, self._lost)
+            self._slot = Received(frame, recv_ns, stages, self._lost, shift)
+
+    def on_clock_reply(self, sent_ns: int, reply: Any) -> None:
+        """The Zenoh callback of a clock query sent at `sent_ns` (`key_operator_clock`): the time first, then the
+        payload."""
+        received_ns = time.time_ns()
+        sample = reply.ok
+        if sample is not None:
+            self.on_clock(sent_ns, sample.payload.to_bytes(), received_ns)
+
+    def on_clock(self, sent_ns: int, data: bytes, received_ns: int | None = None) -> None:
+        """One operator run's answer to a clock query sent at `sent_ns` and answered at `received_ns` (the robot's
+        wall clock; now when not given). A run whose clock comes to differ from the robot's, or to agree with it again,
+        is told in the events while it is the run the robot follows."""
+        received_ns = time.time_ns() if received_ns is None else received_ns
+        try:
+            run, remote_ns = decode_clock(data)
+        except WireError:
+            with self._lock:
+                self.clock_rejected += 1
+            return
+        with self._lock:
+            if self._closed:
+                return
+            clock = self._clocks.pop(run, None) or ClockOffset()
+            self._clocks[run] = clock  # the newest last
+            while len(self._clocks) > CLOCK_RUNS:
+                del self._clocks[next(iter(self._clocks))]
+            before = clock.applied_ns
+            if clock.add(sent_ns, remote_ns, received_ns) and run == self.filter.run \
+                    and (before == 0) != (clock.applied_ns == 0):
+                self.events.append(f"the operator's run {run:016x}: {clock.describe()}"
+                                   + ("; its frames' latency and age are corrected for it" if before == 0 else ""))
+
+    def clock_wanted(self) -> bool:
+        """No run followed yet, or none of the followed run's clock: ask soon (before its frames' figures count)."""
+        with self._lock:
+            return self.filter.run is None or self.filter.run not in self._clocks
+
+    def clock_summary(self) -> dict[str, Any] | None:
+        """How the followed run's clock stands against the robot's (`ClockOffset.summary`), or None when unknown."""
+        with self._lock:
+            clock = self._clocks.get(self.filter.run) if self.filter.run is not None else None
+            return None if clock is None else clock.summary()
 
     def take_events(self) -> list[str]:
         """What happened on the link since the last call (a first run's frames, a run taking over), oldest first."""
@@ -146,3 +217,45 @@ class Receiver:
             if out is not None:
                 self._lost = 0  # counted afresh from the frame taken
         return out
+
+
+class ClockProbe:
+    """Asks the operator's clock (`key_operator_clock`) every `every_s`, and every `wanted_every_s` while the receiver
+    knows no clock for the run it follows, on a thread of its own: a Zenoh query costs its caller 0.3-0.5 ms here
+    (p99 1.7 ms), which the tick should not pay. `query(on_reply)` sends one query whose replies go to `on_reply`."""
+
+    def __init__(self, receiver: Receiver, query: Callable[[Callable[[Any], None]], None], every_s: float = 2.0,
+                 wanted_every_s: float = 0.1) -> None:
+        self.receiver = receiver
+        self.query = query
+        self.every_s = every_s
+        self.wanted_every_s = wanted_every_s
+        self.sent = 0
+        self.failed = 0  # queries that raised (the session closing under it): the probe goes on
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="clock-probe", daemon=True)
+
+    def start(self) -> ClockProbe:
+        """Start asking."""
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        interval = 0.0
+        while not self._stop.wait(interval):
+            try:
+                self.query(self._replies_to(time.time_ns()))
+                self.sent += 1
+            except Exception:  # a thread's edge: a failed query only leaves the clock as it was
+                self.failed += 1
+            interval = self.wanted_every_s if self.receiver.clock_wanted() else self.every_s
+
+    def _replies_to(self, sent_ns: int) -> Callable[[Any], None]:
+        """The reply callback of a query sent at `sent_ns`."""
+        return lambda reply: self.receiver.on_clock_reply(sent_ns, reply)
+
+    def close(self) -> None:
+        """Stop asking (replies still in flight are taken until the receiver closes)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)

@@ -26,6 +26,7 @@ _KEY_NETEM_STYLE = "plbm/{session}/netem/style"
 _KEY_ROBOT_STATE = "plbm/{session}/robot/state"
 _KEY_OPERATOR_CONTROL = "plbm/{session}/operator/control"
 _KEY_TRACKER_SKELETON = "plbm/{session}/tracker/skeleton"
+_KEY_OPERATOR_CLOCK = "plbm/{session}/operator/clock"
 
 
 def key_operator_style(session: str = SESSION_DEFAULT) -> str:
@@ -51,6 +52,12 @@ def key_operator_control(session: str = SESSION_DEFAULT) -> str:
 def key_tracker_skeleton(session: str = SESSION_DEFAULT) -> str:
     """The default key an external tracker publishes raw skeleton frames on (see `SkeletonFrame`)."""
     return _KEY_TRACKER_SKELETON.format(session=_check_session(session))
+
+
+def key_operator_clock(session: str = SESSION_DEFAULT) -> str:
+    """The operator's clock, a queryable: its run and its time when it answers (`encode_clock`), from which the robot
+    tells how the two clocks stand (`shared/clock.py`)."""
+    return _KEY_OPERATOR_CLOCK.format(session=_check_session(session))
 
 
 def _check_session(session: str) -> str:
@@ -230,6 +237,29 @@ class SeqFilter:
         self.last_seq = frame.seq
         self.last_seen_ns = now_ns
         return None
+
+
+MAX_CLOCK_BYTES = 64  # a clock reply is about 25 bytes
+
+
+def encode_clock(run: int, t_ns: int) -> bytes:
+    """The operator's answer to a clock query: its run and its wall-clock time [ns]."""
+    return msgpack.packb({"v": SCHEMA_VERSION, "run": run, "t_ns": t_ns}, use_bin_type=True)
+
+
+def decode_clock(data: bytes) -> tuple[int, int]:
+    """Inverse of `encode_clock` on untrusted bytes: (run, t_ns), or `WireError`."""
+    if len(data) > MAX_CLOCK_BYTES:
+        raise WireError("too_large", f"a clock reply of {len(data)} bytes")
+    try:
+        d = msgpack.unpackb(bytes(data), raw=False)
+    except Exception as exc:  # msgpack raises several types on garbage
+        raise WireError("malformed", f"not msgpack ({type(exc).__name__})") from None
+    if not isinstance(d, dict):
+        raise WireError("malformed", "a clock reply is a map")
+    if d.get("v") != SCHEMA_VERSION:
+        raise WireError("version", f"schema version {d.get('v')!r}, expected {SCHEMA_VERSION}")
+    return _int(d, "run", 0, 2**64 - 1), _int(d, "t_ns", 0, 2**63 - 1)
 
 
 def encode_state(state: dict[str, Any]) -> bytes:

@@ -85,6 +85,8 @@ def test_tick_hz_reaches_the_watchdog(launcher, endpoint, tmp_path):
     assert robot.stop(60) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     assert (s["tick_hz"], s["hold_s"], s["rest_s"]) == (60.0, 0.5, 2.0)
+    clock = s["operator_clock"]  # asked every 2 s; one machine, one clock: nothing to correct
+    assert clock["exchanges"] >= 1 and clock["applied_ms"] == 0.0 and clock["bound_ms"] < 50, clock
     segments = s["source_segments"]
     last_fresh = max(k for k, seg in enumerate(segments) if seg[0] == "fresh")
     after = segments[last_fresh + 1 :]
@@ -92,6 +94,40 @@ def test_tick_hz_reaches_the_watchdog(launcher, endpoint, tmp_path):
     assert after[-1][0] == "rest" and abs(filled - 2.0 * 60) <= 2, after  # rest_s at 60 Hz: 120 ticks, not 60
     held = after[0]
     assert held[0] == "last" and abs(held[2] - 0.5 * 60) <= 2, after  # hold_s: 30 ticks
+
+
+def test_an_operator_whose_clock_runs_5_s_ahead_gets_its_latency_measured_right(launcher, endpoint, tmp_path, connect):
+    """Across two machines the frames' stamps are on the operator's clock: the robot asks that clock and corrects by
+    it. Here the test plays an operator 5 s ahead of this machine, frames and clock replies alike."""
+    import numpy as np
+    import zenoh
+
+    from shared.models.bundle import Models
+    from shared.wire import StyleFrame, encode_clock, key_operator_clock, key_operator_style
+    from tests.integration.conftest import wait_matching
+
+    ahead_ns, run = 5_000_000_000, 0x5EC
+    models = Models.load()
+    robot = _robot(launcher, endpoint, tmp_path)
+    robot.wait_for("robot: listening", 60)
+    session = connect()
+    queryable = session.declare_queryable(
+        key_operator_clock(), lambda q: q.reply(q.key_expr, encode_clock(run, time.time_ns() + ahead_ns)))
+    pub = session.declare_publisher(key_operator_style(), congestion_control=zenoh.CongestionControl.DROP)
+    wait_matching(pub)
+    z_g, z_f = np.zeros(models.gesture_encoder.style_size), np.zeros(models.face_encoder.style_size)
+    for seq in range(90):
+        captured = time.time_ns() + ahead_ns
+        pub.put(StyleFrame("default", run, seq, captured, z_g, z_f).encode(lambda: time.time_ns() + ahead_ns))
+        time.sleep(1 / 30)
+    robot.wait_for("ms ahead of this one", 30)
+    assert robot.stop(60) == 0
+    queryable.undeclare()
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["accepted"] == 90 and s["operator_clock"]["applied_ms"] == pytest.approx(5000.0, abs=5.0), s
+    assert s["frames_awaiting_clock"] <= 10  # the frames before the run's first reply: none of their figures
+    for figure in (s["latency_ms"], s["stages_ms"]["transport"], s["age_at_use_ms"]):
+        assert 0.0 <= figure["p50"] < 50.0 and figure["max"] < 200.0, s  # not 5000 ms, nor negative
 
 
 def test_the_operator_says_whether_a_robot_listens(launcher, endpoint, tmp_path):

@@ -1,11 +1,14 @@
 import itertools
+import time
+from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from robot_server.loop import MAX_SEGMENTS, TickLog
-from robot_server.receiver import Receiver
+from robot_server.receiver import CLOCK_WAIT_S, ClockProbe, Receiver
 from shared.loss import Bernoulli, NoLoss
-from shared.wire import StyleFrame
+from shared.wire import StyleFrame, encode_clock
 
 SIZES = {"z_g": 30, "z_f": 16}
 
@@ -177,3 +180,76 @@ def test_the_link_says_when_the_operators_frames_start_and_when_another_run_take
     r.filter.takeover_ns = 0  # the run counts as silent at once: a restarted operator takes over
     r.on_bytes(_frame(1, run=0xB))
     assert r.take_events() == [f"run {0xB:016x} took over from {0xA:016x}"]
+
+
+def test_figures_across_the_two_clocks_are_corrected_by_what_the_clock_replies_show():
+    ahead_ns = 5_000_000_000  # the operator's machine runs 5 s ahead of the robot's
+
+    def frame(run, seq, age_ns, clock_ns):  # captured `age_ns` ago on a clock `clock_ns` ahead, published 1 ms later
+        captured = time.time_ns() + clock_ns - age_ns
+        return StyleFrame("default", run, seq, captured, np.zeros(30), np.zeros(16),
+                          stamps={"publish": captured + 1_000_000}).encode()
+
+    r = Receiver("default", SIZES, NoLoss())
+    assert r.clock_wanted() and r.clock_summary() is None
+    r.on_bytes(frame(0xA, 1, 2_000_000, ahead_ns))  # before its run's first reply: its figures wait
+    got = r.take()
+    assert got.clock_ns is None and got.age_ms(time.time_ns()) is None
+    assert len(r.latency_ms) == 0 and r.awaiting_clock == 1 and r.clock_wanted()
+    r.take_events()
+    t = time.time_ns()
+    r.on_clock(t, b"\xff", t + 1)
+    assert r.clock_rejected == 1 and r.clock_wanted()
+    r.on_clock(t, encode_clock(0xA, t + 300_000 + ahead_ns), t + 600_000)
+    assert not r.clock_wanted() and r.clock_summary()["applied_ms"] == pytest.approx(5000.0)
+    assert r.take_events() == [f"the operator's run {0xA:016x}: its clock is 5000.0 ms ahead of this one (within "
+                               "0.3 ms); its frames' latency and age are corrected for it"]
+    r.on_bytes(frame(0xA, 2, 2_000_000, ahead_ns))
+    got = r.take()
+    assert got.clock_ns == ahead_ns and 2.0 <= got.age_ms(time.time_ns()) < 100.0
+    assert 2.0 <= r.latency_ms.values()[0] < 100.0 and 1.0 <= r.stage_ms["transport"].values()[0] < 100.0
+    # another operator, on a machine whose clock agrees with the robot's, takes over: its own clock counts
+    t = time.time_ns()
+    r.on_clock(t, encode_clock(0xB, t + 250_000), t + 600_000)
+    assert r.take_events() == []  # not the run followed yet
+    r.filter.takeover_ns = 0
+    r.on_bytes(frame(0xB, 1, 1_000_000, 0))
+    assert r.take_events() == [f"run {0xB:016x} took over from {0xA:016x}; the clocks agree within 0.3 ms"]
+    assert r.take().clock_ns == 0 and 1.0 <= r.latency_ms.values()[1] < 100.0
+    assert r.clock_summary() == {"offset_ms": -0.05, "bound_ms": 0.3, "applied_ms": 0.0, "exchanges": 1}
+
+
+def test_a_run_that_never_answers_the_clock_counts_uncorrected_after_a_while():
+    r = Receiver("default", SIZES, NoLoss())
+    now_s = time.monotonic()
+    for k, after_s in enumerate((0.0, 0.5, CLOCK_WAIT_S + 0.01)):
+        r.on_bytes(StyleFrame("default", 0xC, k, time.time_ns() - 1_000_000, np.zeros(30), np.zeros(16)).encode(),
+                   time.time_ns(), now_s + after_s)
+    assert r.awaiting_clock == 2 and len(r.latency_ms) == 1 and 1.0 <= r.latency_ms.values()[0] < 100.0
+    assert r.take().clock_ns == 0 and r.clock_wanted() and r.clock_summary() is None
+
+
+def test_the_clock_probe_asks_often_until_the_run_followed_answers_then_seldom():
+    r = Receiver("default", SIZES, NoLoss())
+    asked = []
+
+    def query(on_reply):  # an operator 2 ms ahead, answering at once; the third query fails
+        asked.append(time.monotonic())
+        if len(asked) == 3:
+            raise RuntimeError("the session is closing")
+
+        answer = encode_clock(0xD, time.time_ns() + 2_000_000)
+        on_reply(SimpleNamespace(ok=SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: answer))))
+
+    probe = ClockProbe(r, query, every_s=0.5, wanted_every_s=0.02).start()
+    try:
+        time.sleep(0.2)  # no run followed yet: asked every 0.02 s
+        assert len(asked) >= 4 and probe.failed == 1
+        r.on_bytes(StyleFrame("default", 0xD, 1, time.time_ns(), np.zeros(30), np.zeros(16)).encode())
+        time.sleep(0.1)
+        n = len(asked)
+        time.sleep(0.3)  # its clock is known: asked every 0.5 s
+        assert len(asked) - n <= 1
+    finally:
+        probe.close()
+    assert r.clock_summary()["applied_ms"] == pytest.approx(2.0, abs=1.0)

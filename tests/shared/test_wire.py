@@ -10,9 +10,12 @@ from shared.wire import (
     SkeletonFrame,
     StyleFrame,
     WireError,
+    decode_clock,
     decode_state,
+    encode_clock,
     encode_state,
     key_netem_style,
+    key_operator_clock,
     key_operator_style,
     key_robot_state,
 )
@@ -143,6 +146,20 @@ def test_keys_and_state():
         key_operator_style("a/b")
     s = decode_state(encode_state({"tick": 3, "x": float("nan"), "v": np.float32(1.5), "l": [1.0, 2.0]}))
     assert s["tick"] == 3 and s["x"] is None and s["v"] == 1.5
+
+
+def test_a_clock_reply_round_trips_and_anything_else_is_one_error():
+    assert key_operator_clock("lab") == "plbm/lab/operator/clock"
+    assert decode_clock(encode_clock(2**64 - 1, 1_700_000_000_123_456_789)) == (2**64 - 1, 1_700_000_000_123_456_789)
+    cases = {b"\xc1": "malformed", msgpack.packb([1, 2]): "malformed", b"\x00" * 65: "too_large",
+             msgpack.packb({"v": 2, "run": 1, "t_ns": 5}): "version",
+             msgpack.packb({"v": 1, "run": 1}): "missing_field",
+             msgpack.packb({"v": 1, "run": 1, "t_ns": -5}): "out_of_range",
+             msgpack.packb({"v": 1, "run": "a", "t_ns": 5}): "bad_type"}
+    for payload, reason in cases.items():
+        with pytest.raises(WireError) as info:
+            decode_clock(payload)
+        assert info.value.reason == reason, payload
 
 
 def test_skeleton_frame_round_trip_and_rejects():
