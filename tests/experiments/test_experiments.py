@@ -239,3 +239,17 @@ def test_the_scale_target_compares_every_condition_with_a_single_session():
     alone = judge(rows((4, 1.0), (8, 1.5)))
     assert alone["p99_ratio_most_over_one"] is None and alone["checks"]["p99_at_most_2x"] is None
     assert alone["sessions_within_2x"] is None
+
+
+def test_the_soaks_growth_rate_tells_a_leak_from_a_filling_start():
+    from experiments.soak import growth
+
+    t = np.arange(0.0, 1800.0, 10.0)
+    leak = [(s, 100.0 + 0.01 * s) for s in t]  # 36 MB an hour, all along
+    filling = [(s, 100.0 + 20.0 * min(1.0, s / 300.0)) for s in t]  # 20 MB in the first 5 minutes, then flat
+    got = growth(leak)
+    assert got["warm_rate_mb_per_h"] == pytest.approx(36.0, abs=0.1)
+    assert got["start_mb"] == pytest.approx(100.3, abs=0.1) and got["growth_mb"] == pytest.approx(17.6, abs=0.2)
+    flat = growth(filling)
+    assert flat["growth_mb"] == pytest.approx(19.0, abs=1.0) and flat["warm_rate_mb_per_h"] == pytest.approx(0.0)
+    assert flat["max_mb"] == 120.0
