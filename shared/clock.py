@@ -49,6 +49,8 @@ class ClockOffset:
     def __init__(self, keep: int = KEEP_EXCHANGES) -> None:
         self._kept: deque[Exchange] = deque(maxlen=keep)
         self.exchanges = 0  # taken in all
+        self.best: Exchange | None = None  # the kept exchange with the shortest round trip, or None before the first
+        self.applied_ns = 0  # the correction in force [ns]: add it to a local time to have the remote clock's
 
     def add(self, sent_ns: int, remote_ns: int, received_ns: int) -> bool:
         """One exchange; False (and nothing kept) when its reply came before its query (a local clock stepped)."""
@@ -56,20 +58,9 @@ class ClockOffset:
             return False
         self._kept.append(Exchange(sent_ns, remote_ns, received_ns))
         self.exchanges += 1
+        best = self.best = min(self._kept, key=lambda e: e.delay_ns)  # kept up to date here: every frame reads it
+        self.applied_ns = 0 if abs(best.offset_ns) <= best.delay_ns / 2 else round(best.offset_ns)
         return True
-
-    @property
-    def best(self) -> Exchange | None:
-        """The kept exchange with the shortest round trip, or None before the first."""
-        return min(self._kept, key=lambda e: e.delay_ns) if self._kept else None
-
-    @property
-    def applied_ns(self) -> int:
-        """The correction in force [ns]: add it to a local time to have the remote clock's."""
-        best = self.best
-        if best is None or abs(best.offset_ns) <= best.delay_ns / 2:
-            return 0
-        return round(best.offset_ns)
 
     def summary(self) -> dict[str, Any]:
         """For an exit summary: the estimate, its bound and the correction applied [ms], and the exchanges taken."""
