@@ -87,6 +87,8 @@ class Receiver:
         self.clock_rejected = 0  # clock replies that were not valid
         self.awaiting_clock = 0  # accepted frames whose latency did not count: their run's clock was awaited
         self._run_since_s = 0.0  # when the run followed sent its first frame here [monotonic s]
+        self.on_new_run: Callable[[], None] | None = None  # called when a run with no known clock comes to be
+        # followed (the clock's probe asks at once)
 
     def on_sample(self, sample: Any) -> None:
         """The Zenoh callback: the arrival time first, then the payload."""
@@ -122,6 +124,8 @@ class Receiver:
             clock = self._clocks.get(frame.run)
             if frame.run != previous_run:
                 self._run_since_s = recv_s
+                if clock is None and self.on_new_run is not None:
+                    self.on_new_run()
             if previous_run is None:
                 self.events.append(f"the operator's frames are arriving (run {frame.run:016x})"
                                    + ("" if clock is None else f"; {clock.describe()}"))
@@ -184,9 +188,10 @@ class Receiver:
                                    + ("; its frames' latency and age are corrected for it" if before == 0 else ""))
 
     def clock_wanted(self) -> bool:
-        """No run followed yet, or none of the followed run's clock: ask soon (before its frames' figures count)."""
+        """The followed run's clock is not known and its frames' figures still wait for it (`CLOCK_WAIT_S`)."""
         with self._lock:
-            return self.filter.run is None or self.filter.run not in self._clocks
+            run = self.filter.run
+            return run is not None and run not in self._clocks and time.monotonic() - self._run_since_s < CLOCK_WAIT_S
 
     def clock_summary(self) -> dict[str, Any] | None:
         """How the followed run's clock stands against the robot's (`ClockOffset.summary`), or None when unknown."""
@@ -220,9 +225,10 @@ class Receiver:
 
 
 class ClockProbe:
-    """Asks the operator's clock (`key_operator_clock`) every `every_s`, and every `wanted_every_s` while the receiver
-    knows no clock for the run it follows, on a thread of its own: a Zenoh query costs its caller 0.3-0.5 ms here
-    (p99 1.7 ms), which the tick should not pay. `query(on_reply)` sends one query whose replies go to `on_reply`."""
+    """Asks the operator's clock (`key_operator_clock`) every `every_s`, at once when a run with no known clock comes
+    to be followed, and every `wanted_every_s` while that run's frames wait for it, on a thread of its own: a Zenoh
+    query costs its caller 0.3-0.5 ms here (p99 1.7 ms), which the tick should not pay. `query(on_reply)` sends one
+    query whose replies go to `on_reply`."""
 
     def __init__(self, receiver: Receiver, query: Callable[[Callable[[Any], None]], None], every_s: float = 2.0,
                  wanted_every_s: float = 0.1) -> None:
@@ -232,7 +238,9 @@ class ClockProbe:
         self.wanted_every_s = wanted_every_s
         self.sent = 0
         self.failed = 0  # queries that raised (the session closing under it): the probe goes on
-        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._stopped = False
+        receiver.on_new_run = self._wake.set
         self._thread = threading.Thread(target=self._run, name="clock-probe", daemon=True)
 
     def start(self) -> ClockProbe:
@@ -241,14 +249,14 @@ class ClockProbe:
         return self
 
     def _run(self) -> None:
-        interval = 0.0
-        while not self._stop.wait(interval):
+        while not self._stopped:
             try:
                 self.query(self._replies_to(time.time_ns()))
                 self.sent += 1
             except Exception:  # a thread's edge: a failed query only leaves the clock as it was
                 self.failed += 1
-            interval = self.wanted_every_s if self.receiver.clock_wanted() else self.every_s
+            self._wake.wait(self.wanted_every_s if self.receiver.clock_wanted() else self.every_s)
+            self._wake.clear()
 
     def _replies_to(self, sent_ns: int) -> Callable[[Any], None]:
         """The reply callback of a query sent at `sent_ns`."""
@@ -256,6 +264,7 @@ class ClockProbe:
 
     def close(self) -> None:
         """Stop asking (replies still in flight are taken until the receiver closes)."""
-        self._stop.set()
+        self._stopped = True
+        self._wake.set()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)

@@ -191,7 +191,7 @@ def test_figures_across_the_two_clocks_are_corrected_by_what_the_clock_replies_s
                           stamps={"publish": captured + 1_000_000}).encode()
 
     r = Receiver("default", SIZES, NoLoss())
-    assert r.clock_wanted() and r.clock_summary() is None
+    assert not r.clock_wanted() and r.clock_summary() is None  # no run followed: no frame waits for a clock
     r.on_bytes(frame(0xA, 1, 2_000_000, ahead_ns))  # before its run's first reply: its figures wait
     got = r.take()
     assert got.clock_ns is None and got.age_ms(time.time_ns()) is None
@@ -229,27 +229,40 @@ def test_a_run_that_never_answers_the_clock_counts_uncorrected_after_a_while():
     assert r.take().clock_ns == 0 and r.clock_wanted() and r.clock_summary() is None
 
 
-def test_the_clock_probe_asks_often_until_the_run_followed_answers_then_seldom():
+def test_the_clock_probe_asks_at_once_for_a_new_run_and_often_until_it_answers_then_seldom():
     r = Receiver("default", SIZES, NoLoss())
-    asked = []
+    asked, answering = [], []
 
-    def query(on_reply):  # an operator 2 ms ahead, answering at once; the third query fails
+    def query(on_reply):  # an operator 2 ms ahead, once it answers; the second query fails
         asked.append(time.monotonic())
-        if len(asked) == 3:
+        if len(asked) == 2:
             raise RuntimeError("the session is closing")
-
-        answer = encode_clock(0xD, time.time_ns() + 2_000_000)
-        on_reply(SimpleNamespace(ok=SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: answer))))
+        if answering:
+            answer = encode_clock(0xD, time.time_ns() + 2_000_000)
+            on_reply(SimpleNamespace(ok=SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: answer))))
 
     probe = ClockProbe(r, query, every_s=0.5, wanted_every_s=0.02).start()
     try:
-        time.sleep(0.2)  # no run followed yet: asked every 0.02 s
-        assert len(asked) >= 4 and probe.failed == 1
+        time.sleep(0.2)  # no run followed: the first query, then one every 0.5 s
+        assert len(asked) == 1
         r.on_bytes(StyleFrame("default", 0xD, 1, time.time_ns(), np.zeros(30), np.zeros(16)).encode())
-        time.sleep(0.1)
+        time.sleep(0.2)  # a new run: asked at once, then every 0.02 s while its frames wait for its clock
+        assert len(asked) >= 4 and probe.failed == 1 and r.clock_wanted()
+        answering.append(True)
+        deadline = time.monotonic() + 2.0
+        while r.clock_wanted() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not r.clock_wanted() and r.clock_summary()["applied_ms"] == pytest.approx(2.0, abs=1.0)
         n = len(asked)
-        time.sleep(0.3)  # its clock is known: asked every 0.5 s
+        time.sleep(0.3)  # its clock is known: every 0.5 s
         assert len(asked) - n <= 1
     finally:
         probe.close()
-    assert r.clock_summary()["applied_ms"] == pytest.approx(2.0, abs=1.0)
+    assert not probe._thread.is_alive()
+
+
+def test_a_run_that_never_answers_is_asked_for_its_clock_only_while_its_frames_wait():
+    r = Receiver("default", SIZES, NoLoss())
+    r.on_bytes(StyleFrame("default", 0xE, 1, time.time_ns(), np.zeros(30), np.zeros(16)).encode(), None,
+               time.monotonic() - CLOCK_WAIT_S - 0.1)  # its first frame came longer ago than the wait
+    assert not r.clock_wanted()
