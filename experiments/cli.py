@@ -466,6 +466,35 @@ def scale(sessions: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 20.0, netem
           f"{result['worst_session_p99_ratio_most_over_one']}), sessions within 2x {result['sessions_within_2x']}")
 
 
+def linkloss(loss: tuple[int, ...] = (0, 3, 10), seconds: float = 20.0, out: Path | None = None,
+             json_out: JsonFlag = False) -> None:
+    """The operator behind a virtual link that drops packets (root, ip, nft): what TCP does to the frames.
+
+    Args:
+        loss: the shares of packets dropped each way [%], one condition each.
+        seconds: operator frames per condition [s].
+        out: folder for the processes' logs and summaries (default runs/linkloss-<time>/).
+        json_out: print the result as JSON.
+    """
+    from datetime import datetime
+
+    from experiments.linkloss import run_linkloss
+    from shared.errors import ConfigError, require_positive
+
+    if not loss or min(loss) < 0 or max(loss) > 100:
+        raise ConfigError(f"--loss must be one or more percentages 0-100, got {list(loss)}")
+    require_positive("--seconds", seconds)
+    result = run_linkloss(tuple(loss), seconds, out or Path("runs") / f"linkloss-{datetime.now():%Y%m%d-%H%M%S}")
+    if json_out:
+        print(json.dumps(result, indent=2))
+        return
+    for row in result["results"]:
+        lat = row["latency_ms"]
+        print(f"loss {row['loss_pct']:3d}%: frames {row['frames_accepted']} of {row['frames_sent']}, latency p50 "
+              f"{lat['p50']:.1f} p99 {lat['p99']:.1f} max {lat['max']:.1f} ms, overwritten {row['overwritten']}, "
+              f"fresh ticks {row['ticks']['fresh']}")
+
+
 def _out_checked(command: Callable[..., None]) -> Callable[..., None]:
     """`command` with its `--out` (a folder, or a file such as the report's) tried before it runs: an experiment
     can take an hour, and one whose results cannot be written should fail before, not after."""
@@ -489,7 +518,8 @@ def main(argv: list[str] | None = None) -> int:
     commands: dict[str, Any] = {"demo": demo, "dropout": dropout, "collision": collision, "follow": follow,
                                 "predictability": predictability, "associator": associator,
                                 "datastats": datastats, "reconstruct": reconstruct, "bench": bench,
-                                "report": report, "faults": faults, "soak": soak, "scale": scale}
+                                "report": report, "faults": faults, "soak": soak, "scale": scale,
+                                "linkloss": linkloss}
     commands = {name: _out_checked(fn) for name, fn in commands.items()}
     return cli_main("plbm-lab", lambda: tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog="plbm-lab"))
 

@@ -17,7 +17,7 @@ from router.main import main as router
 from shared.data.cli import main as data
 
 LAB = ("demo", "dropout", "collision", "follow", "predictability", "associator", "datastats", "reconstruct", "bench",
-       "report", "faults", "soak", "scale")
+       "report", "faults", "soak", "scale", "linkloss")
 DATA = ("inspect", "convert", "synth", "split")
 COMMANDS: list[tuple[str, Callable[[list[str]], int], list[str]]] = [
     ("plbm-robot", robot, []), ("plbm-operator", operator, []), ("plbm-netem", netem, []),

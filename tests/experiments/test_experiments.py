@@ -183,6 +183,7 @@ def test_decoder_settles_into_a_style_from_a_wrong_start(models):
     (["demo", "--loss-rate", "3"], "--loss-rate must lie in [0, 1], got 3.0"),
     (["scale", "--sessions", "0"], "--sessions must be one or more counts of at least 1, got [0]"),
     (["soak", "--minutes", "-1"], "--minutes must be positive, got -1"),
+    (["linkloss", "--loss", "150"], "--loss must be one or more percentages 0-100, got [150]"),
     (["predictability", "--lags", "0"], "--lags must be at least 1, got 0"),
     (["report", "--collect", "/no/such/run"], "--collect /no/such/run: no such folder"),
     (["dropout", "--out", "/proc/plbm"], "--out /proc/plbm: cannot write there (No such file or directory)"),
@@ -253,3 +254,15 @@ def test_the_soaks_growth_rate_tells_a_leak_from_a_filling_start():
     flat = growth(filling)
     assert flat["growth_mb"] == pytest.approx(19.0, abs=1.0) and flat["warm_rate_mb_per_h"] == pytest.approx(0.0)
     assert flat["max_mb"] == 120.0
+
+
+def test_the_lossy_links_rules_drop_the_share_asked_each_way_and_nothing_at_zero():
+    from experiments.linkloss import Pair, loss_rules
+
+    pair = Pair.for_process(123)
+    assert (pair.netns, pair.host_if, pair.ns_if) == ("plbm-loss-00123", "plbm00123a", "plbm00123b")
+    assert len(pair.host_if) <= 15  # Linux's limit on an interface's name
+    assert loss_rules(pair, 0) == [["add", "table", "inet", "plbm_linkloss"]]
+    rules = [" ".join(r) for r in loss_rules(pair, 10)]
+    assert "add rule inet plbm_linkloss out oifname plbm00123a numgen random mod 100 lt 10 drop" in rules
+    assert "add rule inet plbm_linkloss in iifname plbm00123a numgen random mod 100 lt 10 drop" in rules
