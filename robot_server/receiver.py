@@ -126,12 +126,11 @@ class Receiver:
                 self._run_since_s = recv_s
                 if clock is None and self.on_new_run is not None:
                     self.on_new_run()
+            clock_told = "" if clock is None else f"; {clock.describe()}"
             if previous_run is None:
-                self.events.append(f"the operator's frames are arriving (run {frame.run:016x})"
-                                   + ("" if clock is None else f"; {clock.describe()}"))
+                self.events.append(f"the operator's frames are arriving (run {frame.run:016x}){clock_told}")
             elif frame.run != previous_run:
-                self.events.append(f"run {frame.run:016x} took over from {previous_run:016x}"
-                                   + ("" if clock is None else f"; {clock.describe()}"))
+                self.events.append(f"run {frame.run:016x} took over from {previous_run:016x}{clock_told}")
             self.accepted += 1
             if frame.run == previous_run:
                 self._lost = None if self._lost is None else self._lost + frame.seq - previous_seq - 1
@@ -250,13 +249,13 @@ class ClockProbe:
 
     def _run(self) -> None:
         while not self._stopped:
+            self._wake.clear()  # before the query: a new run told while it is out asks again at once
             try:
                 self.query(self._replies_to(time.time_ns()))
                 self.sent += 1
             except Exception:  # a thread's edge: a failed query only leaves the clock as it was
                 self.failed += 1
             self._wake.wait(self.wanted_every_s if self.receiver.clock_wanted() else self.every_s)
-            self._wake.clear()
 
     def _replies_to(self, sent_ns: int) -> Callable[[Any], None]:
         """The reply callback of a query sent at `sent_ns`."""
