@@ -211,6 +211,11 @@ def human_summary(s: dict[str, Any]) -> str:
         + (f", capture to command p50 {c2c['p50']:.1f} ms p99 {c2c['p99']:.1f} ms" if c2c and s["accepted"] else ""),
         "robot: " + ", ".join(f"{k} {v}" for k, v in s["artifacts"].items() if v),
     ]
+    clock = s.get("operator_clock")
+    if clock and clock["applied_ms"]:  # two machines whose clocks differ: say by how much the figures were corrected
+        lines.insert(-1, f"robot: the operator's clock is {abs(clock['applied_ms']):.1f} ms "
+                         f"{'ahead of' if clock['applied_ms'] > 0 else 'behind'} this one (within "
+                         f"{clock['bound_ms']:.1f} ms); the timing above is corrected for it")
     return "\n".join(lines)
 
 

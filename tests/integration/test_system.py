@@ -128,6 +128,8 @@ def test_an_operator_whose_clock_runs_5_s_ahead_gets_its_latency_measured_right(
     assert s["frames_awaiting_clock"] <= 10  # the frames before the run's first reply: none of their figures
     for figure in (s["latency_ms"], s["stages_ms"]["transport"], s["age_at_use_ms"]):
         assert 0.0 <= figure["p50"] < 50.0 and figure["max"] < 200.0, s  # not 5000 ms, nor negative
+    said = r"robot: the operator's clock is (4999|500\d)\.\d ms ahead of this one \(within [0-9.]+ ms\); the timing"
+    assert re.search(said, robot.text())  # the exit summary's line for a person
 
 
 def test_the_operator_says_whether_a_robot_listens(launcher, endpoint, tmp_path):
