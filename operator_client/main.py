@@ -15,6 +15,7 @@ import numpy as np
 import tyro
 
 from operator_client.camera import TrackerConfig
+from operator_client.robot_watch import RobotWatch
 from operator_client.sources import FACE_SOURCES, SKELETON_SOURCES, FaceSource, SkeletonSource, make_source
 from operator_client.view import OperatorView, OperatorViewConfig
 from shared.data.playback import Playback, ScenarioKind
@@ -38,6 +39,7 @@ from shared.wire import (
     key_operator_clock,
     key_operator_control,
     key_operator_style,
+    key_robot_state,
     key_tracker_skeleton,
 )
 from shared.zenoh_config import (
@@ -156,8 +158,10 @@ class OperatorStats:
 
 
 def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSource, models: Models, publish: Any,
-                  decoupling: Decoupling, stop: StopFlag, run: int, log: Any = say) -> OperatorStats:
-    """Capture, encode and publish at a fixed rate until stopped; `publish(bytes)` sends one frame."""
+                  decoupling: Decoupling, stop: StopFlag, run: int, log: Any = say,
+                  robot: RobotWatch | None = None) -> OperatorStats:
+    """Capture, encode and publish at a fixed rate until stopped; `publish(bytes)` sends one frame; `robot`'s word
+    goes into the status line."""
     gesture_stream = models.gesture_encoder.stream()
     face_stream = models.face_encoder.stream()
     stats = OperatorStats()
@@ -204,6 +208,9 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             log(f"operator: {stats.frames_sent} frames sent ({stats.frames_sent / max(t_s, 1e-9):.1f} Hz), "
                 f"{'DECOUPLED' if decoupled else 'coupled'}, encode p50 "
                 f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs")
+            told = None if robot is None else robot.line(now)
+            if told is not None:
+                log(f"operator: {told}")
         if skeleton.ended:
             stats.ended = skeleton.ended
             log(f"operator: {skeleton.ended}; exiting" + (" (--loop plays a video again)"
@@ -299,18 +306,22 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = say) -> di
                 log(f"operator: control {word!r}")
 
         control = session.declare_subscriber(key_operator_control(cfg.session), on_control)
+        watch = RobotWatch(run_id)
+        robot_state = session.declare_subscriber(key_robot_state(cfg.session), watch.on_sample)
         if cfg.keyboard and sys.stdin.isatty() and os.name == "posix":
             threading.Thread(target=_keyboard, args=(decoupling, stop, log), daemon=True).start()
             log("operator: press 'd' to toggle decoupling, 'q' to quit")
         log(f"operator: run {run_id:016x} publishing on {key} at {cfg.fps:g} Hz")
         try:
             with compute_slice():  # the encoding yields the cores to the threads a frame wakes (shared/process.py)
-                stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log)
+                stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log,
+                                      watch)
         finally:
             matching.undeclare()
             clock.undeclare()
             links.undeclare()
             control.undeclare()
+            robot_state.undeclare()
             publisher.undeclare()
             skeleton.close()
             face.close()
@@ -318,6 +329,7 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = say) -> di
                 view.close()
     summary = stats.summary(run_id, time.monotonic() - t_start)
     summary["toggles"] = decoupling.toggles
+    summary["robot"] = watch.summary()
     summary.update(skeleton.stats())
     write_json(cfg.summary, summary)
     return summary
@@ -334,6 +346,11 @@ def human_summary(s: dict[str, Any]) -> str:
         lines.append(f"operator: {t['source']} ({t['model']}): tracked {100 * t['tracked_frac']:.0f}% of "
                      f"{t['frames']} images, face in {100 * t['face_frac']:.0f}%, {t['images_dropped']} dropped while "
                      f"busy; tracking p50 {t['track_ms']['p50']:.1f} ms, p99 {t['track_ms']['p99']:.1f} ms")
+    r = s.get("robot")
+    if r is not None:
+        lines.append(f"operator: the robot took {100 * r['frames_taken_frac']:.1f}% of this run's frames"
+                     if "frames_taken_frac" in r else "operator: no word from a robot in this session"
+                     if r["states"] == 0 else "operator: the robot was heard, but never took this run's frames")
     return "\n".join(lines)
 
 

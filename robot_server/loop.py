@@ -315,6 +315,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
             publish_state({"tick": tick, "t_ns": time.time_ns(), "source": result.source,
                            "ticks": dict(brain.counters.ticks), "received": receiver.received,
                            "accepted": receiver.accepted, "rejected": dict(receiver.rejected),
+                           **receiver.followed(),  # the operator compares them with what it sent
                            "replans": brain.counters.replans, "contacts": robot.contacts.as_dict(),
                            "pose": [round(float(v), 4) for v in result.pose]})
         if save_associator is not None and now - last_save >= timing.save_every_s:
