@@ -80,7 +80,9 @@ class RobotWatch:
             self.states += 1
             self._latest, self._latest_s = state, now_s
             if state.run == self.run:
-                self._first_own = self._first_own or state
+                restarted = self._last_own is not None and state.accepted < self._last_own.accepted
+                self._first_own = state if self._first_own is None or restarted else self._first_own  # a robot
+                # that restarted counts afresh: the share is of the frames since
                 self._last_own = state
 
     def line(self, now_s: float) -> str | None:
@@ -96,7 +98,8 @@ class RobotWatch:
         if latest.run is not None and latest.run != self.run:
             return f"the robot follows another operator's run ({latest.run}), not this one ({self.run})"
         parts = []
-        if told is not None and told.run == latest.run == self.run and latest.last_seq > told.last_seq:
+        if (told is not None and told.run == latest.run == self.run and latest.last_seq > told.last_seq
+                and latest.accepted >= told.accepted):  # not across a restart of the robot
             sent = latest.last_seq - told.last_seq
             took = min(sent, latest.accepted - told.accepted)
             parts.append(f"the robot took {took} of the {sent} frames sent since the last line "

@@ -36,3 +36,14 @@ def test_the_line_says_when_the_robot_follows_another_run_and_an_older_robot_sti
     old.on_bytes(encode_state({"tick": 2, "source": "last", "ticks": {"fresh": 8, "last": 2}, "accepted": 8}), 2.0)
     assert old.line(2.1) == "its ticks fresh 60%, last 40%; now last"
     assert old.summary() == {"states": 2, "rejected": 0}
+
+
+def test_a_robot_that_restarts_counts_afresh():
+    w = RobotWatch(RUN)
+    w.on_bytes(_state(99, 100, {"fresh": 100}), 1.0)
+    w.line(1.1)
+    w.on_bytes(_state(149, 20, {"fresh": 20}), 3.0)  # restarted: its counters begin again
+    assert w.line(3.1) == "now fresh"
+    w.on_bytes(_state(179, 40, {"fresh": 40}), 4.0)
+    assert w.line(4.1).startswith("the robot took 20 of the 30 frames")
+    assert w.summary()["frames_taken_frac"] == round(20 / 30, 4)
