@@ -23,6 +23,7 @@ class RobotState:
     accepted: int  # frames it accepted in all
     ticks: dict[str, int]  # its ticks by source, in all
     source: str  # this tick's source
+    overwritten: int = 0  # frames it took too late for any tick (a newer one came first), in all
 
     @classmethod
     def parse(cls, data: bytes) -> RobotState:
@@ -37,12 +38,12 @@ class RobotState:
         except Exception as exc:  # msgpack raises several types on garbage: the key is open to anyone
             raise WireError("malformed", f"not msgpack ({type(exc).__name__})") from None
         ticks, source, accepted = d.get("ticks"), d.get("source"), d.get("accepted")
-        run, last_seq = d.get("run"), d.get("last_seq", -1)
+        run, last_seq, overwritten = d.get("run"), d.get("last_seq", -1), d.get("overwritten", 0)
         if not (isinstance(ticks, dict) and all(isinstance(k, str) and _count(v) for k, v in ticks.items())
                 and isinstance(source, str) and _count(accepted) and (run is None or isinstance(run, str))
-                and isinstance(last_seq, int) and not isinstance(last_seq, bool)):
+                and isinstance(last_seq, int) and not isinstance(last_seq, bool) and _count(overwritten)):
             raise WireError("bad_type", "a robot's state has ticks, source, accepted, run and last_seq")
-        return cls(run, last_seq, accepted, dict(ticks), source)
+        return cls(run, last_seq, accepted, dict(ticks), source, overwritten)
 
 
 def _count(v: Any) -> TypeGuard[int]:
@@ -102,8 +103,9 @@ class RobotWatch:
                 and latest.accepted >= told.accepted):  # not across a restart of the robot
             sent = latest.last_seq - told.last_seq
             took = min(sent, latest.accepted - told.accepted)
+            late = latest.overwritten - told.overwritten
             parts.append(f"the robot took {took} of the {sent} frames sent since the last line "
-                         f"({100 * took / sent:.0f}%)")
+                         f"({100 * took / sent:.0f}%)" + (f", {late} of them too late to be used" if late > 0 else ""))
         if told is not None and all(latest.ticks.get(k, 0) >= v for k, v in told.ticks.items()):
             ticks = {k: v - told.ticks.get(k, 0) for k, v in latest.ticks.items()}
             total = sum(ticks.values())

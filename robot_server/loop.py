@@ -199,6 +199,19 @@ class Silence:
         return f"no frame from the operator for {self.rest_s:g} s: the arms rest until frames come back"
 
 
+BURST_SHARE = 0.05  # frames overwritten before their tick, of those accepted since the last status line, that the
+# line tells of: a few are usual (a frame just after its tick's phase); more is frames coming in bursts
+
+
+def burst_note(overwritten: int, accepted: int) -> str:
+    """The status line's word on frames that came in bursts since the last line (empty when few did): a link that
+    retransmits lost packets (Zenoh's TCP) holds frames back and lets them go together, and a tick uses the newest."""
+    if accepted <= 0 or overwritten < BURST_SHARE * accepted:
+        return ""
+    return (f"; {overwritten} of the {accepted} frames came in bursts, the older unused (a link losing packets? "
+            "docs/deployment.md)")
+
+
 def status_timing(slowest_ms: float, latest_ms: float, period_s: float) -> str:
     """The status line's timing: the slowest tick and the latest wake-up since the last line, and a plain word when
     the ticks fell behind the rate by more than a period (a machine whose cores other work keeps busy: a frame then
@@ -232,6 +245,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     silence = Silence(brain.cfg.rest_s)
     tick = 0
     slowest_ms = latest_ms = 0.0  # the slowest tick and the latest wake-up since the last status line
+    told_overwritten = told_accepted = 0  # the receiver's counts at the last status line
     while not stop:
         now = time.monotonic()
         if timing.duration_s is not None and now - t0 >= timing.duration_s:
@@ -327,8 +341,10 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
             log(f"robot: tick {tick}, source {result.source}; fresh {t['fresh']} last {t['last']} recalled "
                 f"{t['recalled']} rest {t['rest']}; rejected {sum(receiver.rejected.values())}; replans "
                 f"{brain.counters.replans}; nodes {brain.associator.n}; "
-                + status_timing(slowest_ms, latest_ms, timer.period_s))
+                + status_timing(slowest_ms, latest_ms, timer.period_s)
+                + burst_note(receiver.overwritten - told_overwritten, receiver.accepted - told_accepted))
             slowest_ms = latest_ms = 0.0
+            told_overwritten, told_accepted = receiver.overwritten, receiver.accepted
         if lock is not None:
             timer.shift(lock.correction_s(receiver.arrivals(), timer.deadline))
             out.phase_locked_ticks += int(lock.locked)

@@ -193,10 +193,12 @@ class Receiver:
             return run is not None and run not in self._clocks and time.monotonic() - self._run_since_s < CLOCK_WAIT_S
 
     def followed(self) -> dict[str, Any]:
-        """The operator run followed (hex, or None) and its newest accepted seq (-1 before any), for the state."""
+        """The operator run followed (hex, or None), its newest accepted seq (-1 before any) and the frames
+        overwritten before a tick took them, for the state."""
         with self._lock:
             run = self.filter.run
-            return {"run": None if run is None else f"{run:016x}", "last_seq": self.filter.last_seq}
+            return {"run": None if run is None else f"{run:016x}", "last_seq": self.filter.last_seq,
+                    "overwritten": self.overwritten}
 
     def clock_summary(self) -> dict[str, Any] | None:
         """How the followed run's clock stands against the robot's (`ClockOffset.summary`), or None when unknown."""

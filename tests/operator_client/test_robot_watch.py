@@ -4,9 +4,9 @@ from shared.wire import encode_state
 RUN = 0xABC
 
 
-def _state(last_seq, accepted, ticks, source="fresh", run=f"{RUN:016x}"):
+def _state(last_seq, accepted, ticks, source="fresh", run=f"{RUN:016x}", overwritten=0):
     return encode_state({"tick": 1, "source": source, "ticks": ticks, "accepted": accepted, "run": run,
-                         "last_seq": last_seq, "received": accepted, "rejected": {}})
+                         "last_seq": last_seq, "received": accepted, "rejected": {}, "overwritten": overwritten})
 
 
 def test_the_status_line_says_what_share_of_the_frames_the_robot_took_and_what_it_did():
@@ -19,9 +19,9 @@ def test_the_status_line_says_what_share_of_the_frames_the_robot_took_and_what_i
     w.on_bytes(_state(159, 130, {"fresh": 100, "last": 50}), 5.0)  # 150 frames sent, 120 taken
     assert w.line(5.1) == ("the robot took 120 of the 150 frames sent since the last line (80%); its ticks fresh 64%, "
                            "last 36%; now fresh")
-    w.on_bytes(_state(309, 280, {"fresh": 150, "last": 50, "recalled": 100}, source="recalled"), 10.0)
-    assert w.line(10.1) == ("the robot took 150 of the 150 frames sent since the last line (100%); its ticks fresh "
-                            "33%, recalled 67%; now recalled")
+    w.on_bytes(_state(309, 280, {"fresh": 150, "last": 50, "recalled": 100}, source="recalled", overwritten=12), 10.0)
+    assert w.line(10.1) == ("the robot took 150 of the 150 frames sent since the last line (100%), 12 of them too late "
+                            "to be used; its ticks fresh 33%, recalled 67%; now recalled")
     assert w.summary() == {"states": 3, "rejected": 2, "frames_taken_frac": 0.9}
     assert w.line(14.0) == "no word from the robot for 4 s"
 

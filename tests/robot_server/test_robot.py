@@ -218,6 +218,14 @@ def test_the_status_line_says_when_the_ticks_fall_behind_the_rate():
     assert "behind" not in status_timing(4.2, 30.0, 1 / 30)  # late, but within a period
 
 
+def test_the_status_line_tells_of_frames_that_came_in_bursts_only_when_many_did():
+    from robot_server.loop import burst_note
+
+    assert burst_note(1, 150) == "" and burst_note(0, 0) == ""  # a frame just after its tick now and then
+    assert burst_note(38, 150) == ("; 38 of the 150 frames came in bursts, the older unused (a link losing packets? "
+                                   "docs/deployment.md)")
+
+
 def test_the_robot_says_once_when_the_operators_frames_stop_for_the_rest_time_and_when_they_return():
     from robot_server.loop import Silence
 
