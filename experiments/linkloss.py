@@ -132,7 +132,7 @@ def run_linkloss(losses: tuple[int, ...], seconds: float, out: Path) -> dict[str
     """Every loss in turn, through one pair made for the run."""
     why = missing_tools()
     if why is not None:
-        raise ConfigError(f"plbm-lab linkloss: {why}")
+        raise ConfigError(f"linkloss: {why}")
     from experiments.launch import free_port
 
     results = []

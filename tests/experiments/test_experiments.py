@@ -266,3 +266,14 @@ def test_the_lossy_links_rules_drop_the_share_asked_each_way_and_nothing_at_zero
     rules = [" ".join(r) for r in loss_rules(pair, 10)]
     assert "add rule inet plbm_linkloss out oifname plbm00123a numgen random mod 100 lt 10 drop" in rules
     assert "add rule inet plbm_linkloss in iifname plbm00123a numgen random mod 100 lt 10 drop" in rules
+
+
+def test_linkloss_without_root_says_what_it_needs(monkeypatch, capsys, tmp_path):
+    import os
+
+    from experiments.cli import main
+
+    monkeypatch.setattr(os, "geteuid", lambda: 1000)
+    assert main(["linkloss", "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "plbm-lab: error: linkloss: it needs root (network namespaces and nftables)")
