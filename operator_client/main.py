@@ -159,9 +159,9 @@ class OperatorStats:
 
 def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSource, models: Models, publish: Any,
                   decoupling: Decoupling, stop: StopFlag, run: int, log: Any = say,
-                  robot: RobotWatch | None = None) -> OperatorStats:
+                  robot: RobotWatch | None = None, view: OperatorView | None = None) -> OperatorStats:
     """Capture, encode and publish at a fixed rate until stopped; `publish(bytes)` sends one frame; `robot`'s word
-    goes into the status line."""
+    goes into the status line, and onto the live page (`view`)."""
     gesture_stream = models.gesture_encoder.stream()
     face_stream = models.face_encoder.stream()
     stats = OperatorStats()
@@ -211,6 +211,8 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             told = None if robot is None else robot.line(now)
             if told is not None:
                 log(f"operator: {told}")
+                if view is not None:
+                    view.robot(told)
         if skeleton.ended:
             stats.ended = skeleton.ended
             log(f"operator: {skeleton.ended}; exiting" + (" (--loop plays a video again)"
@@ -315,7 +317,7 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = say) -> di
         try:
             with compute_slice():  # the encoding yields the cores to the threads a frame wakes (shared/process.py)
                 stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log,
-                                      watch)
+                                      watch, view)
         finally:
             matching.undeclare()
             clock.undeclare()

@@ -1,6 +1,6 @@
 """The operator's live page: rerun's web viewer (a `rerun --serve-web` child of the client), showing the camera with
-the tracked skeleton and face over it, the head's angles and the tracking time (the one module of the client that
-touches rerun)."""
+the tracked skeleton and face over it, the head's angles, the tracking time and what the robot says back (the one
+module of the client that touches rerun)."""
 
 from __future__ import annotations
 
@@ -34,7 +34,8 @@ def blueprint() -> Any:
     return rrb.Blueprint(rrb.Horizontal(
         rrb.Spatial2DView(origin="camera", name="Camera and tracked skeleton"),
         rrb.Vertical(rrb.TimeSeriesView(origin="head", name="Head yaw, pitch [rad]"),
-                     rrb.TimeSeriesView(origin="timing", name="Tracking [ms]")),
+                     rrb.TimeSeriesView(origin="timing", name="Tracking [ms]"),
+                     rrb.TextLogView(origin="robot", name="What the robot says")),
         column_shares=[3, 2]), collapse_panels=True)
 
 
@@ -50,6 +51,7 @@ class OperatorView:
         self.rec.set_sinks(rr.GrpcSink(self.server.grpc_uri), default_blueprint=blueprint())
         self.url = self.server.url
         self._last_image_s = -np.inf
+        self._index = 0  # the newest image's frame
 
     def frame(self, index: int, image: np.ndarray, landmarks: Landmarks, tracked: Tracked | None,
               track_ms: float) -> None:
@@ -60,6 +62,7 @@ class OperatorView:
 
         rr, rec = self.rr, self.rec
         rec.set_time("frame", sequence=index)
+        self._index = index
         now = time.monotonic()
         h, w = image.shape[:2]
         scale = self.cfg.view_image_width / w
@@ -81,6 +84,12 @@ class OperatorView:
             rec.log("head/yaw", rr.Scalars([tracked.head[0]]))
             rec.log("head/pitch", rr.Scalars([tracked.head[1]]))
         rec.log("timing/track_ms", rr.Scalars([track_ms]))
+
+    def robot(self, line: str) -> None:
+        """What the robot says back (`RobotWatch.line`), as a line of the page's text log, at the newest image's frame
+        (the page's timeline; this thread's own time, the tracker's thread keeps its)."""
+        self.rec.set_time("frame", sequence=self._index)
+        self.rec.log("robot", self.rr.TextLog(line))
 
     def close(self) -> None:
         """Stop serving."""
