@@ -243,7 +243,6 @@ class ClockProbe:
         self.query = query
         self.every_s = every_s
         self.wanted_every_s = wanted_every_s
-        self.sent = 0
         self.failed = 0  # queries that raised (the session closing under it): the probe goes on
         self._wake = threading.Event()
         self._stopped = False
@@ -260,7 +259,6 @@ class ClockProbe:
             self._wake.clear()  # before the query: a new run told while it is out asks again at once
             try:
                 self.query(self._replies_to(time.time_ns()))
-                self.sent += 1
             except Exception:  # a thread's edge: a failed query only leaves the clock as it was
                 self.failed += 1
             self._wake.wait(self.wanted_every_s if self.receiver.clock_wanted() else self.every_s)
