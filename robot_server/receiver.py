@@ -37,6 +37,8 @@ ARRIVALS = 150  # arrival times kept for the tick's phase lock (5 s at 30 Hz)
 CLOCK_RUNS = 4  # the operator runs whose clocks are kept (the current one, and a few that may take over)
 CLOCK_WAIT_S = 1.0  # a new run's frames wait this long for its clock's first reply before their latency counts: a
 # run that has not answered by then (an operator from before the clock key, another publisher) counts uncorrected
+CLOCK_SETTLE = 8  # a new run's clock is asked quickly until this many exchanges are in: the first alone can be
+# off by up to its bound (2 ms in a test run, against 0.5 once settled), and the frames meanwhile are corrected by it
 
 
 @dataclass
@@ -187,10 +189,16 @@ class Receiver:
                                    + ("; its frames' latency and age are corrected for it" if before == 0 else ""))
 
     def clock_wanted(self) -> bool:
-        """The followed run's clock is not known and its frames' figures still wait for it (`CLOCK_WAIT_S`)."""
+        """The followed run's clock is to be asked soon: not known while its frames' figures still wait for it
+        (`CLOCK_WAIT_S`), or known from fewer than `CLOCK_SETTLE` exchanges."""
         with self._lock:
             run = self.filter.run
-            return run is not None and run not in self._clocks and time.monotonic() - self._run_since_s < CLOCK_WAIT_S
+            if run is None:
+                return False
+            clock = self._clocks.get(run)
+            if clock is None:
+                return time.monotonic() - self._run_since_s < CLOCK_WAIT_S
+            return clock.exchanges < CLOCK_SETTLE
 
     def followed(self) -> dict[str, Any]:
         """The operator run followed (hex, or None), its newest accepted seq (-1 before any) and the frames
@@ -233,7 +241,8 @@ class Receiver:
 
 class ClockProbe:
     """Asks the operator's clock (`key_operator_clock`) every `every_s`, at once when a run with no known clock comes
-    to be followed, and every `wanted_every_s` while that run's frames wait for it, on a thread of its own: a Zenoh
+    to be followed, and every `wanted_every_s` while that run's clock is wanted (`Receiver.clock_wanted`), on a
+    thread of its own: a Zenoh
     query costs its caller 0.3-0.5 ms here (p99 1.7 ms), which the tick should not pay. `query(on_reply)` sends one
     query whose replies go to `on_reply`."""
 

@@ -130,8 +130,9 @@ def test_an_operator_whose_clock_runs_5_s_ahead_gets_its_latency_measured_right(
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["accepted"] == 90 and s["operator_clock"]["applied_ms"] == pytest.approx(5000.0, abs=5.0), s
     assert s["frames_awaiting_clock"] <= 10  # the frames before the run's first reply: none of their figures
+    bound = s["operator_clock"]["bound_ms"]  # a correction is right within its bound, no closer
     for figure in (s["latency_ms"], s["stages_ms"]["transport"], s["age_at_use_ms"]):
-        assert 0.0 <= figure["p50"] < 50.0 and figure["max"] < 200.0, s  # not 5000 ms, nor negative
+        assert -bound <= figure["p50"] < 50.0 and figure["max"] < 200.0, s  # not 5000 ms, nor below its bound
     said = r"robot: the operator's clock is (4999|500\d)\.\d ms ahead of this one \(within [0-9.]+ ms\); the timing"
     assert re.search(said, robot.text())  # the exit summary's line for a person
 

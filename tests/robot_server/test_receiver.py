@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from robot_server.loop import MAX_SEGMENTS, TickLog
-from robot_server.receiver import CLOCK_WAIT_S, ClockProbe, Receiver
+from robot_server.receiver import CLOCK_SETTLE, CLOCK_WAIT_S, ClockProbe, Receiver
 from shared.loss import Bernoulli, NoLoss
 from shared.wire import StyleFrame, encode_clock
 
@@ -201,7 +201,11 @@ def test_figures_across_the_two_clocks_are_corrected_by_what_the_clock_replies_s
     r.on_clock(t, b"\xff", t + 1)
     assert r.clock_rejected == 1 and r.clock_wanted()
     r.on_clock(t, encode_clock(0xA, t + 300_000 + ahead_ns), t + 600_000)
-    assert not r.clock_wanted() and r.clock_summary()["applied_ms"] == pytest.approx(5000.0)
+    assert r.clock_summary()["applied_ms"] == pytest.approx(5000.0)
+    assert r.clock_wanted()  # one exchange: asked quickly until CLOCK_SETTLE are in
+    for k in range(1, CLOCK_SETTLE):
+        r.on_clock(t + k, encode_clock(0xA, t + k + 300_000 + ahead_ns), t + k + 600_000)
+    assert not r.clock_wanted()
     assert r.take_events() == [f"the operator's run {0xA:016x}: its clock is 5000.0 ms ahead of this one (within "
                                "0.3 ms); its frames' latency and age are corrected for it"]
     r.on_bytes(frame(0xA, 2, 2_000_000, ahead_ns))
