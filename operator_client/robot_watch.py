@@ -10,7 +10,6 @@ from typing import Any, TypeGuard
 
 from shared.wire import WireError, decode_state
 
-MAX_STATE_BYTES = 8192  # a state is about 600 bytes
 SILENT_S = 3.0  # no state from the robot for this long: the line says so (it publishes 5 times a second)
 
 
@@ -29,14 +28,7 @@ class RobotState:
     def parse(cls, data: bytes) -> RobotState:
         """From the state's bytes; `WireError` when they are not a robot's state (an older robot's state, without
         `run` and `last_seq`, gives run None)."""
-        if len(data) > MAX_STATE_BYTES:
-            raise WireError("too_large", f"a robot's state of {len(data)} bytes")
-        try:
-            d = decode_state(data)
-        except WireError:
-            raise
-        except Exception as exc:  # msgpack raises several types on garbage: the key is open to anyone
-            raise WireError("malformed", f"not msgpack ({type(exc).__name__})") from None
+        d = decode_state(data)
         ticks, source, accepted = d.get("ticks"), d.get("source"), d.get("accepted")
         run, last_seq, overwritten = d.get("run"), d.get("last_seq", -1), d.get("overwritten", 0)
         if not (isinstance(ticks, dict) and all(isinstance(k, str) and _count(v) for k, v in ticks.items())

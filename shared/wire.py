@@ -247,16 +247,22 @@ def encode_clock(run: int, t_ns: int) -> bytes:
     return msgpack.packb({"v": SCHEMA_VERSION, "run": run, "t_ns": t_ns}, use_bin_type=True)
 
 
-def decode_clock(data: bytes) -> tuple[int, int]:
-    """Inverse of `encode_clock` on untrusted bytes: (run, t_ns), or `WireError`."""
-    if len(data) > MAX_CLOCK_BYTES:
-        raise WireError("too_large", f"a clock reply of {len(data)} bytes")
+def _unpack_map(data: bytes, limit: int, what: str) -> dict[str, Any]:
+    """Untrusted bytes that must be one msgpack map of at most `limit` bytes, or `WireError`."""
+    if len(data) > limit:
+        raise WireError("too_large", f"{what} of {len(data)} bytes")
     try:
         d = msgpack.unpackb(bytes(data), raw=False)
     except Exception as exc:  # msgpack raises several types on garbage
         raise WireError("malformed", f"not msgpack ({type(exc).__name__})") from None
     if not isinstance(d, dict):
-        raise WireError("malformed", "a clock reply is a map")
+        raise WireError("malformed", f"{what} is a map")
+    return d
+
+
+def decode_clock(data: bytes) -> tuple[int, int]:
+    """Inverse of `encode_clock` on untrusted bytes: (run, t_ns), or `WireError`."""
+    d = _unpack_map(data, MAX_CLOCK_BYTES, "a clock reply")
     if d.get("v") != SCHEMA_VERSION:
         raise WireError("version", f"schema version {d.get('v')!r}, expected {SCHEMA_VERSION}")
     return _int(d, "run", 0, 2**64 - 1), _int(d, "t_ns", 0, 2**63 - 1)
@@ -279,11 +285,9 @@ def encode_state(state: dict[str, Any]) -> bytes:
 
 
 def decode_state(data: bytes) -> dict[str, Any]:
-    """Inverse of `encode_state` (for tools and tests; trusted input)."""
-    out = msgpack.unpackb(bytes(data), raw=False)
-    if not isinstance(out, dict):
-        raise WireError("malformed", "state is a map")
-    return out
+    """Inverse of `encode_state` on untrusted bytes (the operator reads it off the network): the map, or
+    `WireError`; its fields are the reader's to check."""
+    return _unpack_map(data, MAX_FRAME_BYTES, "a robot's state")
 
 
 @dataclass(frozen=True)
