@@ -208,9 +208,9 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             log(f"operator: {stats.frames_sent} frames sent ({stats.frames_sent / max(t_s, 1e-9):.1f} Hz), "
                 f"{'DECOUPLED' if decoupled else 'coupled'}, encode p50 "
                 f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs")
-            told = None if robot is None else robot.line(now)
+            told = None if robot is None else robot.parts(now)
             if told is not None:
-                log(f"operator: {told}")
+                log(f"operator: {'; '.join(told)}")
                 if view is not None:
                     view.robot(told)
         if skeleton.ended:

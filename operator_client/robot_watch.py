@@ -80,6 +80,11 @@ class RobotWatch:
 
     def line(self, now_s: float) -> str | None:
         """What the robot did since the last line, for the status line; None before it has said anything."""
+        parts = self.parts(now_s)
+        return None if parts is None else "; ".join(parts)
+
+    def parts(self, now_s: float) -> list[str] | None:
+        """`line`'s clauses, each whole (the page shows one a row); None before the robot has said anything."""
         with self._lock:
             latest, age_s = self._latest, now_s - self._latest_s
             told = self._told or self._first_own  # the first line: since the robot first followed this run
@@ -87,9 +92,9 @@ class RobotWatch:
         if latest is None:
             return None
         if age_s > self.silent_s:
-            return f"no word from the robot for {age_s:.0f} s"
+            return [f"no word from the robot for {age_s:.0f} s"]
         if latest.run is not None and latest.run != self.run:
-            return f"the robot follows another operator's run ({latest.run}), not this one ({self.run})"
+            return [f"the robot follows another operator's run ({latest.run}), not this one ({self.run})"]
         parts = []
         if (told is not None and told.run == latest.run == self.run and latest.last_seq > told.last_seq
                 and latest.accepted >= told.accepted):  # not across a restart of the robot
@@ -104,7 +109,7 @@ class RobotWatch:
             if total:
                 parts.append("its ticks " + ", ".join(f"{k} {100 * v / total:.0f}%" for k, v in ticks.items() if v))
         parts.append(f"now {latest.source}")
-        return "; ".join(parts)
+        return parts
 
     def summary(self) -> dict[str, Any]:
         """For the exit summary: the states heard, and the share of this run's frames the robot took."""

@@ -35,7 +35,7 @@ def blueprint() -> Any:
         rrb.Spatial2DView(origin="camera", name="Camera and tracked skeleton"),
         rrb.Vertical(rrb.TimeSeriesView(origin="head", name="Head yaw, pitch [rad]"),
                      rrb.TimeSeriesView(origin="timing", name="Tracking [ms]"),
-                     rrb.TextLogView(origin="robot", name="What the robot says")),
+                     rrb.TextDocumentView(origin="robot", name="What the robot says")),
         column_shares=[3, 2]), collapse_panels=True)
 
 
@@ -85,11 +85,13 @@ class OperatorView:
             rec.log("head/pitch", rr.Scalars([tracked.head[1]]))
         rec.log("timing/track_ms", rr.Scalars([track_ms]))
 
-    def robot(self, line: str) -> None:
-        """What the robot says back (`RobotWatch.line`), as a line of the page's text log, at the newest image's frame
-        (the page's timeline; this thread's own time, the tracker's thread keeps its)."""
+    def robot(self, parts: list[str]) -> None:
+        """What the robot says back (`RobotWatch.parts`), a clause a row of a document the page wraps to its width
+        (a text log's rows are cut at the view's edge), at the newest image's frame (the page's timeline; this
+        thread's own time, the tracker's thread keeps its): the page shows the newest, the timeline the ones before."""
         self.rec.set_time("frame", sequence=self._index)
-        self.rec.log("robot", self.rr.TextLog(line))
+        text = f"As of {time.strftime('%H:%M:%S')}:\n\n" + "\n".join(f"- {p}" for p in parts)
+        self.rec.log("robot", self.rr.TextDocument(text, media_type=self.rr.MediaType.MARKDOWN))
 
     def close(self) -> None:
         """Stop serving."""

@@ -47,3 +47,13 @@ def test_a_robot_that_restarts_counts_afresh():
     w.on_bytes(_state(179, 40, {"fresh": 40}), 4.0)
     assert w.line(4.1).startswith("the robot took 20 of the 30 frames")
     assert w.summary()["frames_taken_frac"] == round(20 / 30, 4)
+
+
+def test_the_page_gets_the_line_clause_by_clause():
+    w = RobotWatch(RUN)
+    assert w.parts(0.0) is None
+    w.on_bytes(_state(9, 10, {"fresh": 10}), 1.0)
+    w.on_bytes(_state(39, 40, {"fresh": 20, "last": 10}, source="last", overwritten=2), 2.0)
+    assert w.parts(2.1) == ["the robot took 30 of the 30 frames sent since the last line (100%), 2 of them too late to "
+                            "be used", "its ticks fresh 50%, last 50%", "now last"]
+    assert w.parts(9.0) == ["no word from the robot for 7 s"]
