@@ -22,7 +22,7 @@ class EncoderTrainConfig:
     spatial: RBMConfig = RBMConfig(n_hidden=32, hidden="binary", epochs=15, lr=0.005)
     temporal: RBMConfig = RBMConfig(n_hidden=30, hidden="relu", epochs=15, lr=0.002, sparsity_target=0.2)
     max_windows: int = 40000  # windows sampled for the temporal layer
-    seed: int = 0  # torch's and the window sampling's random numbers, and the two RBMs' (their own seeds unused)
+    seed: int = 0  # torch's, the window sampling's and the RBMs' random numbers (the spatial's; +1 the temporal's)
 
 
 def windows_of(sequences: list[np.ndarray], frames: int, stride: int = 1) -> np.ndarray:
@@ -47,7 +47,7 @@ def fit_encoder(sequences: list[np.ndarray], cfg: EncoderTrainConfig = EncoderTr
     input_std = Standardizer.fit(frames)
     x_hat = input_std.apply(frames)
 
-    spatial = RBM(ec.n_inputs, replace(cfg.spatial, seed=cfg.seed))
+    spatial = RBM(ec.n_inputs, cfg.spatial, seed=cfg.seed)
     spatial.fit(x_hat, None if progress is None else (lambda e, err: progress("spatial", e, err)))
     w_s, b_s = spatial.numpy()
     h1_all = x_hat @ w_s.T + b_s
@@ -57,7 +57,7 @@ def fit_encoder(sequences: list[np.ndarray], cfg: EncoderTrainConfig = EncoderTr
     conv = windows_of(h1_seqs, ec.conv_frames)  # (N, c, N1), oldest first
     if len(conv) > cfg.max_windows:
         conv = conv[rng.choice(len(conv), cfg.max_windows, replace=False)]
-    temporal = RBM(ec.conv_frames * ec.n_spatial, replace(cfg.temporal, seed=cfg.seed + 1))
+    temporal = RBM(ec.conv_frames * ec.n_spatial, cfg.temporal, seed=cfg.seed + 1)
     temporal.fit(conv.reshape(len(conv), -1),
                  None if progress is None else (lambda e, err: progress("temporal", e, err)))
     w_t, b_t = temporal.numpy()

@@ -24,15 +24,16 @@ class RBMConfig:
     weight_decay: float = 1e-4  # L2 pull of the weights towards 0
     sparsity_target: float = 0.1  # mean hidden activation to aim for; 0 turns it off
     sparsity_cost: float = 0.05  # weight of the pull towards sparsity_target
-    seed: int = 0  # the initial weights, the batches' order and the Gibbs samples (plbm-train: from --encoder.seed)
 
 
 class RBM:
     """W (H, V), hidden bias (H,), visible bias (V,); visible units are Gaussian with unit variance."""
 
-    def __init__(self, n_visible: int, cfg: RBMConfig) -> None:
+    def __init__(self, n_visible: int, cfg: RBMConfig, seed: int = 0) -> None:
+        """`seed`: the initial weights, the batches' order and the Gibbs samples (plbm-train: from --encoder.seed,
+        which owns it: one layer's seed and the next's)."""
         self.cfg = cfg
-        g = torch.Generator().manual_seed(cfg.seed)
+        g = torch.Generator().manual_seed(seed)
         self.generator = g
         self.w = torch.randn(cfg.n_hidden, n_visible, generator=g) * 0.01
         self.b_h = torch.zeros(cfg.n_hidden)

@@ -26,6 +26,12 @@ def test_rbm_learns_to_reconstruct():
     assert errors[-1] < 0.5 * errors[0]
 
 
+def test_an_rbm_starts_from_its_seed():
+    cfg = RBMConfig(n_hidden=4)
+    assert np.array_equal(RBM(6, cfg, seed=3).w, RBM(6, cfg, seed=3).w)
+    assert not np.array_equal(RBM(6, cfg, seed=3).w, RBM(6, cfg, seed=4).w)
+
+
 def test_stream_matches_batch_windows(small_encoder):
     enc, clips = small_encoder
     feats = clips[0].features()[:200]
