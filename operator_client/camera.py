@@ -327,6 +327,8 @@ class Preview:
             for x, y in tracked.face:
                 cv2.circle(canvas, (int(x), int(y)), 1, (0, 255, 255), -1)
         label = "no person" if tracked is None else ("tracked" if tracked.features is not None else "untracked")
+        if tracked is not None and tracked.resting:
+            label += f" ({' and '.join(tracked.resting)} arm out of view: at rest)"
         if tracked is not None and tracked.head is not None:
             label += f"  head yaw {np.degrees(tracked.head[0]):+.0f} pitch {np.degrees(tracked.head[1]):+.0f} deg"
         cv2.putText(canvas, label, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)

@@ -15,7 +15,7 @@ import numpy as np
 
 from shared.associator import Associator
 from shared.boundary import Box
-from shared.data.synth_gestures import GestureSynth, Segment, Subject
+from shared.data.synth_gestures import GestureSynth, Segment, Subject, rest_pose
 from shared.errors import ConfigError, require_positive
 from shared.features import DEFAULT_GEOMETRY, ArmGeometry, arm_points, renormalize, slerp
 from shared.models.decoder import Decoder
@@ -210,12 +210,6 @@ def _keep_of_received(keep: float, start: np.ndarray, estimate: np.ndarray, rece
     span = start - received
     lean = float(np.clip(np.dot(estimate - received, span) / max(float(np.dot(span, span)), 1e-12), 0.0, 0.999))
     return max(keep - lean, 0.0) / (1.0 - lean)
-
-
-def rest_pose(seed: int = 0) -> np.ndarray:
-    """The robot's rest pose as raw limb vectors (18,): arms hanging relaxed."""
-    clip = GestureSynth().clip([Segment("rest", 1.0)], Subject(), np.random.default_rng(seed), noisy=False)
-    return renormalize(clip.features().mean(axis=0))
 
 
 def rest_style(encoder: Encoder, seed: int = 0) -> np.ndarray:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shared.data.clip import Clip
+from shared.features import renormalize
 from shared.skeleton import INDEX, JOINTS, NUM_JOINTS
 
 STYLES: tuple[str, ...] = (
@@ -512,3 +513,10 @@ def gesture_corpus(seed: int = 0, n_clips: int = 24, segments_per_clip: int = 6,
         ]
         clips.append(synth.clip(segments, subject, rng, name=f"synthetic_{seed}_{k:03d}", noisy=noisy))
     return clips
+
+
+def rest_pose(seed: int = 0) -> np.ndarray:
+    """The rest pose as raw limb vectors (18,): arms hanging relaxed. The robot's rest, and where the operator's
+    tracker puts an arm it no longer sees."""
+    clip = GestureSynth().clip([Segment("rest", 1.0)], Subject(), np.random.default_rng(seed), noisy=False)
+    return renormalize(clip.features().mean(axis=0))

@@ -1,5 +1,6 @@
-"""A tracker's landmarks frame by frame as what the operator sends: the skeleton with briefly held joints, one person
-kept, the face's 68 points and the head's filtered yaw and pitch. Pure: landmarks and times in, a `Tracked` out."""
+"""A tracker's landmarks frame by frame as what the operator sends: the skeleton with briefly held joints and arms
+out of view at rest, one person kept, the face's 68 points and the head's filtered yaw and pitch. Pure: landmarks
+and times in, a `Tracked` out."""
 
 from __future__ import annotations
 
@@ -8,9 +9,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.data.synth_gestures import rest_pose
 from shared.errors import PlbmError
-from shared.features import limb_vectors
-from shared.skeleton import INDEX, NUM_JOINTS, REQUIRED
+from shared.features import limb_vectors, slerp, torso_frames
+from shared.skeleton import ARM_CHAINS, INDEX, NUM_JOINTS
 from shared.tracking.landmarks import (
     HIP_L,
     HIP_R,
@@ -24,7 +26,10 @@ from shared.tracking.landmarks import (
     torso_axes_camera,
 )
 
-_REQUIRED = [INDEX[n] for n in REQUIRED]
+_TORSO = [INDEX["ShoulderLeft"], INDEX["ShoulderRight"], INDEX["HipCenter"]]  # the torso frame's joints
+_ARMS = [list(chain[1:]) for chain in ARM_CHAINS]  # each arm's elbow, wrist and hand tip (its shoulder is the torso's)
+ARM_SIDES = ("left", "right")
+LIMB_M = (0.28, 0.25, 0.08)  # an adult's upper arm, forearm and hand [m], for an arm not seen yet
 
 
 @dataclass(frozen=True)
@@ -32,7 +37,8 @@ class TrackingConfig:
     """How landmarks become frames: visibility, holding, keeping one person, the head."""
 
     min_visibility: float = 0.5  # a pose landmark less visible than this is not seen
-    hold_s: float = 0.3  # an unseen joint keeps its last place (relative to the shoulders) this long, then is untracked
+    hold_s: float = 0.3  # an unseen joint keeps its place (relative to the shoulders) this long, then its arm rests
+    arm_rest_s: float = 0.5  # an arm out of view past the hold glides to the rest pose (hanging) over this time [s]
     switch_m: float = 0.25  # a person whose hips appear this far (in image widths) from the tracked one's...
     switch_after_s: float = 1.0  # ...is taken only after the tracked one has been gone this long
     face_match: float = 0.6  # a face is the tracked person's within this many face widths of the pose's nose
@@ -85,6 +91,7 @@ class Tracked:
     face: np.ndarray | None  # (68, 2) [pixels]
     head: tuple[float, float] | None  # yaw, pitch [rad] relative to the torso, filtered; None when unknown
     held: int  # joints carried from an earlier frame
+    resting: tuple[str, ...] = ()  # the arms ("left", "right") out of view, sent at (or gliding to) the rest pose
 
 
 @dataclass
@@ -95,7 +102,8 @@ class TrackingStats:
     tracked: int = 0  # frames with features
     no_person: int = 0
     held_joints: int = 0  # joint-frames filled from an earlier frame
-    untracked: int = 0  # frames with a person but a needed joint unseen too long
+    untracked: int = 0  # frames with a person but a shoulder unseen too long
+    arms_resting: int = 0  # arm-frames of an arm out of view, sent at rest
     switches_refused: int = 0  # frames of another person refused while the tracked one may come back
     faces: int = 0  # frames with the tracked person's face
     faces_refused: int = 0  # faces that were not the tracked person's
@@ -105,6 +113,7 @@ class TrackingStats:
         return {"frames": self.frames, "tracked": self.tracked,
                 "tracked_frac": round(self.tracked / max(self.frames, 1), 4),
                 "no_person": self.no_person, "untracked": self.untracked, "held_joints": self.held_joints,
+                "arms_resting_frac": round(self.arms_resting / max(2 * self.tracked, 1), 4),
                 "switches_refused": self.switches_refused, "face_frac": round(self.faces / max(self.frames, 1), 4),
                 "faces_refused": self.faces_refused}
 
@@ -124,6 +133,10 @@ class SkeletonTracker:
         self._start_s: float | None = None
         self._pitches: list[float] = []
         self.pitch_neutral_rad = 0.0
+        self._rest = rest_pose().reshape(2, 3, 3)  # each arm's limbs' rest directions, torso frame
+        self._arm_dirs = self._rest.copy()  # each arm's limbs' directions when it was last tracked, torso frame
+        self._arm_m = np.tile(LIMB_M, (2, 1))  # ... and their lengths [m]
+        self._arm_gone_s: list[float | None] = [None, None]  # when each arm's hold ran out (None: it is tracked)
 
     def _same_person(self, lm: Landmarks, t_s: float) -> bool:
         if lm.pose_image is None:
@@ -167,8 +180,10 @@ class SkeletonTracker:
         held = int(fresh.sum())
         self.stats.held_joints += held
         features = None
-        if np.isfinite(joints[_REQUIRED]).all() and np.isfinite(joints[[INDEX["HandLeft"], INDEX["HandRight"]]]).all():
+        resting: tuple[str, ...] = ()
+        if np.isfinite(joints[_TORSO]).all():
             try:
+                resting = self._rest_arms(joints, t_s)
                 features = limb_vectors(joints[None])[0]
             except PlbmError:  # a degenerate skeleton (a limb of zero length) is no frame
                 features = None
@@ -176,6 +191,11 @@ class SkeletonTracker:
             self.stats.untracked += 1
         else:
             self.stats.tracked += 1
+            self.stats.arms_resting += len(resting)
+            for a, side in enumerate(ARM_SIDES):
+                if side not in resting:  # where it goes from when it leaves the picture
+                    self._arm_dirs[a] = features[9 * a : 9 * a + 9].reshape(3, 3)
+                    self._arm_m[a] = np.linalg.norm(np.diff(joints[[ARM_CHAINS[a][0], *_ARMS[a]]], axis=0), axis=1)
         face = None
         forward = None
         if self._face_is_theirs(lm):
@@ -188,7 +208,28 @@ class SkeletonTracker:
         if forward is None and seen[INDEX["Head"]]:
             forward = pose_head_forward(lm.pose_world)
         head = None if forward is None else self._head(forward, lm.pose_world, t_s)
-        return Tracked(joints, features, face, head, held)
+        return Tracked(joints, features, face, head, held, resting if features is not None else ())
+
+    def _rest_arms(self, joints: np.ndarray, t_s: float) -> tuple[str, ...]:
+        """Each arm with a joint unseen past the hold (out of the picture: a webcam at a desk sees the head and the
+        shoulders, an arm when it is raised) placed, in `joints`, along its directions when last tracked gliding to
+        the rest pose's over `arm_rest_s`, at its last lengths; the sides of those arms."""
+        resting = []
+        _, axes = torso_frames(joints[None])
+        for a, side in enumerate(ARM_SIDES):
+            if np.isfinite(joints[_ARMS[a]]).all():
+                self._arm_gone_s[a] = None
+                continue
+            gone_s = self._arm_gone_s[a]
+            if gone_s is None:
+                gone_s = self._arm_gone_s[a] = t_s
+            u = float(np.clip((t_s - gone_s) / max(self.cfg.arm_rest_s, 1e-9), 0.0, 1.0))
+            start, rest = self._rest.copy(), self._rest.copy()
+            start[a] = self._arm_dirs[a]
+            dirs = slerp(start.ravel(), rest.ravel(), u * u * (3 - 2 * u)).reshape(2, 3, 3)[a] @ axes[0]
+            joints[_ARMS[a]] = joints[ARM_CHAINS[a][0]] + np.cumsum(self._arm_m[a][:, None] * dirs, axis=0)
+            resting.append(side)
+        return tuple(resting)
 
     def _head(self, forward: np.ndarray, world: np.ndarray, t_s: float) -> tuple[float, float]:
         yaw, pitch = head_angles(forward, torso_axes_camera(world))

@@ -43,9 +43,10 @@ def track_video(path: str | Path, fps: float | None = None, model: TrackerModel 
                 mapping: TrackingConfig | None = None, width: int = 640) -> Clip:
     """The person in a video as a clip at `fps` (the video's own rate when None).
 
-    Untracked frames (no person, or an arm unseen for longer than the hold) are bridged by linear interpolation in
-    the clip; `meta["tracked_frac"]` says how many were tracked, `meta["face_frac"]` how many had the face, and
-    `meta["head_rad"]` holds the head's yaw and pitch per frame (NaN where unknown).
+    Untracked frames (no person, or a shoulder unseen for longer than the hold; an arm unseen so long is put at
+    rest) are bridged by linear interpolation in the clip; `meta["tracked_frac"]` says how many were tracked,
+    `meta["face_frac"]` how many had the face, and `meta["head_rad"]` holds the head's yaw and pitch per frame
+    (NaN where unknown).
     """
     import cv2
 

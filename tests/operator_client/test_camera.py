@@ -136,3 +136,32 @@ def test_the_tracker_holds_on_images_another_camera_would_give(tmp_path):
         angle = np.degrees(np.arccos(np.clip((feats[:n] * reference[:n]).sum(axis=2), -1.0, 1.0)))
         assert clip.meta["tracked_frac"] >= 0.9 and clip.meta["face_frac"] >= 0.9, name
         assert np.median(angle) < 10.0, f"{name}: limb directions a median {np.median(angle):.1f} deg off"
+
+
+def test_a_desk_webcams_head_and_shoulders_are_tracked_with_the_arms_at_rest(tmp_path):
+    """The clip cropped to what a webcam on a monitor sees (her head and shoulders, her arms below the picture): every
+    image is tracked (before, none was), the arms at the rest pose, the head's angles those of the whole picture."""
+    import cv2
+
+    from shared.data.synth_gestures import rest_pose
+    from shared.tracking.video import read_video, track_video
+
+    images, fps = read_video(CLIP, 640)
+    h = int(0.6 * images[0].shape[0])
+    x0 = (images[0].shape[1] - h * 16 // 9) // 2
+    path = tmp_path / "desk.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (640, 360))
+    for f in images:
+        writer.write(cv2.resize(f[:h, x0 : x0 + h * 16 // 9], (640, 360), interpolation=cv2.INTER_AREA))
+    writer.release()
+    clip = track_video(path)
+    assert clip.meta["tracked_frac"] >= 0.9 and clip.meta["face_frac"] >= 0.9
+    feats = clip.features().reshape(-1, 6, 3)
+    settled = feats[int(fps) :]  # past the first hold and glide
+    rest = rest_pose().reshape(6, 3)
+    angle = np.degrees(np.arccos(np.clip((settled * rest).sum(axis=2), -1.0, 1.0)))
+    assert np.median(angle) < 5.0, f"the arms a median {np.median(angle):.1f} deg off the rest pose"
+    whole = track_video(CLIP).meta["head_rad"]
+    n = min(len(whole), len(clip.meta["head_rad"]))
+    off = np.degrees(np.abs(clip.meta["head_rad"][:n] - whole[:n]))
+    assert np.nanmedian(off) < 5.0, f"the head's angles a median {np.nanmedian(off):.1f} deg off the whole picture's"

@@ -5,14 +5,18 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from shared.data.synth_gestures import rest_pose
 from shared.face_features import face_features
 from shared.features import limb_lengths
 from shared.skeleton import INDEX
 from shared.tracking.landmarks import (
     EAR_L,
     EAR_R,
+    ELBOW_R,
     NOSE,
+    SHOULDER_L,
     WRIST_L,
+    WRIST_R,
     Landmarks,
     face_68,
     head_angles,
@@ -74,20 +78,52 @@ def test_the_hand_model_sets_the_hand_direction(recorded):
     np.testing.assert_allclose(with_hand[INDEX["HandLeft"]], plain[INDEX["HandLeft"]])
 
 
-def test_unseen_joints_are_held_briefly_then_untracked(recorded):
-    cfg = TrackingConfig(hold_s=0.3)
+def test_unseen_joints_are_held_briefly_then_their_arm_rests(recorded):
+    cfg = TrackingConfig(hold_s=0.3, arm_rest_s=0.5)
     tracker = SkeletonTracker(cfg)
     lm = recorded[0]
-    assert tracker(lm, 0.0).features is not None
+    seen = tracker(lm, 0.0)
+    assert seen.features is not None and seen.resting == ()
     hidden = lm.pose_world.copy()
     hidden[WRIST_L, 3] = 0.0  # the left wrist leaves the picture
     held = tracker(replace(lm, pose_world=hidden), 0.2)
-    assert held.features is not None and held.held >= 1
-    gone = tracker(replace(lm, pose_world=hidden), 0.6)
-    assert gone.features is None and np.isnan(gone.joints[INDEX["WristLeft"]]).all()
-    assert tracker.stats.untracked == 1 and tracker.stats.tracked == 2
-    assert tracker(replace(lm, pose_world=None), 0.7) is None
+    assert held.features is not None and held.held >= 1 and held.resting == ()
+    # past the hold the arm glides from where it was to the rest pose; the right arm is the camera's throughout
+    going = tracker(replace(lm, pose_world=hidden), 0.6)
+    assert going.resting == ("left",) and going.features is not None
+    np.testing.assert_allclose(going.features, held.features, atol=1e-9)
+    halfway = tracker(replace(lm, pose_world=hidden), 0.85)
+    rested = tracker(replace(lm, pose_world=hidden), 1.1)
+    assert rested.features is not None and halfway.features is not None
+    np.testing.assert_allclose(rested.features[:9], rest_pose()[:9], atol=1e-9)
+    np.testing.assert_allclose(rested.features[9:], seen.features[9:], atol=1e-9)
+    assert 0.2 < _angle(halfway.features[3:6], rest_pose()[3:6]) < _angle(seen.features[3:6], rest_pose()[3:6])
+    np.testing.assert_allclose(limb_lengths(rested.joints[None])[:3], limb_lengths(seen.joints[None])[:3], atol=1e-9)
+    back = tracker(lm, 1.2)  # seen again: the camera's at once
+    assert back.resting == () and np.allclose(back.features, seen.features)
+    assert tracker.stats.arms_resting == 3 and tracker.stats.untracked == 0
+    # without a shoulder there is no torso to put the arms on: untracked
+    no_shoulder = lm.pose_world.copy()
+    no_shoulder[SHOULDER_L, 3] = 0.0
+    tracker(replace(lm, pose_world=no_shoulder), 1.3)
+    gone = tracker(replace(lm, pose_world=no_shoulder), 1.7)
+    assert gone.features is None and np.isnan(gone.joints[INDEX["ShoulderLeft"]]).all() and gone.resting == ()
+    assert tracker.stats.untracked == 1
+    assert tracker(replace(lm, pose_world=None), 1.8) is None
     assert tracker.stats.no_person == 1
+
+
+def test_an_arm_never_seen_is_at_rest_from_the_start(recorded):
+    lm = recorded[0]
+    hidden = lm.pose_world.copy()
+    hidden[[ELBOW_R, WRIST_R], 3] = 0.0  # a desk webcam: the right arm below the picture from the first image
+    t = SkeletonTracker()(replace(lm, pose_world=hidden), 0.0)
+    assert t.features is not None and t.resting == ("right",)
+    np.testing.assert_allclose(t.features[9:], rest_pose()[9:], atol=1e-9)
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1.0, 1.0)))
 
 
 def test_one_person_is_kept_when_another_appears(recorded):
