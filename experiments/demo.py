@@ -97,7 +97,8 @@ def print_summary(s: dict[str, Any]) -> None:
     print(f"  safety: crossings before the clamp {s['crossings_pre_clamp']} ({s['crossing_ticks']} ticks), clamp ticks "
           f"{s['clamp_ticks']}, replans {s['replans']}; executed collision points {s['executed_collision_points']}, "
           f"contacts table {s['contacts_table']} audience {s['contacts_audience']} self {s['contacts_self']}; "
-          f"last-line cuts {s.get('guard_ticks', 0)}")
+          f"last-line cuts on {s.get('guard_ticks', 0)} of {total} ticks "
+          f"({100 * s.get('guard_ticks', 0) / total:.0f}%)")
     print(f"  motion: {s['decoder_mode']} decoding, jerk index of the command {s['jerk']:.3f}, of the executed motion "
           f"{s['executed_jerk']:.4f}")
     print(f"  timing: latency p50 {s['latency_ms']['p50']:.2f} ms p99 {s['latency_ms']['p99']:.2f} ms; tick p50 "
@@ -110,7 +111,8 @@ def print_summary(s: dict[str, Any]) -> None:
     tracker = (s.get("operator") or {}).get("tracker")
     if tracker:
         print(f"  tracker: {tracker['source']} ({tracker['model']}), tracked {100 * tracker['tracked_frac']:.0f}% "
-              f"of {tracker['frames']} images ({tracker['images_dropped']} dropped while busy), tracking p50 "
+              f"of {tracker['frames']} images ({tracker['images_dropped']} dropped while busy), an arm out of view "
+              f"(at rest) {100 * tracker.get('arms_resting_frac', 0.0):.0f}% of the time, tracking p50 "
               f"{tracker['track_ms']['p50']:.1f} ms a frame")
     head = s.get("head")
     if head and head["frames_with_head"]:

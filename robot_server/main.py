@@ -206,7 +206,8 @@ def human_summary(s: dict[str, Any]) -> str:
         "robot: ticks " + ", ".join(f"{k} {v} ({100 * v / total:.0f}%)" for k, v in t.items()),
         f"robot: safety: executed collision points {s['executed_collision_points']}, contacts table "
         f"{s['contacts_table']} audience {s['contacts_audience']} self {s['contacts_self']}; replans "
-        f"{s['replans']}, last-line cuts {s['guard_ticks']}",
+        f"{s['replans']}, last-line cuts on {s['guard_ticks']} of {total} ticks "
+        f"({100 * s['guard_ticks'] / total:.0f}%)",
         f"robot: timing: tick p99 {s['tick_ms']['p99']:.1f} ms"
         + (f", capture to command p50 {c2c['p50']:.1f} ms p99 {c2c['p99']:.1f} ms" if c2c and s["accepted"] else ""),
         "robot: " + ", ".join(f"{k} {v}" for k, v in s["artifacts"].items() if v),
