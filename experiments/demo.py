@@ -111,7 +111,7 @@ def print_summary(s: dict[str, Any]) -> None:
     tracker = (s.get("operator") or {}).get("tracker")
     if tracker:
         print(f"  tracker: {tracker['source']} ({tracker['model']}), tracked {100 * tracker['tracked_frac']:.0f}% "
-              f"of {tracker['frames']} images ({tracker['images_dropped']} dropped while busy), an arm out of view "
+              f"of {tracker['frames']} images ({tracker['images_dropped']} dropped while busy), arms out of view "
               f"(at rest) {100 * tracker.get('arms_resting_frac', 0.0):.0f}% of the time, tracking p50 "
               f"{tracker['track_ms']['p50']:.1f} ms a frame")
     head = s.get("head")

@@ -346,7 +346,7 @@ def human_summary(s: dict[str, Any]) -> str:
     t = s.get("tracker")
     if t:
         lines.append(f"operator: {t['source']} ({t['model']}): tracked {100 * t['tracked_frac']:.0f}% of "
-                     f"{t['frames']} images, face in {100 * t['face_frac']:.0f}%, an arm out of view (at rest) "
+                     f"{t['frames']} images, face in {100 * t['face_frac']:.0f}%, arms out of view (at rest) "
                      f"{100 * t.get('arms_resting_frac', 0.0):.0f}% of the time, {t['images_dropped']} dropped while "
                      f"busy; tracking p50 {t['track_ms']['p50']:.1f} ms, p99 {t['track_ms']['p99']:.1f} ms")
     r = s.get("robot")
