@@ -6,13 +6,14 @@ from __future__ import annotations
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from shared.errors import ConfigError
+from shared.errors import ConfigError, require_positive
 from shared.metrics import Window
 from shared.tracking.holistic import Backend, TrackerModel, open_backend
 from shared.tracking.landmarks import POSE_JOINTS
@@ -26,7 +27,8 @@ class TrackerConfig:
     width: int = 640  # images are scaled to this width before tracking [pixels] (MediaPipe's models crop anyway)
     models: TrackerModel = field(default_factory=TrackerModel)
     mapping: TrackingConfig = field(default_factory=TrackingConfig)
-    camera_fail_s: float = 2.0  # a camera that gives no frame for this long has failed
+    camera_fail_s: float = 2.0  # a camera that gives no frame for this long has failed: it is opened again
+    camera_retry_s: float = 1.0  # ... this often, until it gives images again (the client keeps running meanwhile)
     mirrored: bool = False  # the camera's images are mirrored (a selfie view): flip them back before tracking
     # Some webcams and phone-camera apps send a mirror image (your right hand on the image's right); flipped back, the
     # robot's right arm follows your right. Without it such a camera swaps the robot's arms
@@ -53,6 +55,9 @@ class Frames(ABC):
         self.ended = ""  # why no more images come ("" while they do)
         self.captured = 0
         self.dropped = 0  # images replaced before the tracker took them
+        self.failures = 0  # times the source stopped giving images and was opened again
+        self.down_s = 0.0  # how long it gave none, in all [s]
+        self._notes: deque[str] = deque(maxlen=16)  # what the operator is told as it happens
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._guarded, name="capture", daemon=True)
 
@@ -78,6 +83,17 @@ class Frames(ABC):
             self._frame, self._capture_ns = frame, capture_ns
             self.captured += 1
             self._cond.notify_all()
+
+    def note(self, line: str) -> None:
+        """Something the operator is told now (the capture thread's news: a camera lost, a camera back)."""
+        self._notes.append(line)
+
+    def notes(self) -> list[str]:
+        """The news since the last call."""
+        out = []
+        while self._notes:
+            out.append(self._notes.popleft())
+        return out
 
     def _end(self, why: str) -> None:
         with self._cond:
@@ -108,31 +124,65 @@ class Frames(ABC):
 class CameraFrames(Frames):
     """A camera through OpenCV (`camera:INDEX`, e.g. /dev/video0 is 0)."""
 
-    def __init__(self, index: int, fail_s: float, width: int, mirrored: bool = False) -> None:
+    def __init__(self, index: int, fail_s: float, width: int, mirrored: bool = False, retry_s: float = 1.0) -> None:
         super().__init__(width, mirrored)
         cv2 = _cv2()
+        self.index = index
         self.cap = cv2.VideoCapture(index)
         if not self.cap.isOpened():
             raise ConfigError(f"camera {index} could not be opened (is it connected, and not used by another program? "
                               "`ls /dev/video*` lists cameras; pick one with --skeleton camera:INDEX)")
         self.fps = float(self.cap.get(cv2.CAP_PROP_FPS) or 30.0)
         self.name = f"camera {index}"
-        self.fail_s = fail_s
+        self.fail_s, self.retry_s = fail_s, retry_s
 
     def _run(self) -> None:
         last_ok = time.monotonic()
         while not self._stop.is_set():
-            ok, frame = self.cap.read()
+            why = ""
+            try:
+                ok, frame = self.cap.read()
+            except Exception as exc:  # a driver that raises (a device gone mid-read) is a camera that stopped
+                ok, frame, why = False, None, f"failed ({type(exc).__name__}: {exc})"
             now = time.monotonic()
             if ok and frame is not None:
                 last_ok = now
                 self._put(frame, time.time_ns())
-            elif now - last_ok > self.fail_s:
-                self._end(f"{self.name} gave no image for {self.fail_s:g} s (unplugged?)")
-                break
+            elif why or now - last_ok > self.fail_s:
+                self._reopen(why or f"gave no image for {self.fail_s:g} s (unplugged?)", last_ok)
+                last_ok = time.monotonic()
             else:
                 time.sleep(0.01)
-        self.cap.release()
+        self._release(self.cap)
+
+    def _reopen(self, why: str, last_ok: float) -> None:
+        """The camera stopped: say so, then open it again every `retry_s` until it gives an image (or the client
+        stops). No frames go out meanwhile, so the robot's watchdog holds, recalls and rests as for a lost link."""
+        self.failures += 1
+        self.note(f"{self.name} {why}; opening it again every {self.retry_s:g} s")
+        self._release(self.cap)
+        cv2 = _cv2()
+        while not self._stop.wait(self.retry_s):
+            try:
+                cap = cv2.VideoCapture(self.index)
+                ok, frame = cap.read() if cap.isOpened() else (False, None)
+            except Exception:  # still gone
+                continue
+            if ok and frame is not None:
+                self.cap = cap
+                gone_s = time.monotonic() - last_ok
+                self.down_s += gone_s
+                self.note(f"{self.name} is back after {gone_s:.1f} s without images")
+                self._put(frame, time.time_ns())
+                return
+            self._release(cap)
+
+    @staticmethod
+    def _release(cap: Any) -> None:
+        try:
+            cap.release()
+        except Exception:  # a device already gone: nothing left to free
+            pass
 
 
 class VideoFrames(Frames):
@@ -178,6 +228,8 @@ class VideoFrames(Frames):
 
 def open_frames(spec: str, cfg: TrackerConfig, loop: bool) -> Frames:
     """`camera[:INDEX]` or `video:PATH` as started frames."""
+    require_positive("--tracker.camera-fail-s", cfg.camera_fail_s)
+    require_positive("--tracker.camera-retry-s", cfg.camera_retry_s)
     if not 64 <= cfg.width <= 4096:
         raise ConfigError(f"--tracker.width {cfg.width}: the tracked image's width must be 64-4096 pixels (640 is "
                           "what the models were measured at)")
@@ -187,7 +239,7 @@ def open_frames(spec: str, cfg: TrackerConfig, loop: bool) -> Frames:
             index = int(arg or 0)
         except ValueError:
             raise ConfigError(f"--skeleton {spec!r}: camera:INDEX takes a number, e.g. camera:0") from None
-        frames: Frames = CameraFrames(index, cfg.camera_fail_s, cfg.width, cfg.mirrored)
+        frames: Frames = CameraFrames(index, cfg.camera_fail_s, cfg.width, cfg.mirrored, cfg.camera_retry_s)
     elif kind == "video":
         if not arg:
             raise ConfigError("--skeleton video:PATH needs the video's path")
@@ -282,7 +334,8 @@ class LiveTracker:
                     "max": round(float(v.max()), 2)}
 
         return {"source": self.frames.name, "model": self.cfg.models.model, "images": self.frames.captured,
-                "images_dropped": self.frames.dropped, **self.mapper.stats.as_dict(),
+                "images_dropped": self.frames.dropped, "source_failures": self.frames.failures,
+                "source_down_s": round(self.frames.down_s, 2), **self.mapper.stats.as_dict(),
                 "pitch_neutral_rad": round(self.mapper.pitch_neutral_rad, 4), "track_ms": pct(self.track_ms),
                 "queue_ms": pct(self.queue_ms), "ended": self.ended}
 

@@ -180,6 +180,8 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         t_capture = time.time_ns()
         feats = skeleton.read()
         extras = skeleton.extras()
+        for line in skeleton.notes():
+            log(f"operator: {line}")
         landmarks = face.read()
         z_g = None
         if feats is not None:

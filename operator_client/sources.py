@@ -38,6 +38,10 @@ class SkeletonSource(ABC):
         """What the last frame read carries besides features: `t_ns` (capture time), `stamps`, `head` (yaw, pitch)."""
         return {}
 
+    def notes(self) -> list[str]:
+        """News for the operator since the last call (a camera lost, a camera back)."""
+        return []
+
     def stats(self) -> dict[str, Any]:
         """The source's own figures for the exit summary."""
         return {}
@@ -158,6 +162,10 @@ class TrackedSkeleton(SkeletonSource):
     def extras(self) -> dict[str, Any]:
         """The image's capture time, the tracker's stamps and the head's angles."""
         return self._extras
+
+    def notes(self) -> list[str]:
+        """The camera's news."""
+        return self.tracker.frames.notes()
 
     def stats(self) -> dict[str, Any]:
         """The tracker's figures."""

@@ -3,6 +3,7 @@ operator loop. The recorded landmarks (tests/data/video/landmarks.npz) stand in 
 
 from __future__ import annotations
 
+import time
 import types
 
 import numpy as np
@@ -58,29 +59,50 @@ class RecordedBackend:
         pass
 
 
-def test_a_camera_that_stops_ends_the_client_with_a_message_and_its_frames_sent(monkeypatch):
+class Replugged(FakeCapture):
+    """A camera that gives 40 images, then nothing; opened again it is missing twice, then gives images again."""
+
+    opened = 0
+
+    def __init__(self, index: int, good: int = 40) -> None:
+        Replugged.opened += 1
+        super().__init__(index, good if Replugged.opened != 4 else 10_000)
+
+    def isOpened(self) -> bool:
+        return Replugged.opened not in (2, 3)
+
+
+def test_a_camera_that_stops_is_opened_again_and_the_client_goes_on(monkeypatch):
     import cv2
 
-    fake_cv2 = types.SimpleNamespace(VideoCapture=FakeCapture, CAP_PROP_FPS=cv2.CAP_PROP_FPS, resize=cv2.resize,
+    fake_cv2 = types.SimpleNamespace(VideoCapture=Replugged, CAP_PROP_FPS=cv2.CAP_PROP_FPS, resize=cv2.resize,
                                      INTER_AREA=cv2.INTER_AREA, cvtColor=cv2.cvtColor, COLOR_BGR2RGB=cv2.COLOR_BGR2RGB)
     monkeypatch.setattr(camera, "_cv2", lambda: fake_cv2)
-    cfg = TrackerConfig(camera_fail_s=0.3)
-    frames = camera.CameraFrames(0, cfg.camera_fail_s, cfg.width)
+    Replugged.opened = 0
+    cfg = TrackerConfig(camera_fail_s=0.3, camera_retry_s=0.2)
+    frames = camera.CameraFrames(0, cfg.camera_fail_s, cfg.width, retry_s=cfg.camera_retry_s)
     frames.start()
     tracker = LiveTracker(frames, cfg, backend=RecordedBackend())
     skeleton, face = TrackedSkeleton(tracker), TrackedFace(tracker, owned=False)
-    sent: list[bytes] = []
+    sent: list[tuple[float, bytes]] = []
     log: list[str] = []
-    op = OperatorConfig(skeleton="camera", duration_s=20.0)
+    op = OperatorConfig(skeleton="camera", duration_s=4.0)
+    t0 = time.monotonic()
     try:
-        stats = operator_loop(op, skeleton, face, Models.load(), sent.append, Decoupling([]), StopFlag(install=False),
-                              run=7, log=log.append)
+        stats = operator_loop(op, skeleton, face, Models.load(), lambda b: sent.append((time.monotonic() - t0, b)),
+                              Decoupling([]), StopFlag(install=False), run=7, log=log.append)
+        summary = skeleton.stats()["tracker"]
     finally:
         skeleton.close()
-    assert "camera 0 gave no image for 0.3 s" in stats.ended
-    assert any("camera 0 gave no image" in line and "exiting" in line for line in log)
-    assert 30 <= stats.frames_sent <= 40  # one frame per tracked image, as they come
-    frames_out = [StyleFrame.decode(b) for b in sent]
+    assert stats.ended == "" and Replugged.opened == 4
+    lost = next(i for i, line in enumerate(log) if "camera 0 gave no image for 0.3 s" in line)
+    back = next(i for i, line in enumerate(log) if "camera 0 is back after" in line)
+    assert lost < back and "opening it again every 0.2 s" in log[lost]
+    assert summary["source_failures"] == 1 and 0.8 < summary["source_down_s"] < 2.5
+    times = np.array([t for t, _ in sent])
+    assert (np.diff(times) > 0.5).sum() == 1  # one gap: the camera's; frames before it and after it
+    assert (times < times[np.argmax(np.diff(times))]).sum() >= 30 and (times > 3.0).sum() >= 15
+    frames_out = [StyleFrame.decode(b) for _, b in sent]
     assert all(f.head is not None and f.pose is not None for f in frames_out)
     assert all(f.t_ns <= f.stamps["track"] <= f.stamps["tracked"] <= f.stamps["encoded"] for f in frames_out)
     assert frames_out[-1].z_f is not None  # the face style from the tracked face
@@ -102,18 +124,19 @@ class BrokenCapture(FakeCapture):
         return super().read()
 
 
-def test_a_camera_driver_that_raises_ends_the_images_with_its_reason(monkeypatch):
+def test_a_camera_driver_that_raises_is_a_camera_that_stopped(monkeypatch):
     import cv2
 
     fake_cv2 = types.SimpleNamespace(VideoCapture=BrokenCapture, CAP_PROP_FPS=cv2.CAP_PROP_FPS, resize=cv2.resize,
                                      INTER_AREA=cv2.INTER_AREA)
     monkeypatch.setattr(camera, "_cv2", lambda: fake_cv2)
-    frames = camera.CameraFrames(0, 1.0, 640)
+    frames = camera.CameraFrames(0, 1.0, 640, retry_s=0.1)
     frames.start()
-    while frames.take(1.0) is not None:
-        pass
+    got = [frames.take(1.0) for _ in range(8)]  # each capture raises after three images; opened again, three more
     frames.close()
-    assert frames.ended == "camera 0 failed: OSError: device disappeared"
+    assert sum(g is not None for g in got) >= 6 and frames.ended == ""
+    assert frames.failures >= 2
+    assert frames.notes()[0] == ("camera 0 failed (OSError: device disappeared); opening it again every 0.1 s")
 
 
 def test_a_bad_tracker_width_is_refused():
