@@ -7,6 +7,8 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,6 +40,20 @@ def _cv2() -> Any:
     import cv2
 
     return cv2
+
+
+@contextmanager
+def _opencv_quiet(cv2: Any) -> Iterator[None]:
+    """OpenCV's own log at errors only, for the block."""
+    log = getattr(getattr(cv2, "utils", None), "logging", None)
+    before = None if log is None else log.getLogLevel()
+    if log is not None:
+        log.setLogLevel(log.LOG_LEVEL_ERROR)
+    try:
+        yield
+    finally:
+        if log is not None:
+            log.setLogLevel(before)
 
 
 class Frames(ABC):
@@ -164,8 +180,9 @@ class CameraFrames(Frames):
         cv2 = _cv2()
         while not self._stop.wait(self.retry_s):
             try:
-                cap = cv2.VideoCapture(self.index)
-                ok, frame = cap.read() if cap.isOpened() else (False, None)
+                with _opencv_quiet(cv2):  # not OpenCV's two warnings a second while the camera is away
+                    cap = cv2.VideoCapture(self.index)
+                    ok, frame = cap.read() if cap.isOpened() else (False, None)
             except Exception:  # still gone
                 continue
             if ok and frame is not None:
