@@ -102,6 +102,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
     for flag, target in (("--summary", cfg.summary), ("--associator", cfg.associator), ("--video", cfg.video)):
         check_writable(flag, target)
     check_writable("--out", out_dir, folder=True)
+    conf = build_config(cfg.zenoh, default_listen=[ROBOT_ENDPOINT], default_connect=[])  # a bad config file: now
     models = Models.load(cfg.models, cfg.face_models)
     sizes = (models.face_encoder.style_size, models.face_encoder.style_size, models.gesture_encoder.style_size)
     associator = load_associator(cfg.associator, sizes, log)
@@ -119,7 +120,6 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
     if recorder.url:
         log(f"robot: live view at {recorder.url}")
     key = key_netem_style(cfg.session) if cfg.via_netem else key_operator_style(cfg.session)
-    conf = build_config(cfg.zenoh, default_listen=[ROBOT_ENDPOINT], default_connect=[])
     timing = LoopTiming(cfg.duration_s, cfg.state_hz, cfg.status_every_s, cfg.associator_save_every_s)
     path = cfg.associator
 

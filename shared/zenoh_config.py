@@ -60,11 +60,11 @@ def build_config(args: ZenohArgs, default_listen: list[str] | None = None, defau
     if args.zenoh_config is not None:
         path = Path(args.zenoh_config)
         if not path.is_file():
-            raise ConfigError(f"--zenoh-config {path}: no such file")
+            raise ConfigError(f"--zenoh.zenoh-config {path}: no such file")
         try:
             conf = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own error type for a bad file
-            raise ConfigError(f"--zenoh-config {path}: {exc}") from exc
+            raise ConfigError(f"--zenoh.zenoh-config {path}: not a Zenoh config (JSON5): {_zenoh_said(exc)}") from exc
         text = path.read_text()
         explicit_multicast = "multicast" in text
     else:
@@ -88,6 +88,12 @@ class SessionError(OSError):
     """Zenoh could not open its session (a port in use, an unreachable router with a connect timeout, TLS files)."""
 
 
+def _zenoh_said(exc: Exception) -> str:
+    """Zenoh's error on one line, without its Rust source locations."""
+    text = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc)).replace("[", "").replace("]", "")
+    return " ".join(text.split())
+
+
 def open_session(conf):
     """`zenoh.open(conf)`, with Zenoh's error said in one line, without its Rust source locations."""
     import zenoh
@@ -95,7 +101,7 @@ def open_session(conf):
     try:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
-        text = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc)).replace("[", "").replace("]", "").strip()
+        text = _zenoh_said(exc)
         hint = (" (another process listens there? give another --zenoh.listen)" if "in use" in text else
                 " (is a router listening there? start plbm-router, or check --zenoh.connect)"
                 if "Unable to connect" in text else "")

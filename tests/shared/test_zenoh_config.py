@@ -51,6 +51,18 @@ def test_a_port_in_use_is_one_line_that_names_it_without_zenohs_source_locations
     assert str(port) in text and "--zenoh.listen" in text and ".rs:" not in text and "\n" not in text
 
 
+def test_a_config_file_that_is_missing_or_no_json5_is_one_line_that_names_the_flag(tmp_path):
+    bad = tmp_path / "site.json5"
+    bad.write_text("{ not json")
+    with pytest.raises(ConfigError) as err:
+        build_config(ZenohArgs(zenoh_config=bad))
+    said = str(err.value)
+    assert said.startswith(f"--zenoh.zenoh-config {bad}: not a Zenoh config (JSON5)") and "\n" not in said
+    assert ".rs:" not in said
+    with pytest.raises(ConfigError, match="--zenoh.zenoh-config .*: no such file"):
+        build_config(ZenohArgs(zenoh_config=tmp_path / "missing.json5"))
+
+
 def test_the_router_counts_who_is_connected_by_kind_with_the_peak_and_every_connection_seen():
     c = Connections()
     c.opened("a", "client")
