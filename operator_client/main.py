@@ -207,9 +207,12 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             stats.frames_decoupled += int(decoupled)
         if now - last_status >= cfg.status_every_s:
             last_status = now
+            resting = extras.get("resting", ())
             log(f"operator: {stats.frames_sent} frames sent ({stats.frames_sent / max(t_s, 1e-9):.1f} Hz), "
                 f"{'DECOUPLED' if decoupled else 'coupled'}, encode p50 "
-                f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs")
+                f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs"
+                + (f"; your {' and '.join(resting)} arm{'s' * (len(resting) > 1)} out of the camera's view: the "
+                   f"robot's rest{'s' * (len(resting) == 1)}" if resting else ""))
             told = None if robot is None else robot.parts(now)
             if told is not None:
                 log(f"operator: {'; '.join(told)}")

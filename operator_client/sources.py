@@ -35,7 +35,8 @@ class SkeletonSource(ABC):
         """Block until a new frame is ready or `timeout_s` passes (paced sources)."""
 
     def extras(self) -> dict[str, Any]:
-        """What the last frame read carries besides features: `t_ns` (capture time), `stamps`, `head` (yaw, pitch)."""
+        """What the last frame read carries besides features: `t_ns` (capture time), `stamps`, `head` (yaw, pitch),
+        `resting` (the arms out of a camera's view, sent at rest)."""
         return {}
 
     def notes(self) -> list[str]:
@@ -156,7 +157,7 @@ class TrackedSkeleton(SkeletonSource):
         self._count = got.index
         t = got.tracked
         self._extras = {"t_ns": got.capture_ns, "stamps": {"track": got.track_start_ns, "tracked": got.tracked_ns},
-                        "head": None if t is None else t.head}
+                        "head": None if t is None else t.head, "resting": () if t is None else t.resting}
         return None if t is None else t.features
 
     def extras(self) -> dict[str, Any]:

@@ -59,7 +59,7 @@ def test_a_config_file_that_is_missing_or_no_json5_is_one_line_that_names_the_fl
     said = str(err.value)
     assert said.startswith(f"--zenoh.zenoh-config {bad}: not a Zenoh config (JSON5)") and "\n" not in said
     assert ".rs:" not in said
-    with pytest.raises(ConfigError, match="--zenoh.zenoh-config .*: no such file"):
+    with pytest.raises(ConfigError, match=r"--zenoh\.zenoh-config .*: no such file"):
         build_config(ZenohArgs(zenoh_config=tmp_path / "missing.json5"))
 
 
