@@ -8,8 +8,8 @@ import types
 
 import numpy as np
 
-import operator_client.camera as camera
-from operator_client.camera import LiveTracker, TrackerConfig
+import sensors.frames as camera
+from operator_client.camera import LiveTracker, TrackerConfig, open_frames
 from operator_client.main import Decoupling, OperatorConfig, face_spec, operator_loop
 from operator_client.sources import TrackedFace, TrackedSkeleton
 from shared.models.bundle import Models
@@ -145,7 +145,7 @@ def test_a_bad_tracker_width_is_refused():
     from shared.errors import ConfigError
 
     with pytest.raises(ConfigError, match="must be 64-4096 pixels"):
-        camera.open_frames("camera:0", TrackerConfig(width=0), loop=False)
+        open_frames("camera:0", TrackerConfig(width=0), loop=False)
 
 
 def test_out_of_range_operator_flags_are_one_clear_line_and_exit_2(capsys):
@@ -179,7 +179,7 @@ def test_a_mirrored_camera_is_flipped_back_before_tracking(tmp_path):
         writer.write(image)
     writer.release()
     for mirrored, bright_left in ((False, True), (True, False)):
-        frames = camera.open_frames(f"video:{path}", TrackerConfig(width=64, mirrored=mirrored), loop=False)
+        frames = open_frames(f"video:{path}", TrackerConfig(width=64, mirrored=mirrored), loop=False)
         try:
             got = frames.take(5.0)
         finally:

@@ -1,0 +1,1 @@
+"""Cameras and videos as images in real time, for both processes."""
