@@ -1,7 +1,10 @@
-"""The robot camera's view of the audience: face features (136,) per tick, from a registry of sources."""
+"""The robot camera's view of the audience: face features (136,) per tick, from a registry of sources: the synthetic
+scenario's, an OpenFace CSV, a camera or a video (MediaPipe's Face Mesh), or none."""
 
 from __future__ import annotations
 
+import threading
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from pathlib import Path
@@ -13,6 +16,8 @@ from shared.data.openface import load_openface
 from shared.data.playback import Playback
 from shared.errors import ConfigError
 from shared.face_features import face_features
+from shared.metrics import Window
+from shared.tracking.landmarks import face_68
 
 
 class AudienceSource(ABC):
@@ -21,6 +26,17 @@ class AudienceSource(ABC):
     @abstractmethod
     def read(self, operator_frame: int) -> np.ndarray | None:
         """Features (136,) now."""
+
+    def notes(self) -> list[str]:
+        """News for the robot's log since the last call (a camera lost, a camera back)."""
+        return []
+
+    def stats(self) -> dict[str, Any]:
+        """The source's figures for the exit summary."""
+        return {}
+
+    def close(self) -> None:  # noqa: B027 (most sources hold nothing)
+        """Release what the source holds."""
 
 
 class PlaybackAudience(AudienceSource):
@@ -57,17 +73,96 @@ class NoAudience(AudienceSource):
         return None
 
 
+class CameraAudience(AudienceSource):
+    """The robot camera's view of the audience (`camera[:INDEX]`, or `video:PATH` looped in real time): MediaPipe's
+    Face Mesh on each image on a thread of its own, the largest face (the nearest person) as the audience, its 68
+    points' features. Nobody seen for `stale_s`: None, and the associator recalls from the operator's face alone."""
+
+    def __init__(self, spec: str, stale_s: float = 0.5, width: int = 640) -> None:
+        from sensors.frames import open_frames
+        from shared.tracking.holistic import open_faces
+
+        self.stale_s = stale_s
+        self.frames = open_frames(spec, width, loop=True, flag="--audience")  # a bad spec: said before the models load
+        try:
+            self.backend = open_faces()
+        except BaseException:
+            self.frames.close()
+            raise
+        self._lock = threading.Lock()
+        self._newest: tuple[np.ndarray, float] | None = None  # features, monotonic time
+        self.images = 0
+        self.faces = 0
+        self.track_ms = Window()
+        self.error = ""
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="audience", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        import cv2
+
+        try:
+            while not self._stop.is_set():
+                got = self.frames.take(0.2)
+                if got is None:
+                    if self.frames.ended:
+                        break
+                    continue
+                t0 = time.perf_counter()
+                lm = self.backend.process(cv2.cvtColor(got[0], cv2.COLOR_BGR2RGB))
+                self.track_ms.add((time.perf_counter() - t0) * 1e3)
+                self.images += 1
+                if lm.face is not None:
+                    feats = face_features(face_68(lm.face, lm.width, lm.height)[None])[0]
+                    self.faces += 1
+                    with self._lock:
+                        self._newest = (feats, time.monotonic())
+        except Exception as exc:  # the thread's edge: the robot goes on without the audience, and says why
+            self.error = f"the audience tracker failed: {type(exc).__name__}: {exc}"
+            self.frames.note(self.error)
+
+    def read(self, operator_frame: int) -> np.ndarray | None:
+        """The newest face's features, if it is recent."""
+        with self._lock:
+            newest = self._newest
+        if newest is None or time.monotonic() - newest[1] > self.stale_s:
+            return None
+        return newest[0]
+
+    def notes(self) -> list[str]:
+        """The camera's news."""
+        return self.frames.notes()
+
+    def stats(self) -> dict[str, Any]:
+        """Images tracked, the share with a face, the camera's failures, the tracking time."""
+        v = self.track_ms.values() if len(self.track_ms) else np.zeros(1)
+        return {"source": self.frames.name, "images": self.images,
+                "face_frac": round(self.faces / max(self.images, 1), 4),
+                "source_failures": self.frames.failures, "source_down_s": round(self.frames.down_s, 2),
+                "track_ms_p50": round(float(np.percentile(v, 50)), 2), "error": self.error}
+
+    def close(self) -> None:
+        """Stop the camera and the tracker."""
+        self._stop.set()
+        self.frames.close()
+        self._thread.join(10.0)
+        self.backend.close()
+
+
 AUDIENCE_SOURCES: dict[str, Callable[[str, dict[str, Any]], AudienceSource]] = {
     "synthetic": lambda arg, ctx: PlaybackAudience(Playback.build(ctx["scenario"], ctx["seed"], ctx["sequences"],
                                                                   ctx["fps"])),
     "file": lambda arg, ctx: FileAudience(arg, ctx["fps"]),
+    "camera": lambda arg, ctx: CameraAudience(f"camera:{arg}" if arg else "camera"),
+    "video": lambda arg, ctx: CameraAudience(f"video:{arg}"),
     "none": lambda arg, ctx: NoAudience(),
 }
 
 
 def make_audience(spec: str, registry: dict[str, Callable[[str, dict[str, Any]], AudienceSource]],
                   ctx: dict[str, Any]) -> AudienceSource:
-    """`synthetic`, `file:PATH` or `none`."""
+    """`synthetic`, `file:PATH`, `camera[:INDEX]`, `video:PATH` or `none`."""
     kind, _, arg = spec.partition(":")
     if kind not in registry:
         raise ConfigError(f"unknown audience source {spec!r}; known kinds: {sorted(registry)}")

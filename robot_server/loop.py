@@ -274,6 +274,8 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
             recorder.event(tick, told)
             log(f"robot: {told}")
         landmarks = audience.read(operator_frame)
+        for line in audience.notes():
+            log(f"robot: audience: {line}")
         z_a = None if landmarks is None else face_stream.push(landmarks)
         previous_q = pipeline.joints.safety.last
         command = pipeline.tick(frame, z_a, robot.qpos)  # the last line checks from where the arms are

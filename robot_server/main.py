@@ -44,7 +44,9 @@ class RobotConfig:
     loss_rate: float = 0.0  # in-process Bernoulli loss on the receive path (a shim for experiments)
     burst_len: float | None = None  # with --loss-rate: Gilbert-Elliott bursts of this mean length [frames]
     loss_seed: int = 0  # seed of the in-process loss decisions
-    audience: str = "synthetic"  # synthetic | file:PATH (OpenFace CSV) | none: the robot camera's view of the audience
+    audience: str = "synthetic"  # the audience the robot sees: synthetic, file:PATH, camera[:INDEX], video:PATH or none
+    # file: an OpenFace CSV; camera / video: MediaPipe's Face Mesh, the largest face in view (video looped); none: the
+    # associator recalls from the operator's face alone
     scenario: ScenarioKind = "demo"  # the synthetic audience's scenario (as the operator's; seed: --seed)
     scenario_sequences: int = 2  # scenes of the audience's scenario played back to back, looped (as the operator's)
     models: str = "default"  # gesture checkpoint name or path prefix
@@ -141,6 +143,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
                if cfg.log_seqs else {}),
             "artifacts": {"rrd": str(rrd) if cfg.rerun == "file" else None, "video": None,
                           "summary": str(summary_path)},
+            **({"audience": audience.stats()} if audience.stats() else {}),
         }
         write_json(summary_path, summary)  # before the video: a session stopped while it renders keeps its summary
         return summary
@@ -174,6 +177,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
             state_pub.undeclare()
             links.undeclare()
     finally:
+        audience.close()
         if not finished:  # the loop or Zenoh failed: what was learned is kept
             recorder.close()
             save()

@@ -158,6 +158,37 @@ class Holistic(Backend):
         self.graph.close()
 
 
+class Faces(Backend):
+    """MediaPipe Face Mesh alone on the whole image, up to `max_faces` faces: the largest (the nearest person) is the
+    one returned. For the robot camera's audience, who sit or stand near the robot (the face detector's range is
+    about two metres)."""
+
+    def __init__(self, max_faces: int = 4, refine: bool = True, min_confidence: float = 0.5) -> None:
+        mp = _mediapipe()
+        self.mesh = mp.solutions.face_mesh.FaceMesh(max_num_faces=max_faces, refine_landmarks=refine,
+                                                    min_detection_confidence=min_confidence,
+                                                    min_tracking_confidence=min_confidence)
+
+    def process(self, rgb: np.ndarray) -> Landmarks:
+        """The largest face in the image, or none."""
+        h, w = rgb.shape[:2]
+        meshes = [m for m in (_array(f) for f in self.mesh.process(rgb).multi_face_landmarks or []) if m is not None]
+        face = max(meshes, key=lambda m: float(np.ptp(m[:, 0]) * w * np.ptp(m[:, 1]) * h), default=None)
+        return Landmarks(w, h, face=face)
+
+    def close(self) -> None:
+        """Free the graph."""
+        self.mesh.close()
+
+
+def open_faces(max_faces: int = 4) -> Faces:
+    """The face-only backend, started (its start-up notes muted, as `open_backend`'s)."""
+    with quiet_stderr():
+        backend = Faces(max_faces)
+        backend.process(np.zeros((64, 64, 3), dtype=np.uint8))
+    return backend
+
+
 BACKENDS: dict[str, Callable[[TrackerModel], Backend]] = {"pose_face": PoseFace, "holistic": Holistic}
 
 
