@@ -81,13 +81,7 @@ class LiveTracker:
     def _run(self) -> None:
         cv2 = _cv2()
         try:
-            while not self._stop.is_set():
-                got = self.frames.take(0.2)
-                if got is None:
-                    if self.frames.ended:
-                        break
-                    continue
-                image, capture_ns = got
+            for image, capture_ns in self.frames.images(self._stop):
                 start_ns = time.time_ns()
                 landmarks = self.backend.process(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
                 tracked = self.mapper(landmarks, capture_ns / 1e9)

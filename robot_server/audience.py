@@ -103,14 +103,9 @@ class CameraAudience(AudienceSource):
         import cv2
 
         try:
-            while not self._stop.is_set():
-                got = self.frames.take(0.2)
-                if got is None:
-                    if self.frames.ended:
-                        break
-                    continue
+            for image, _ in self.frames.images(self._stop):
                 t0 = time.perf_counter()
-                lm = self.backend.process(cv2.cvtColor(got[0], cv2.COLOR_BGR2RGB))
+                lm = self.backend.process(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
                 self.track_ms.add((time.perf_counter() - t0) * 1e3)
                 self.images += 1
                 if lm.face is not None:

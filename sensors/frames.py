@@ -108,6 +108,15 @@ class Frames(ABC):
             self._frame = None
             return out
 
+    def images(self, stop: threading.Event, poll_s: float = 0.2) -> Iterator[tuple[np.ndarray, int]]:
+        """Each newest image and its capture time [ns] as it comes, until `stop` is set or the images end."""
+        while not stop.is_set():
+            got = self.take(poll_s)
+            if got is not None:
+                yield got
+            elif self.ended:
+                return
+
     @abstractmethod
     def _run(self) -> None:
         """The capture thread."""
