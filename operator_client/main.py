@@ -134,6 +134,7 @@ class OperatorStats:
     frames_sent: int = 0
     frames_decoupled: int = 0
     frames_without_skeleton: int = 0
+    frames_arms_unseen: int = 0  # frames whose gesture style's window held an arm out of the camera's view
     encode_us: Window = field(default_factory=Window)  # capture and style encoding, the last hour
     publish_us: Window = field(default_factory=Window)  # the frame's msgpack encoding and the Zenoh put
     late_ms: Window = field(default_factory=Window)
@@ -149,6 +150,7 @@ class OperatorStats:
         return {"run": f"{run:016x}", "seconds": round(seconds, 2), "publishing_s": round(loop_s, 2),
                 "frames_sent": self.frames_sent, "frames_decoupled": self.frames_decoupled,
                 "frames_without_skeleton": self.frames_without_skeleton,
+                "frames_arms_unseen": self.frames_arms_unseen,
                 "rate_hz": round(self.frames_sent / max(loop_s, 1e-9), 2),
                 "encode_us_p50": round(float(np.percentile(enc, 50)), 1),
                 "encode_us_p99": round(float(np.percentile(enc, 99)), 1),
@@ -171,6 +173,8 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
     last_status = t0
     seq = 0
     z_f: np.ndarray | None = None
+    window = models.gesture_encoder.config.window_frames
+    unseen_left = 0  # frames until the gesture style's window holds no frame with an arm out of view
     while not stop:
         now = time.monotonic()
         t_s = now - t0
@@ -186,6 +190,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         z_g = None
         if feats is not None:
             z_g = gesture_stream.push(feats)
+            unseen_left = window if extras.get("resting") else max(unseen_left - 1, 0)
         else:
             stats.frames_without_skeleton += 1
         if landmarks is not None:
@@ -198,6 +203,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
                                z_g=None if decoupled else z_g, z_f=z_f,
                                pose=feats if cfg.publish_pose and feats is not None and not decoupled else None,
                                decoupled=decoupled, head=None if decoupled or head is None else head,
+                               arms_unseen=unseen_left > 0 and not decoupled,
                                stamps={**extras.get("stamps", {}), "encoded": time.time_ns()})
             t_pub = time.perf_counter_ns()
             publish(frame.encode(publish_stamp=time.time_ns))  # the stamp: just before the bytes go to Zenoh
@@ -205,6 +211,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             seq += 1
             stats.frames_sent += 1
             stats.frames_decoupled += int(decoupled)
+            stats.frames_arms_unseen += int(unseen_left > 0 and not decoupled)
         if now - last_status >= cfg.status_every_s:
             last_status = now
             resting = extras.get("resting", ())

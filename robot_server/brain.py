@@ -172,6 +172,8 @@ class StyleInput:
     head: tuple[float, float] | None = None  # the operator's head yaw and pitch [rad], when the frame carries them
     lost: int | None = None  # frames of the operator's run that never arrived between the last one taken and this
     # one (None: not known): a frame one tick late is told from a lost one by it (anchored: `search_fresh_s`)
+    arms_unseen: bool = False  # the style's window held an arm out of the operator's camera (sent at rest): the
+    # robot moves by it, and the associator learns nothing from it (a made-up gesture is no gesture of theirs)
 
 
 @dataclass
@@ -226,6 +228,7 @@ class BrainCounters:
     replans: int = 0
     clamped: int = 0
     learned: int = 0
+    not_learned_arms_unseen: int = 0  # fresh frames the associator did not learn from: an arm was out of view
     poseless: int = 0  # anchored decoding: fresh frames without the operator's pose, decoded from their style
 
 
@@ -327,8 +330,11 @@ class Brain:
                 z = np.asarray(frame.z_g, dtype=np.float64)
                 self.last_style = z
                 if cfg.learn and self.last_face is not None and audience_z is not None:
-                    self.associator.learn([self.last_face, audience_z, z])
-                    self.counters.learned += 1
+                    if frame.arms_unseen:
+                        self.counters.not_learned_arms_unseen += 1
+                    else:
+                        self.associator.learn([self.last_face, audience_z, z])
+                        self.counters.learned += 1
                 return z, "fresh"
             recalled = self._recall(audience_z)
             if recalled is not None:

@@ -143,11 +143,15 @@ class StyleFrame:
     stamps: dict[str, int] | None = None  # optional per-stage times, client clock [ns]: e.g. "encoded", "publish"
     head: tuple[float, float] | None = None  # optional: the operator's head yaw (> 0: to their left) and pitch (> 0:
     # down) relative to their torso [rad]; receivers that predate it ignore it
+    arms_unseen: bool = False  # optional: the gesture style's window holds frames in which an arm was out of the
+    # camera's view and sent at rest; the robot moves by such a style but learns nothing from it (sent only when True)
 
     def encode(self, publish_stamp: Callable[[], int] | None = None) -> bytes:
         """The msgpack bytes; `publish_stamp()` is called last, just before serializing, for the "publish" stamp."""
         d: dict[str, Any] = {"v": SCHEMA_VERSION, "session": self.session, "run": self.run, "seq": self.seq,
                              "t_ns": self.t_ns, "decoupled": self.decoupled}
+        if self.arms_unseen:
+            d["arms_unseen"] = True
         for key in ("z_g", "z_f", "pose", "head"):
             value = getattr(self, key)
             if value is not None:
@@ -190,6 +194,9 @@ class StyleFrame:
         decoupled = d.get("decoupled", False)
         if not isinstance(decoupled, bool):
             raise WireError("bad_type", "'decoupled' must be a bool")
+        arms_unseen = d.get("arms_unseen", False)
+        if not isinstance(arms_unseen, bool):
+            raise WireError("bad_type", "'arms_unseen' must be a bool")
         z_g = _vector(d, "z_g", sizes.get("z_g"), required=False)
         if z_g is None and not decoupled:
             raise WireError("missing_field", "'z_g' is required unless the operator is decoupled")
@@ -204,6 +211,7 @@ class StyleFrame:
             decoupled=decoupled,
             stamps=_stamps(d.get("stamps")),
             head=_head(d),
+            arms_unseen=arms_unseen,
         )
 
 

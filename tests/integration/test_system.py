@@ -49,6 +49,8 @@ def test_loss_half_fills_half_the_ticks(launcher, endpoint, tmp_path):
     fresh = sum(seg[2] for seg in active if seg[0] == "fresh")
     assert 0.35 < filled / (filled + fresh) < 0.65, s["source_segments"]
     assert s["collision_points"] == 0
+    # every fresh frame of the synthetic operator (both arms always seen) is learned from
+    assert s["associator"]["learned_frames"] == fresh and s["associator"]["not_learned_arms_unseen"] == 0
     # the operator hears the robot's state and says what share of its frames the robot took
     o = json.loads((tmp_path / "operator.json").read_text())
     assert o["robot"]["states"] > 20 and 0.4 < o["robot"]["frames_taken_frac"] < 0.6, o["robot"]

@@ -11,7 +11,7 @@ import numpy as np
 import sensors.frames as camera
 from operator_client.camera import LiveTracker, TrackerConfig, open_frames
 from operator_client.main import Decoupling, OperatorConfig, face_spec, operator_loop
-from operator_client.sources import TrackedFace, TrackedSkeleton
+from operator_client.sources import LoopedSkeleton, NoFace, TrackedFace, TrackedSkeleton
 from shared.models.bundle import Models
 from shared.process import StopFlag
 from shared.tracking.landmarks import Landmarks
@@ -187,3 +187,31 @@ def test_a_mirrored_camera_is_flipped_back_before_tracking(tmp_path):
         assert got is not None
         seen = got[0].mean(axis=(0, 2))  # (64,) brightness across the tracked image, scaled to its width
         assert seen.shape == (64,) and (seen[:8].mean() > seen[-8:].mean() + 100) == bright_left
+
+
+class RestingSkeleton(LoopedSkeleton):
+    """Recorded features whose arms are out of the camera's view (sent at rest) on frames 20-29."""
+
+    def extras(self) -> dict[str, object]:
+        return {"resting": ("left",) if 20 <= self.frame - 1 < 30 else ()}
+
+
+def test_a_style_whose_window_held_an_unseen_arm_says_so():
+    models = Models.load()
+    window = models.gesture_encoder.config.window_frames
+    rng = np.random.default_rng(0)
+    skeleton = RestingSkeleton(rng.normal(size=(200, 18)))
+    sent: list[bytes] = []
+    op = OperatorConfig(fps=200.0, duration_s=None)
+    stop = StopFlag(install=False)
+
+    def publish(b: bytes) -> None:
+        sent.append(b)
+        if len(sent) == 120:
+            stop.set()
+
+    stats = operator_loop(op, skeleton, NoFace(), models, publish, Decoupling([]), stop, run=7, log=lambda _: None)
+    unseen = [StyleFrame.decode(b).arms_unseen for b in sent]
+    # frame 20 is the first with an arm out of view; frame 29 the last, and the window holds it for window - 1 more
+    assert [k for k, u in enumerate(unseen) if u] == list(range(20, 30 + window - 1))
+    assert stats.frames_arms_unseen == 10 + window - 1

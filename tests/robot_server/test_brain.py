@@ -45,6 +45,18 @@ def test_sources_follow_the_watchdog(setup):
     assert sum(brain.counters.ticks.values()) == 1 + 90 + 150 + 1
 
 
+def test_a_style_made_with_an_arm_out_of_view_moves_the_robot_but_is_not_learned(setup):
+    m, _, z_g, z_f, z_a = setup
+    brain, seen = _brain(m), _brain(m)
+    outs = [brain.step(StyleInput(z_g[t], z_f[t], arms_unseen=t >= 30), z_a[t]) for t in range(60)]
+    same = [seen.step(StyleInput(z_g[t], z_f[t]), z_a[t]) for t in range(60)]
+    assert {o.source for o in outs} == {"fresh"}
+    np.testing.assert_array_equal([o.pose for o in outs], [o.pose for o in same])  # the robot moves by it alike
+    assert seen.counters.learned == 60 and seen.counters.not_learned_arms_unseen == 0
+    assert brain.counters.learned == 30 and brain.counters.not_learned_arms_unseen == 30
+    assert brain.associator.created == brain.associator.n and brain.associator.n <= 30
+
+
 def test_decoupled_frames_recall_from_the_faces(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m)

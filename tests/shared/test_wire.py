@@ -55,6 +55,13 @@ def test_the_head_is_optional_and_round_trips():
     assert set(old) - {"v", "session", "run", "seq", "t_ns", "decoupled", "z_g", "z_f", "pose"} == {"head"}
 
 
+def test_unseen_arms_are_said_only_when_true():
+    assert StyleFrame.decode(_frame(arms_unseen=True).encode(), "default", SIZES).arms_unseen
+    plain = _frame().encode()
+    assert "arms_unseen" not in msgpack.unpackb(plain)  # the bytes of a frame with both arms seen are as before
+    assert not StyleFrame.decode(plain, "default", SIZES).arms_unseen
+
+
 def test_decoupled_frames_carry_no_gesture():
     g = StyleFrame.decode(_frame(z_g=None, pose=None, decoupled=True).encode(), "default", SIZES)
     assert g.z_g is None and g.decoupled
@@ -79,7 +86,8 @@ def _mutate(**fields):
     (_mutate(z_g=np.zeros(29, "<f4").tobytes()), "bad_size"),
     (_mutate(z_g=b"abc"), "bad_size"), (_mutate(z_g=[1.0] * 30), "bad_type"),
     (_mutate(seq=-1), "out_of_range"), (_mutate(seq="7"), "bad_type"), (_mutate(run=True), "bad_type"),
-    (_mutate(decoupled="no"), "bad_type"), (_mutate(pose=np.zeros(17, "<f4").tobytes()), "bad_size"),
+    (_mutate(decoupled="no"), "bad_type"), (_mutate(arms_unseen=1), "bad_type"),
+    (_mutate(pose=np.zeros(17, "<f4").tobytes()), "bad_size"),
     (_mutate(stamps=[1, 2]), "bad_type"), (_mutate(stamps={"publish": -1}), "bad_type"),
     (_mutate(stamps={"publish": 1.5}), "bad_type"),
     (_mutate(head=[0.1, 0.2]), "bad_type"), (_mutate(head=np.zeros(3, "<f4").tobytes()), "bad_size"),
