@@ -218,8 +218,8 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             log(f"operator: {stats.frames_sent} frames sent ({stats.frames_sent / max(t_s, 1e-9):.1f} Hz), "
                 f"{'DECOUPLED' if decoupled else 'coupled'}, encode p50 "
                 f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs"
-                + (f"; your {' and '.join(resting)} arm{'s' * (len(resting) > 1)} out of the camera's view: the "
-                   f"robot's rest{'s' * (len(resting) == 1)}" if resting else ""))
+                + (f"; your {' and '.join(resting)} arm{'s' * (len(resting) > 1)} out of the {skeleton.sensor}'s "
+                   f"view: the robot's rest{'s' * (len(resting) == 1)}" if resting else ""))
             told = None if robot is None else robot.parts(now)
             if told is not None:
                 log(f"operator: {'; '.join(told)}")
@@ -361,6 +361,12 @@ def human_summary(s: dict[str, Any]) -> str:
                      f"{t['frames']} images, face in {100 * t['face_frac']:.0f}%, arms out of view (at rest) "
                      f"{100 * t.get('arms_resting_frac', 0.0):.0f}% of the time, {t['images_dropped']} dropped while "
                      f"busy; tracking p50 {t['track_ms']['p50']:.1f} ms, p99 {t['track_ms']['p99']:.1f} ms")
+    x = s.get("external_tracker")
+    if x:
+        rejected = sum(x["rejected"].values())
+        lines.append(f"operator: the tracker on {x['key']}: {x['frames']} frames, {x['untracked']} without both "
+                     f"shoulders, arms out of view (at rest) {100 * x['arms_resting_frac']:.0f}% of the time, "
+                     f"{rejected} rejected" + (f" (the last: {x['last_error']})" if rejected else ""))
     r = s.get("robot")
     if r is not None:
         lines.append(f"operator: the robot took {100 * r['frames_taken_frac']:.1f}% of this run's frames"

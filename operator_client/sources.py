@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from pathlib import Path
@@ -13,8 +14,8 @@ import numpy as np
 from shared.data.load import load_clips
 from shared.data.openface import load_openface
 from shared.errors import ConfigError, PlbmError
-from shared.features import limb_vectors
 from shared.skeleton import JOINTS, fill_torso, map_joint_names, place_hand_tips, require_joints, to_canonical
+from shared.tracking.stream import SkeletonHold, TrackingConfig
 from shared.wire import SkeletonFrame, WireError
 
 if TYPE_CHECKING:
@@ -25,6 +26,7 @@ class SkeletonSource(ABC):
     """Yields the operator's limb-vector features (18,) once per capture frame, or None when none is new."""
 
     paced = False  # whether frames come at the source's own pace (a camera): the loop waits for them, not a timer
+    sensor = "camera"  # what sees the operator, as the status line names it
     ended = ""  # why no more frames will come ("" while they do)
 
     @abstractmethod
@@ -95,35 +97,103 @@ class NoFace(FaceSource):
 
 
 class ZenohSkeleton(SkeletonSource):
-    """Raw skeleton frames (`shared.wire.SkeletonFrame`) that an external tracker publishes on a Zenoh key."""
+    """Raw skeleton frames (`shared.wire.SkeletonFrame`) that an external tracker publishes on a Zenoh key.
 
-    def __init__(self, session: Any, key: str) -> None:
+    A joint the tracker says it does not track is held, then its arm rests, as the camera tracker does
+    (`SkeletonHold`, `--tracker.mapping.hold-s` and `arm-rest-s`). Frames that are no skeleton frame are counted by
+    reason and said on the status line; so is a tracker that has sent nothing yet."""
+
+    sensor = "tracker"
+    QUIET_S = 3.0  # no frame for this long after the start: the operator is told
+    TELL_EVERY_S = 5.0  # rejected frames are said at most this often
+
+    def __init__(self, session: Any, key: str, mapping: TrackingConfig | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        mapping = mapping or TrackingConfig()
+        self.key, self.clock = key, clock
         self._lock = threading.Lock()
-        self._slot: np.ndarray | None = None
-        self.rejected = 0
+        self._slot: tuple[np.ndarray, tuple[str, ...]] | None = None
+        self._hold = SkeletonHold(mapping.hold_s, mapping.arm_rest_s)
+        self._extras: dict[str, Any] = {}
+        self.frames = 0
+        self.untracked = 0  # frames without both shoulders (and the hip centre) tracked or held
+        self.held_joints = 0
+        self.arms_resting = 0
+        self.rejected: dict[str, int] = {}
         self.last_error = ""
+        self._told_rejected, self._told_s = 0, -np.inf
+        self._start_s = clock()
+        self._quiet_told = False
+        self._mappings: dict[tuple[str, ...] | None, Any] = {}  # joint names -> mapping, checked once per layout
         self._sub = session.declare_subscriber(key, self._on_sample)
 
     def _on_sample(self, sample: Any) -> None:
         try:
             frame = SkeletonFrame.decode(sample.payload.to_bytes())
-            names = frame.names or JOINTS
-            mapping = map_joint_names(names)
-            require_joints(mapping)
-            joints = fill_torso(place_hand_tips(to_canonical(frame.joints[None], mapping)))
-            feats = limb_vectors(joints)[0]
-        except (WireError, PlbmError) as exc:
-            self.rejected += 1
-            self.last_error = str(exc)
+            mapping = self._mappings.get(frame.names)
+            if mapping is None:
+                mapping = map_joint_names(frame.names or JOINTS)
+                require_joints(mapping)
+                if len(self._mappings) >= 8:  # a tracker has one layout; a publisher changing it each frame is junk
+                    self._mappings.clear()
+                self._mappings[frame.names] = mapping
+            points = np.where(frame.seen[:, None], frame.joints, np.nan)
+            with np.errstate(over="ignore", invalid="ignore"):  # float32 extremes: no features, not a warning a frame
+                joints = fill_torso(place_hand_tips(to_canonical(points[None], mapping)))[0]
+                kept = self._hold(joints, np.isfinite(joints).all(axis=1), self.clock())
+        except Exception as exc:  # a callback that raises loses the frame silently: every failure is counted
+            with self._lock:
+                reason = (exc.reason if isinstance(exc, WireError) else "skeleton" if isinstance(exc, PlbmError)
+                          else type(exc).__name__)
+                self.rejected[reason] = self.rejected.get(reason, 0) + 1
+                self.last_error = str(exc)
             return
         with self._lock:
-            self._slot = feats
+            self.frames += 1
+            self.held_joints += kept.held
+            if kept.features is None:
+                self.untracked += 1
+                return
+            self.arms_resting += len(kept.resting)
+            self._slot = (kept.features, kept.resting)
 
     def read(self) -> np.ndarray | None:
         """The newest tracker frame, once."""
         with self._lock:
-            out, self._slot = self._slot, None
+            got, self._slot = self._slot, None
+        if got is None:
+            return None
+        self._extras = {"resting": got[1]}
+        return got[0]
+
+    def extras(self) -> dict[str, Any]:
+        """The arms out of the tracker's view (sent at rest) in the last frame read."""
+        return self._extras
+
+    def notes(self) -> list[str]:
+        """A tracker that has sent nothing yet; frames rejected since the last word on them."""
+        now = self.clock()
+        out = []
+        with self._lock:
+            frames, rejected, error = self.frames, sum(self.rejected.values()), self.last_error
+        if not self._quiet_told and not frames and not rejected and now - self._start_s >= self.QUIET_S:
+            self._quiet_told = True
+            out.append(f"nothing from an external tracker on {self.key} yet: a tracker publishes SkeletonFrames there "
+                       "(README, 'Wire format')")
+        if rejected > self._told_rejected and now - self._told_s >= self.TELL_EVERY_S:
+            n = rejected - self._told_rejected
+            out.append(f"{n} frame{'s' * (n > 1)} on {self.key} rejected ({rejected} in all); the last: {error}")
+            self._told_rejected, self._told_s = rejected, now
         return out
+
+    def stats(self) -> dict[str, Any]:
+        """The external tracker's figures for the exit summary."""
+        with self._lock:
+            tracked = self.frames - self.untracked
+            return {"external_tracker": {
+                "key": self.key, "frames": self.frames, "untracked": self.untracked, "held_joints": self.held_joints,
+                "arms_resting_frac": round(self.arms_resting / max(2 * tracked, 1), 4),
+                "rejected": dict(self.rejected), "last_error": self.last_error}}
 
     def close(self) -> None:
         """Undeclare the subscriber."""
@@ -222,7 +292,7 @@ SKELETON_SOURCES: dict[str, SourceFactory] = {
     # the synthetic operator plays the scenario frame by frame, in step with the robot's synthetic audience
     "synthetic": lambda arg, ctx: LoopedSkeleton(ctx["playback"].features),
     "file": lambda arg, ctx: LoopedSkeleton(np.concatenate([c.features() for c in load_clips([arg], fps=ctx["fps"])])),
-    "zenoh": lambda arg, ctx: ZenohSkeleton(ctx["session"], arg or ctx["tracker_key"]),
+    "zenoh": lambda arg, ctx: ZenohSkeleton(ctx["session"], arg or ctx["tracker_key"], ctx["tracker"].mapping),
     "camera": lambda arg, ctx: TrackedSkeleton(_tracker(f"camera:{arg or 0}", ctx)),
     "video": lambda arg, ctx: TrackedSkeleton(_tracker(f"video:{arg}", ctx)),
 }

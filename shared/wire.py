@@ -18,6 +18,7 @@ from shared.errors import PlbmError
 SCHEMA_VERSION = 1
 MAX_FRAME_BYTES = 8192  # a frame is about 300 bytes; anything this large is hostile
 MAX_VECTOR = 512  # the largest style or pose vector we accept
+NOT_TRACKED, TRACKED = 0, 2  # a skeleton joint's tracking states (the Kinect SDKs'; 1 is inferred)
 SESSION_DEFAULT = "default"
 
 # Key expressions: the only place they are spelled.
@@ -300,14 +301,24 @@ def decode_state(data: bytes) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class SkeletonFrame:
-    """A raw skeleton from an external tracker (`zenoh:KEY` source): msgpack {v, t_ns, joints, names?}.
+    """A raw skeleton from an external tracker (`zenoh:KEY` source): msgpack {v, t_ns, joints, names?, state?}.
 
     `joints` is float32 bytes of J x 3 positions [m], in `names` order (default: the Kinect v1 order of 20 joints).
+    `state` (optional) is J bytes, each joint's tracking state as the Kinect SDKs give it: 0 not tracked (its position
+    is not used and may be NaN), 1 inferred, 2 tracked. Without it every joint is tracked.
     """
 
     t_ns: int
     joints: np.ndarray  # (J, 3)
     names: tuple[str, ...] | None = None
+    state: np.ndarray | None = None  # (J,) uint8: 0 not tracked, 1 inferred, 2 tracked
+
+    @property
+    def seen(self) -> np.ndarray:
+        """(J,) bool: the joints whose positions are used (tracked or inferred)."""
+        if self.state is None:
+            return np.ones(len(self.joints), dtype=bool)
+        return np.asarray(self.state) != NOT_TRACKED
 
     def encode(self) -> bytes:
         """The msgpack bytes."""
@@ -315,6 +326,8 @@ class SkeletonFrame:
                              "joints": np.asarray(self.joints, dtype="<f4").tobytes()}
         if self.names:
             d["names"] = list(self.names)
+        if self.state is not None:
+            d["state"] = np.asarray(self.state, dtype=np.uint8).tobytes()
         return msgpack.packb(d, use_bin_type=True)
 
     @classmethod
@@ -337,6 +350,14 @@ class SkeletonFrame:
         if names is not None and (not isinstance(names, list) or len(names) != len(joints)
                                   or not all(isinstance(n, str) for n in names)):
             raise WireError("bad_type", "'names' must list one string per joint")
-        if not np.isfinite(joints).all():
-            raise WireError("non_finite", "'joints' holds NaN or Inf")
-        return cls(_int(d, "t_ns", 0, 2**63 - 1), joints, tuple(names) if names else None)
+        state = d.get("state")
+        if state is not None:
+            if not isinstance(state, bytes) or len(state) != len(joints):
+                raise WireError("bad_size", "'state' must be one byte per joint")
+            state = np.frombuffer(state, dtype=np.uint8).copy()
+            if state.max() > TRACKED:
+                raise WireError("out_of_range", f"'state' holds {int(state.max())}; 0, 1 and 2 are states")
+        used = np.ones(len(joints), dtype=bool) if state is None else state != NOT_TRACKED
+        if not np.isfinite(joints[used]).all():
+            raise WireError("non_finite", "'joints' holds NaN or Inf where a joint is tracked")
+        return cls(_int(d, "t_ns", 0, 2**63 - 1), joints, tuple(names) if names else None, state)

@@ -54,12 +54,11 @@ def sniff_format(path: Path) -> SkeletonCsvFormat:
     raise DataError("no data rows", path)
 
 
-def load_skeleton_csv(path: str | Path, fps: float = 30.0, fmt: SkeletonCsvFormat | None = None) -> Clip:
-    """Load a Kinect skeleton CSV, resampled onto a uniform `fps` grid by its own timestamps.
-
-    Joints whose tracking state is 0 (not tracked) are interpolated from their neighbours in time; inferred joints are
-    kept. Dropped frames (gaps in the timestamps) are bridged by the resampling.
-    """
+def read_skeleton_csv(path: str | Path, fmt: SkeletonCsvFormat | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A Kinect skeleton CSV as it is: times from the first frame [s] (T,), points (T, J, 3) in `fmt.joints` order
+    and tracking states (T, J) (0 not tracked, 1 inferred, 2 tracked); `DataError` on timestamps that do not
+    increase."""
     path = Path(path)
     fmt = fmt or sniff_format(path)
     data = parse_rows(read_text(path), fmt.columns, path)
@@ -68,15 +67,27 @@ def load_skeleton_csv(path: str | Path, fps: float = 30.0, fmt: SkeletonCsvForma
         bad = int(np.argmax(np.diff(t_s) <= 0)) + 2
         raise DataError("timestamps do not increase", path, bad)
     raw = data[:, 1:].reshape(len(data), len(fmt.joints), 4)
-    points = raw[..., :3].copy()
-    points[raw[..., 3] == NOT_TRACKED] = np.nan
+    return t_s, raw[..., :3], raw[..., 3].astype(np.int64)
+
+
+def load_skeleton_csv(path: str | Path, fps: float = 30.0, fmt: SkeletonCsvFormat | None = None) -> Clip:
+    """Load a Kinect skeleton CSV, resampled onto a uniform `fps` grid by its own timestamps.
+
+    Joints whose tracking state is 0 (not tracked) are interpolated from their neighbours in time; inferred joints are
+    kept. Dropped frames (gaps in the timestamps) are bridged by the resampling.
+    """
+    path = Path(path)
+    fmt = fmt or sniff_format(path)
+    t_s, points, state = read_skeleton_csv(path, fmt)
+    points = points.copy()
+    points[state == NOT_TRACKED] = np.nan
     points = fill_gaps(points)
     if not np.isfinite(points).all():
         raise DataError("a joint is never tracked in the whole file", path)
     mapping = map_joint_names(fmt.joints, fmt.convention)
     _, points = resample(t_s, points, fps)
     joints = fill_torso(place_hand_tips(to_canonical(points, mapping)))
-    tracked = float(np.mean(raw[..., 3] != NOT_TRACKED))
+    tracked = float(np.mean(state != NOT_TRACKED))
     return Clip(path.stem, joints, fps, fmt.name, mapping,
                 meta={"source_fps": float(1 / np.median(np.diff(t_s))), "tracked_frac": round(tracked, 4)})
 

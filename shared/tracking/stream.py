@@ -118,14 +118,90 @@ class TrackingStats:
                 "faces_refused": self.faces_refused}
 
 
+@dataclass
+class Kept:
+    """One frame's skeleton after `SkeletonHold`."""
+
+    joints: np.ndarray  # (20, 3): seen joints, held ones, arms out of view at rest; NaN where none of these
+    features: np.ndarray | None  # (18,) limb vectors; None without both shoulders and the hip centre
+    held: int  # joints carried from an earlier frame
+    resting: tuple[str, ...]  # the arms out of view, at (or gliding to) the rest pose; () when `features` is None
+
+
+class SkeletonHold:
+    """What any tracker's joints become frame by frame, seen or not: an unseen joint keeps its place relative to the
+    shoulders for `hold_s`; past it, its arm glides to the rest pose over `arm_rest_s`, at its last lengths, and stays
+    there until the arm is seen again; without both shoulders (and the hip centre) the frame has no features."""
+
+    def __init__(self, hold_s: float, arm_rest_s: float) -> None:
+        self.hold_s, self.arm_rest_s = hold_s, arm_rest_s
+        self._offsets = np.full((NUM_JOINTS, 3), np.nan)  # last seen place of each joint, relative to the shoulders
+        self._seen_s = np.full(NUM_JOINTS, -np.inf)
+        self._rest = rest_pose().reshape(2, 3, 3)  # each arm's limbs' rest directions, torso frame
+        self._arm_dirs = self._rest.copy()  # each arm's limbs' directions when it was last tracked, torso frame
+        self._arm_m = np.tile(LIMB_M, (2, 1))  # ... and their lengths [m]
+        self._arm_gone_s: list[float | None] = [None, None]  # when each arm's hold ran out (None: it is tracked)
+
+    def __call__(self, joints: np.ndarray, seen: np.ndarray, t_s: float) -> Kept:
+        """One frame's canonical joints (20, 3) (unseen ones may hold anything), which are `seen` (20,), at `t_s`."""
+        joints = np.array(joints, dtype=np.float64)
+        seen = np.asarray(seen, dtype=bool) & np.isfinite(joints).all(axis=1)
+        origin = joints[INDEX["ShoulderCenter"]]
+        placed = bool(np.isfinite(origin).all())  # the shoulders' centre, the frame the held joints are kept in
+        if placed:
+            self._offsets[seen] = joints[seen] - origin
+            self._seen_s[seen] = t_s
+        unseen = ~seen
+        fresh = unseen & (t_s - self._seen_s <= self.hold_s) & placed & np.isfinite(self._offsets).all(axis=1)
+        joints[fresh] = origin + self._offsets[fresh]
+        joints[unseen & ~fresh] = np.nan
+        held = int(fresh.sum())
+        features = None
+        resting: tuple[str, ...] = ()
+        if np.isfinite(joints[_TORSO]).all():
+            try:
+                resting = self._rest_arms(joints, t_s)
+                features = limb_vectors(joints[None])[0]
+            except PlbmError:  # a degenerate skeleton (a limb of zero length) is no frame
+                features = None
+        if features is not None and not np.isfinite(features).all():  # positions so large their lengths overflow
+            features = None
+        if features is not None:
+            for a, side in enumerate(ARM_SIDES):
+                if side not in resting:  # where it goes from when it leaves the picture
+                    self._arm_dirs[a] = features[9 * a : 9 * a + 9].reshape(3, 3)
+                    self._arm_m[a] = np.linalg.norm(np.diff(joints[[ARM_CHAINS[a][0], *_ARMS[a]]], axis=0), axis=1)
+        return Kept(joints, features, held, resting if features is not None else ())
+
+    def _rest_arms(self, joints: np.ndarray, t_s: float) -> tuple[str, ...]:
+        """Each arm with a joint unseen past the hold (out of the picture: a webcam at a desk sees the head and the
+        shoulders, an arm when it is raised) placed, in `joints`, along its directions when last tracked gliding to
+        the rest pose's over `arm_rest_s`, at its last lengths; the sides of those arms."""
+        resting = []
+        _, axes = torso_frames(joints[None])
+        for a, side in enumerate(ARM_SIDES):
+            if np.isfinite(joints[_ARMS[a]]).all():
+                self._arm_gone_s[a] = None
+                continue
+            gone_s = self._arm_gone_s[a]
+            if gone_s is None:
+                gone_s = self._arm_gone_s[a] = t_s
+            u = float(np.clip((t_s - gone_s) / max(self.arm_rest_s, 1e-9), 0.0, 1.0))
+            start, rest = self._rest.copy(), self._rest.copy()
+            start[a] = self._arm_dirs[a]
+            dirs = slerp(start.ravel(), rest.ravel(), u * u * (3 - 2 * u)).reshape(2, 3, 3)[a] @ axes[0]
+            joints[_ARMS[a]] = joints[ARM_CHAINS[a][0]] + np.cumsum(self._arm_m[a][:, None] * dirs, axis=0)
+            resting.append(side)
+        return tuple(resting)
+
+
 class SkeletonTracker:
     """Landmarks of successive images -> `Tracked` frames of one person."""
 
     def __init__(self, cfg: TrackingConfig = TrackingConfig()) -> None:
         self.cfg = cfg
         self.stats = TrackingStats()
-        self._offsets = np.full((NUM_JOINTS, 3), np.nan)  # last seen place of each joint, relative to the shoulders
-        self._seen_s = np.full(NUM_JOINTS, -np.inf)
+        self.hold = SkeletonHold(cfg.hold_s, cfg.arm_rest_s)
         self._person_xy: np.ndarray | None = None  # where the tracked person's hips were in the image (normalized)
         self._person_s = -np.inf
         self._yaw = OneEuro(cfg.head_min_cutoff_hz, cfg.head_beta)
@@ -133,10 +209,6 @@ class SkeletonTracker:
         self._start_s: float | None = None
         self._pitches: list[float] = []
         self.pitch_neutral_rad = 0.0
-        self._rest = rest_pose().reshape(2, 3, 3)  # each arm's limbs' rest directions, torso frame
-        self._arm_dirs = self._rest.copy()  # each arm's limbs' directions when it was last tracked, torso frame
-        self._arm_m = np.tile(LIMB_M, (2, 1))  # ... and their lengths [m]
-        self._arm_gone_s: list[float | None] = [None, None]  # when each arm's hold ran out (None: it is tracked)
 
     def _same_person(self, lm: Landmarks, t_s: float) -> bool:
         if lm.pose_image is None:
@@ -170,32 +242,13 @@ class SkeletonTracker:
         hands = tuple(None if h is None else hand_direction(h, lm.width, lm.height) for h in (lm.hand_left,
                                                                                             lm.hand_right))
         joints, seen = skeleton_from_pose(lm.pose_world, (hands[0], hands[1]), self.cfg.min_visibility)
-        origin = joints[INDEX["ShoulderCenter"]]
-        self._offsets[seen] = joints[seen] - origin
-        self._seen_s[seen] = t_s
-        unseen = ~seen
-        fresh = unseen & (t_s - self._seen_s <= self.cfg.hold_s)
-        joints[fresh] = origin + self._offsets[fresh]
-        joints[unseen & ~fresh] = np.nan
-        held = int(fresh.sum())
-        self.stats.held_joints += held
-        features = None
-        resting: tuple[str, ...] = ()
-        if np.isfinite(joints[_TORSO]).all():
-            try:
-                resting = self._rest_arms(joints, t_s)
-                features = limb_vectors(joints[None])[0]
-            except PlbmError:  # a degenerate skeleton (a limb of zero length) is no frame
-                features = None
-        if features is None:
+        kept = self.hold(joints, seen, t_s)
+        self.stats.held_joints += kept.held
+        if kept.features is None:
             self.stats.untracked += 1
         else:
             self.stats.tracked += 1
-            self.stats.arms_resting += len(resting)
-            for a, side in enumerate(ARM_SIDES):
-                if side not in resting:  # where it goes from when it leaves the picture
-                    self._arm_dirs[a] = features[9 * a : 9 * a + 9].reshape(3, 3)
-                    self._arm_m[a] = np.linalg.norm(np.diff(joints[[ARM_CHAINS[a][0], *_ARMS[a]]], axis=0), axis=1)
+            self.stats.arms_resting += len(kept.resting)
         face = None
         forward = None
         if self._face_is_theirs(lm):
@@ -208,28 +261,7 @@ class SkeletonTracker:
         if forward is None and seen[INDEX["Head"]]:
             forward = pose_head_forward(lm.pose_world)
         head = None if forward is None else self._head(forward, lm.pose_world, t_s)
-        return Tracked(joints, features, face, head, held, resting if features is not None else ())
-
-    def _rest_arms(self, joints: np.ndarray, t_s: float) -> tuple[str, ...]:
-        """Each arm with a joint unseen past the hold (out of the picture: a webcam at a desk sees the head and the
-        shoulders, an arm when it is raised) placed, in `joints`, along its directions when last tracked gliding to
-        the rest pose's over `arm_rest_s`, at its last lengths; the sides of those arms."""
-        resting = []
-        _, axes = torso_frames(joints[None])
-        for a, side in enumerate(ARM_SIDES):
-            if np.isfinite(joints[_ARMS[a]]).all():
-                self._arm_gone_s[a] = None
-                continue
-            gone_s = self._arm_gone_s[a]
-            if gone_s is None:
-                gone_s = self._arm_gone_s[a] = t_s
-            u = float(np.clip((t_s - gone_s) / max(self.cfg.arm_rest_s, 1e-9), 0.0, 1.0))
-            start, rest = self._rest.copy(), self._rest.copy()
-            start[a] = self._arm_dirs[a]
-            dirs = slerp(start.ravel(), rest.ravel(), u * u * (3 - 2 * u)).reshape(2, 3, 3)[a] @ axes[0]
-            joints[_ARMS[a]] = joints[ARM_CHAINS[a][0]] + np.cumsum(self._arm_m[a][:, None] * dirs, axis=0)
-            resting.append(side)
-        return tuple(resting)
+        return Tracked(kept.joints, kept.features, face, head, kept.held, kept.resting)
 
     def _head(self, forward: np.ndarray, world: np.ndarray, t_s: float) -> tuple[float, float]:
         yaw, pitch = head_angles(forward, torso_axes_camera(world))

@@ -11,7 +11,7 @@ import numpy as np
 import sensors.frames as camera
 from operator_client.camera import LiveTracker, TrackerConfig, open_frames
 from operator_client.main import Decoupling, OperatorConfig, face_spec, operator_loop
-from operator_client.sources import LoopedSkeleton, NoFace, TrackedFace, TrackedSkeleton
+from operator_client.sources import LoopedSkeleton, NoFace, TrackedFace, TrackedSkeleton, ZenohSkeleton
 from shared.models.bundle import Models
 from shared.process import StopFlag
 from shared.tracking.landmarks import Landmarks
@@ -215,3 +215,78 @@ def test_a_style_whose_window_held_an_unseen_arm_says_so():
     # frame 20 is the first with an arm out of view; frame 29 the last, and the window holds it for window - 1 more
     assert [k for k, u in enumerate(unseen) if u] == list(range(20, 30 + window - 1))
     assert stats.frames_arms_unseen == 10 + window - 1
+
+
+class FakeSession:
+    """Takes the subscriber's callback; the test calls it."""
+
+    def declare_subscriber(self, key: str, callback):
+        self.callback = callback
+        return types.SimpleNamespace(undeclare=lambda: None)
+
+
+def _sample(payload: bytes):
+    return types.SimpleNamespace(payload=types.SimpleNamespace(to_bytes=lambda: payload))
+
+
+def test_an_external_trackers_untracked_arm_is_held_then_rests_like_the_cameras():
+    """A real Kinect v2 capture replayed as SkeletonFrames with its tracking states, its right arm then lost for
+    2 s: held for the hold time, then at rest; seen again, followed at once; the left arm as tracked throughout."""
+    from shared.data.msrc import KINECT2, read_skeleton_csv
+    from shared.data.synth_gestures import rest_pose
+    from shared.features import limb_vectors
+    from shared.skeleton import fill_torso, map_joint_names, place_hand_tips, to_canonical
+    from shared.tracking.stream import TrackingConfig
+    from shared.wire import SkeletonFrame
+
+    t_s, points, state = read_skeleton_csv(REPO / "tests" / "data" / "kinect" / "wavehand.csv")
+    truth = limb_vectors(fill_torso(place_hand_tips(to_canonical(points, map_joint_names(KINECT2.joints)))))
+    arm = [KINECT2.joints.index(n) for n in ("ElbowRight", "WristRight", "HandRight", "HandTipRight", "ThumbRight")]
+    now = [0.0]
+    session = FakeSession()
+    cfg = TrackingConfig()
+    source = ZenohSkeleton(session, "plbm/default/tracker/skeleton", cfg, clock=lambda: now[0])
+    feats, resting = [], []
+    for k in range(120):
+        st = state[k].astype(np.uint8)
+        joints = points[k].copy()
+        if 30 <= k < 90:  # the right arm lost: the tracker says so, its positions are junk
+            st[arm] = 0
+            joints[arm] = np.nan
+        now[0] = float(t_s[k])
+        session.callback(_sample(SkeletonFrame(int(t_s[k] * 1e9), joints, KINECT2.joints, st).encode()))
+        feats.append(source.read())
+        resting.append(source.extras()["resting"])
+    feats = np.array(feats)
+    lost_s = t_s[30:90] - t_s[29]  # since the arm was last seen
+    held = lost_s <= cfg.hold_s
+    assert [r for r, h in zip(resting[30:90], held, strict=True) if h] == [()] * held.sum()
+    assert [r for r, h in zip(resting[30:90], held, strict=True) if not h] == [("right",)] * (~held).sum()
+    assert resting[:30] + resting[90:] == [()] * 60
+    np.testing.assert_allclose(feats[:, :9], truth[:120, :9], atol=1e-5)  # the left arm as tracked (float32)
+    np.testing.assert_allclose(feats[90:], truth[90:120], atol=1e-5)  # back at once
+    settled = feats[30:90][lost_s > cfg.hold_s + cfg.arm_rest_s + 0.04, 9:].reshape(-1, 3, 3)
+    np.testing.assert_allclose(settled, np.broadcast_to(rest_pose().reshape(2, 3, 3)[1], settled.shape), atol=1e-6)
+    summary = source.stats()["external_tracker"]
+    assert summary["frames"] == 120 and summary["untracked"] == 0 and summary["rejected"] == {}
+    assert summary["held_joints"] > 0 and 0.1 < summary["arms_resting_frac"] < 0.25
+
+
+def test_an_external_trackers_junk_is_counted_and_said():
+    from shared.wire import SkeletonFrame
+
+    now = [0.0]
+    session = FakeSession()
+    source = ZenohSkeleton(session, "plbm/default/tracker/skeleton", clock=lambda: now[0])
+    now[0] = 3.5
+    assert any("nothing from an external tracker on plbm/default/tracker/skeleton yet" in n for n in source.notes())
+    session.callback(_sample(b"junk"))
+    session.callback(_sample(SkeletonFrame(1, np.zeros((3, 3)), ("A", "B", "C")).encode()))  # no shoulders
+    session.callback(_sample(SkeletonFrame(1, np.full((20, 3), 3e38)).encode()))  # lengths overflow: no frame
+    assert source.read() is None
+    notes = source.notes()
+    assert len(notes) == 1 and "2 frames on plbm/default/tracker/skeleton rejected" in notes[0]
+    assert "lacks joints the gesture features need" in notes[0]
+    assert source.notes() == []  # said once, until more come
+    s = source.stats()["external_tracker"]
+    assert s["rejected"] == {"malformed": 1, "skeleton": 1} and s["frames"] == 1 and s["untracked"] == 1

@@ -176,3 +176,19 @@ def test_skeleton_frame_round_trip_and_rejects():
     np.testing.assert_allclose(g.joints, f.joints, atol=1e-6)
     with pytest.raises(WireError):
         SkeletonFrame.decode(b"junk")
+
+
+def test_a_skeleton_frame_says_which_joints_its_tracker_tracks():
+    joints = np.random.default_rng(1).normal(size=(20, 3))
+    state = np.full(20, 2, np.uint8)
+    state[5:8] = (0, 1, 0)
+    joints[5] = np.nan  # an untracked joint's position is not used: NaN is allowed there
+    g = SkeletonFrame.decode(SkeletonFrame(5, joints, state=state).encode())
+    np.testing.assert_array_equal(g.state, state)
+    assert g.seen.tolist() == [k not in (5, 7) for k in range(20)]
+    assert SkeletonFrame.decode(SkeletonFrame(5, joints[[0, 1]]).encode()).seen.all()  # no state: all tracked
+    for bad_state, reason in ((np.full(19, 2, np.uint8), "bad_size"), (np.full(20, 3, np.uint8), "out_of_range"),
+                              (np.full(20, 2, np.uint8), "non_finite")):  # NaN where a joint is tracked
+        with pytest.raises(WireError) as info:
+            SkeletonFrame.decode(SkeletonFrame(5, joints, state=bad_state).encode())
+        assert info.value.reason == reason
