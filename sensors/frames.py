@@ -136,7 +136,8 @@ class CameraFrames(Frames):
         super().__init__(width, mirrored)
         cv2 = _cv2()
         self.index = index
-        self.cap = cv2.VideoCapture(index)
+        with _opencv_quiet(cv2):  # a camera that is not there: our one line, not OpenCV's two warnings
+            self.cap = cv2.VideoCapture(index)
         if not self.cap.isOpened():
             raise ConfigError(f"camera {index} could not be opened (is it connected, and not used by another program? "
                               f"`ls /dev/video*` lists cameras; pick one with {flag} camera:INDEX)")
@@ -204,8 +205,9 @@ class VideoFrames(Frames):
             raise ConfigError(f"video {path!r}: " + ("a folder, not a video file" if Path(path).is_dir()
                                                      else "no such file"))
         # one decoding thread: a 1080p H.264 stream costs a core's half either way, and the tracker needs the rest
-        self.cap = cv2.VideoCapture(path, cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
-        ok, first = self.cap.read() if self.cap.isOpened() else (False, None)
+        with _opencv_quiet(cv2):  # a file that is no video: our one line, not OpenCV's warning
+            self.cap = cv2.VideoCapture(path, cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
+            ok, first = self.cap.read() if self.cap.isOpened() else (False, None)
         if not ok or first is None:
             raise ConfigError(f"video {path!r}: OpenCV cannot read it (a video in mp4, avi, mov or mkv that FFmpeg "
                               "decodes?)")
