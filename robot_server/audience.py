@@ -155,12 +155,18 @@ AUDIENCE_SOURCES: dict[str, Callable[[str, dict[str, Any]], AudienceSource]] = {
 }
 
 
-def make_audience(spec: str, registry: dict[str, Callable[[str, dict[str, Any]], AudienceSource]],
-                  ctx: dict[str, Any]) -> AudienceSource:
-    """`synthetic`, `file:PATH`, `camera[:INDEX]`, `video:PATH` or `none`."""
+def check_audience(spec: str, registry: dict[str, Callable[[str, dict[str, Any]], AudienceSource]]) -> None:
+    """`ConfigError` for what can be told of `--audience` before anything is loaded: the kind, a missing file."""
     kind, _, arg = spec.partition(":")
     if kind not in registry:
         raise ConfigError(f"unknown audience source {spec!r}; known kinds: {sorted(registry)}")
-    if kind == "file" and not Path(arg).exists():
-        raise ConfigError(f"audience source {spec!r}: no such file")
+    if kind in ("file", "video") and not Path(arg).is_file():
+        raise ConfigError(f"--audience {spec!r}: " + ("a folder, not a file" if Path(arg).is_dir() else "no such file"))
+
+
+def make_audience(spec: str, registry: dict[str, Callable[[str, dict[str, Any]], AudienceSource]],
+                  ctx: dict[str, Any]) -> AudienceSource:
+    """`synthetic`, `file:PATH`, `camera[:INDEX]`, `video:PATH` or `none`."""
+    check_audience(spec, registry)
+    kind, _, arg = spec.partition(":")
     return registry[kind](arg, ctx)

@@ -11,7 +11,7 @@ from typing import Annotated, Any
 
 import tyro
 
-from robot_server.audience import AUDIENCE_SOURCES, make_audience
+from robot_server.audience import AUDIENCE_SOURCES, check_audience, make_audience
 from robot_server.loop import LoopTiming, TickLog, robot_loop, summarize
 from robot_server.pipeline import Pipeline, PipelineConfig
 from robot_server.receiver import ClockProbe, Receiver
@@ -105,6 +105,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
         check_writable(flag, target)
     check_writable("--out", out_dir, folder=True)
     conf = build_config(cfg.zenoh, default_listen=[ROBOT_ENDPOINT], default_connect=[])  # a bad config file: now
+    check_audience(cfg.audience, AUDIENCE_SOURCES)  # a typo in its path: now, not after the models load
     models = Models.load(cfg.models, cfg.face_models)
     sizes = (models.face_encoder.style_size, models.face_encoder.style_size, models.gesture_encoder.style_size)
     associator = load_associator(cfg.associator, sizes, log)

@@ -54,3 +54,13 @@ def test_the_robot_reports_its_audience_camera_in_the_summary(tmp_path):
                  "--zenoh.listen", "tcp/127.0.0.1:0"]) == 0
     audience = json.loads(summary.read_text())["audience"]
     assert audience["images"] > 30 and audience["face_frac"] > 0.9 and audience["source_failures"] == 0
+
+
+def test_a_wrong_audience_path_is_said_before_the_robot_loads_anything(tmp_path, capsys):
+    from robot_server.main import main
+
+    assert main(["--audience", "video:/nonexistent/audience.mp4", "--rerun", "off", "--out", str(tmp_path),
+                 "--zenoh.listen", "tcp/127.0.0.1:0"]) != 0
+    err = capsys.readouterr()
+    assert "--audience 'video:/nonexistent/audience.mp4': no such file" in err.err + err.out
+    assert "building the pipeline" not in err.err + err.out
