@@ -14,6 +14,7 @@ import numpy as np
 from shared.data.load import load_clips
 from shared.data.openface import load_openface
 from shared.errors import ConfigError, PlbmError
+from shared.metrics import Window, percentiles
 from shared.skeleton import JOINTS, fill_torso, map_joint_names, place_hand_tips, require_joints, to_canonical
 from shared.tracking.stream import SkeletonHold, TrackingConfig
 from shared.wire import SkeletonFrame, WireError
@@ -104,6 +105,7 @@ class ZenohSkeleton(SkeletonSource):
     reason and said on the status line; so is a tracker that has sent nothing yet."""
 
     sensor = "tracker"
+    paced = True  # each tracker frame goes out as soon as it arrives, not at the next tick of a timer of our own
     QUIET_S = 3.0  # no frame for this long after the start: the operator is told
     TELL_EVERY_S = 5.0  # rejected frames are said at most this often
 
@@ -112,7 +114,10 @@ class ZenohSkeleton(SkeletonSource):
         mapping = mapping or TrackingConfig()
         self.key, self.clock = key, clock
         self._lock = threading.Lock()
-        self._slot: tuple[np.ndarray, tuple[str, ...]] | None = None
+        self._ready = threading.Event()  # set while a frame waits in the slot
+        self._slot: tuple[np.ndarray, tuple[str, ...], float, int] | None = None  # features, resting, arrival
+        self.waited_ms = Window()  # how long a tracker frame waited here before the loop took it
+        self.overwritten = 0  # tracker frames a newer one replaced before the loop took them
         self._hold = SkeletonHold(mapping.hold_s, mapping.arm_rest_s)
         self._extras: dict[str, Any] = {}
         self.frames = 0
@@ -155,19 +160,28 @@ class ZenohSkeleton(SkeletonSource):
                 self.untracked += 1
                 return
             self.arms_resting += len(kept.resting)
-            self._slot = (kept.features, kept.resting)
+            self.overwritten += int(self._slot is not None)
+            self._slot = (kept.features, kept.resting, time.monotonic(), time.time_ns())
+            self._ready.set()
 
     def read(self) -> np.ndarray | None:
         """The newest tracker frame, once."""
         with self._lock:
             got, self._slot = self._slot, None
+            self._ready.clear()
         if got is None:
             return None
-        self._extras = {"resting": got[1]}
+        self.waited_ms.add((time.monotonic() - got[2]) * 1e3)
+        self._extras = {"t_ns": got[3], "resting": got[1]}
         return got[0]
 
+    def wait(self, timeout_s: float) -> None:
+        """Until a tracker frame arrives or `timeout_s` passes."""
+        self._ready.wait(timeout_s)
+
     def extras(self) -> dict[str, Any]:
-        """The arms out of the tracker's view (sent at rest) in the last frame read."""
+        """The last frame read's arrival here (its capture time on this clock: a tracker's own stamp may be on a clock
+        of its own) and its arms out of the tracker's view (sent at rest)."""
         return self._extras
 
     def notes(self) -> list[str]:
@@ -193,7 +207,8 @@ class ZenohSkeleton(SkeletonSource):
             return {"external_tracker": {
                 "key": self.key, "frames": self.frames, "untracked": self.untracked, "held_joints": self.held_joints,
                 "arms_resting_frac": round(self.arms_resting / max(2 * tracked, 1), 4),
-                "rejected": dict(self.rejected), "last_error": self.last_error}}
+                "rejected": dict(self.rejected), "last_error": self.last_error, "overwritten": self.overwritten,
+                "waited_ms": percentiles(self.waited_ms)}}
 
     def close(self) -> None:
         """Undeclare the subscriber."""

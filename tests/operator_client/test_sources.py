@@ -290,3 +290,24 @@ def test_an_external_trackers_junk_is_counted_and_said():
     assert source.notes() == []  # said once, until more come
     s = source.stats()["external_tracker"]
     assert s["rejected"] == {"malformed": 1, "skeleton": 1} and s["frames"] == 1 and s["untracked"] == 1
+
+
+def test_an_external_trackers_frame_wakes_the_loop_when_it_arrives():
+    import threading
+
+    from shared.wire import SkeletonFrame
+
+    session = FakeSession()
+    source = ZenohSkeleton(session, "plbm/default/tracker/skeleton")
+    assert source.paced  # the loop waits for the tracker's frames, not a timer of its own
+    source.wait(0.05)
+    assert source.read() is None
+    joints = np.random.default_rng(2).normal(size=(20, 3))
+    timer = threading.Timer(0.2, lambda: session.callback(_sample(SkeletonFrame(1, joints).encode())))
+    timer.start()
+    t0 = time.monotonic()
+    source.wait(10.0)
+    waited = time.monotonic() - t0
+    timer.join()
+    assert 0.15 < waited < 5.0 and source.read() is not None and "t_ns" in source.extras()
+    assert source.stats()["external_tracker"]["waited_ms"]["max"] < 1000
