@@ -367,7 +367,8 @@ def human_summary(s: dict[str, Any]) -> str:
         lines.append(f"operator: the tracker on {x['key']}: {x['frames']} frames, {x['untracked']} without both "
                      f"shoulders, arms out of view (at rest) {100 * x['arms_resting_frac']:.0f}% of the time, "
                      f"{rejected} rejected" + (f" (the last: {x['last_error']})" if rejected else "")
-                     + f"; a frame waited p50 {x['waited_ms']['p50']:.2f} ms here before it went out")
+                     + (f"; a frame waited p50 {x['waited_ms']['p50']:.2f} ms here before it went out"
+                        if x["frames"] else ""))
     r = s.get("robot")
     if r is not None:
         lines.append(f"operator: the robot took {100 * r['frames_taken_frac']:.1f}% of this run's frames"
