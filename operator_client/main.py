@@ -74,6 +74,8 @@ class OperatorConfig:
     decouple: str = ""  # decoupling schedule in seconds from start, e.g. "10-15,30-40"
     keyboard: bool = True  # in a terminal, 'd' toggles decoupling and 'q' quits
     publish_pose: bool = True  # also send the newest pose (for pose-based baselines and evaluation)
+    face_hold_s: float = 0.5  # the face style goes out this long after the face was last seen, then not until it is
+    # seen again (a stale face is no face: the robot learns nothing from frames without one)
     models: str = "default"  # gesture checkpoint name or path prefix
     face_models: str = "default"  # face encoder checkpoint name or path
     status_every_s: float = 5.0  # one status line this often
@@ -85,6 +87,7 @@ class OperatorConfig:
         require_positive("--fps", self.fps)
         require_positive("--duration-s", self.duration_s, "run until stopped")
         require_positive("--status-every-s", self.status_every_s)
+        require_positive("--face-hold-s", self.face_hold_s)
 
 
 def parse_schedule(text: str) -> list[tuple[float, float]]:
@@ -135,6 +138,7 @@ class OperatorStats:
     frames_decoupled: int = 0
     frames_without_skeleton: int = 0
     frames_arms_unseen: int = 0  # frames whose gesture style's window held an arm out of the camera's view
+    frames_without_face: int = 0  # frames sent without a face style (no face seen for --face-hold-s)
     encode_us: Window = field(default_factory=Window)  # capture and style encoding, the last hour
     publish_us: Window = field(default_factory=Window)  # the frame's msgpack encoding and the Zenoh put
     late_ms: Window = field(default_factory=Window)
@@ -150,7 +154,7 @@ class OperatorStats:
         return {"run": f"{run:016x}", "seconds": round(seconds, 2), "publishing_s": round(loop_s, 2),
                 "frames_sent": self.frames_sent, "frames_decoupled": self.frames_decoupled,
                 "frames_without_skeleton": self.frames_without_skeleton,
-                "frames_arms_unseen": self.frames_arms_unseen,
+                "frames_arms_unseen": self.frames_arms_unseen, "frames_without_face": self.frames_without_face,
                 "rate_hz": round(self.frames_sent / max(loop_s, 1e-9), 2),
                 "encode_us_p50": round(float(np.percentile(enc, 50)), 1),
                 "encode_us_p99": round(float(np.percentile(enc, 99)), 1),
@@ -175,6 +179,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
     z_f: np.ndarray | None = None
     window = models.gesture_encoder.config.window_frames
     unseen_left = 0  # frames until the gesture style's window holds no frame with an arm out of view
+    face_seen_s = -np.inf
     while not stop:
         now = time.monotonic()
         t_s = now - t0
@@ -195,12 +200,14 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             stats.frames_without_skeleton += 1
         if landmarks is not None:
             z_f = face_stream.push(face_features(landmarks[None])[0])
+            face_seen_s = t_s
+        face_now = z_f if t_s - face_seen_s <= cfg.face_hold_s else None
         decoupled = decoupling(t_s)
         if z_g is not None or decoupled:
             stats.encode_us.add((time.perf_counter_ns() - t_start) / 1e3)
             head = extras.get("head")
             frame = StyleFrame(session=cfg.session, run=run, seq=seq, t_ns=extras.get("t_ns", t_capture),
-                               z_g=None if decoupled else z_g, z_f=z_f,
+                               z_g=None if decoupled else z_g, z_f=face_now,
                                pose=feats if cfg.publish_pose and feats is not None and not decoupled else None,
                                decoupled=decoupled, head=None if decoupled or head is None else head,
                                arms_unseen=unseen_left > 0 and not decoupled,
@@ -212,6 +219,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             stats.frames_sent += 1
             stats.frames_decoupled += int(decoupled)
             stats.frames_arms_unseen += int(unseen_left > 0 and not decoupled)
+            stats.frames_without_face += int(face_now is None)
         if now - last_status >= cfg.status_every_s:
             last_status = now
             resting = extras.get("resting", ())

@@ -229,6 +229,7 @@ class BrainCounters:
     clamped: int = 0
     learned: int = 0
     not_learned_arms_unseen: int = 0  # fresh frames the associator did not learn from: an arm was out of view
+    not_learned_no_face: int = 0  # ... the frame carried no operator face (none seen lately)
     poseless: int = 0  # anchored decoding: fresh frames without the operator's pose, decoded from their style
 
 
@@ -324,13 +325,15 @@ class Brain:
         cfg = self.cfg
         if frame is not None:
             self.ticks_since_frame = 0
-            if frame.z_f is not None:
-                self.last_face = np.asarray(frame.z_f, dtype=np.float64)
+            # a frame without a face says the operator's face is not seen now: recall goes by the audience alone
+            self.last_face = None if frame.z_f is None else np.asarray(frame.z_f, dtype=np.float64)
             if not frame.decoupled and frame.z_g is not None:
                 z = np.asarray(frame.z_g, dtype=np.float64)
                 self.last_style = z
-                if cfg.learn and self.last_face is not None and audience_z is not None:
-                    if frame.arms_unseen:
+                if cfg.learn and audience_z is not None:
+                    if self.last_face is None:  # the face it was made with is not known: no pair to learn
+                        self.counters.not_learned_no_face += 1
+                    elif frame.arms_unseen:
                         self.counters.not_learned_arms_unseen += 1
                     else:
                         self.associator.learn([self.last_face, audience_z, z])

@@ -416,6 +416,7 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "phase_locked_frac": round(ticks.phase_locked_ticks / max(1, sum(brain.counters.ticks.values())), 3),
         "search_ms": percentiles(ticks.search_ms),
         "associator": {**brain.associator.stats(), "learned_frames": brain.counters.learned,
-                       "not_learned_arms_unseen": brain.counters.not_learned_arms_unseen},
+                       "not_learned_arms_unseen": brain.counters.not_learned_arms_unseen,
+                       "not_learned_no_face": brain.counters.not_learned_no_face},
         "source_segments": ticks.segments,
     }

@@ -11,7 +11,8 @@ import numpy as np
 import sensors.frames as camera
 from operator_client.camera import LiveTracker, TrackerConfig, open_frames
 from operator_client.main import Decoupling, OperatorConfig, face_spec, operator_loop
-from operator_client.sources import LoopedSkeleton, NoFace, TrackedFace, TrackedSkeleton, ZenohSkeleton
+from operator_client.sources import LoopedFace, LoopedSkeleton, NoFace, TrackedFace, TrackedSkeleton, ZenohSkeleton
+from shared.data.playback import Playback
 from shared.models.bundle import Models
 from shared.process import StopFlag
 from shared.tracking.landmarks import Landmarks
@@ -311,3 +312,32 @@ def test_an_external_trackers_frame_wakes_the_loop_when_it_arrives():
     timer.join()
     assert 0.15 < waited < 5.0 and source.read() is not None and "t_ns" in source.extras()
     assert source.stats()["external_tracker"]["waited_ms"]["max"] < 1000
+
+
+class FaceFor(LoopedFace):
+    """Recorded landmarks for the first `seen` reads, then no face."""
+
+    def __init__(self, frames: np.ndarray, seen: int) -> None:
+        super().__init__(frames)
+        self.seen = seen
+
+    def read(self) -> np.ndarray | None:
+        out = super().read()
+        return out if self.frame <= self.seen else None
+
+
+def test_a_face_unseen_past_the_hold_is_not_sent():
+    models = Models.load()
+    pb = Playback.build("identity", seed=1, sequences=1, part_s=(2.0, 2.5))
+    sent: list[bytes] = []
+    op = OperatorConfig(fps=100.0, duration_s=1.5)
+    stats = operator_loop(op, LoopedSkeleton(pb.features), FaceFor(pb.face_operator, 30), models, sent.append,
+                          Decoupling([]), StopFlag(install=False), run=7, log=lambda _: None)
+    frames = [StyleFrame.decode(b) for b in sent]
+    with_face = [f.z_f is not None for f in frames]
+    assert with_face[:30] == [True] * 30
+    k = with_face.index(False)
+    assert not any(with_face[k:])  # gone for good once the hold ran out
+    held_s = (frames[k].t_ns - frames[29].t_ns) / 1e9
+    assert op.face_hold_s - 0.05 < held_s < op.face_hold_s + 0.1, held_s
+    assert stats.frames_without_face == len(frames) - k

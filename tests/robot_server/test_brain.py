@@ -57,6 +57,20 @@ def test_a_style_made_with_an_arm_out_of_view_moves_the_robot_but_is_not_learned
     assert brain.associator.created == brain.associator.n and brain.associator.n <= 30
 
 
+def test_a_frame_without_a_face_is_not_learned_and_recall_goes_by_the_audience(setup):
+    m, _, z_g, z_f, z_a = setup
+    brain = _brain(m)
+    for t in range(60):
+        brain.step(StyleInput(z_g[t], z_f[t]), z_a[t])
+    nodes = brain.associator.n
+    for t in range(60, 90):
+        brain.step(StyleInput(z_g[t], None), z_a[t])  # the operator's face not seen: none sent
+    assert brain.counters.learned == 60 and brain.counters.not_learned_no_face == 30 and brain.associator.n == nodes
+    assert brain.last_face is None  # not the face of a second ago
+    out = brain.step(StyleInput(None, None, decoupled=True), z_a[90])
+    assert out.source == "recalled"  # from the audience's face alone
+
+
 def test_decoupled_frames_recall_from_the_faces(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m)
