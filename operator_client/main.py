@@ -139,6 +139,7 @@ class OperatorStats:
     frames_without_skeleton: int = 0
     frames_arms_unseen: int = 0  # frames whose gesture style's window held an arm out of the camera's view
     frames_without_face: int = 0  # frames sent without a face style (no face seen for --face-hold-s)
+    non_finite: int = 0  # skeleton or face frames of a source holding NaN or Inf, dropped before the encoders
     encode_us: Window = field(default_factory=Window)  # capture and style encoding, the last hour
     publish_us: Window = field(default_factory=Window)  # the frame's msgpack encoding and the Zenoh put
     late_ms: Window = field(default_factory=Window)
@@ -155,6 +156,7 @@ class OperatorStats:
                 "frames_sent": self.frames_sent, "frames_decoupled": self.frames_decoupled,
                 "frames_without_skeleton": self.frames_without_skeleton,
                 "frames_arms_unseen": self.frames_arms_unseen, "frames_without_face": self.frames_without_face,
+                "non_finite_frames": self.non_finite,
                 "rate_hz": round(self.frames_sent / max(loop_s, 1e-9), 2),
                 "encode_us_p50": round(float(np.percentile(enc, 50)), 1),
                 "encode_us_p99": round(float(np.percentile(enc, 99)), 1),
@@ -192,6 +194,10 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         for line in skeleton.notes():
             log(f"operator: {line}")
         landmarks = face.read()
+        if feats is not None and not np.isfinite(feats).all():  # a NaN would spoil the encoder's next window
+            feats, stats.non_finite = None, stats.non_finite + 1
+        if landmarks is not None and not np.isfinite(landmarks).all():
+            landmarks, stats.non_finite = None, stats.non_finite + 1
         z_g = None
         if feats is not None:
             z_g = gesture_stream.push(feats)

@@ -341,3 +341,18 @@ def test_a_face_unseen_past_the_hold_is_not_sent():
     held_s = (frames[k].t_ns - frames[29].t_ns) / 1e9
     assert op.face_hold_s - 0.05 < held_s < op.face_hold_s + 0.1, held_s
     assert stats.frames_without_face == len(frames) - k
+
+
+def test_a_source_frame_holding_nan_is_dropped_before_it_spoils_the_encoder():
+    models = Models.load()
+    pb = Playback.build("identity", seed=1, sequences=1, part_s=(2.0, 2.5))
+    feats = pb.features.copy()
+    feats[10, 4] = np.nan
+    faces = pb.face_operator.copy()
+    faces[20, 3, 0] = np.inf
+    sent: list[bytes] = []
+    stats = operator_loop(OperatorConfig(fps=100.0, duration_s=0.6), LoopedSkeleton(feats), LoopedFace(faces), models,
+                          sent.append, Decoupling([]), StopFlag(install=False), run=7, log=lambda _: None)
+    frames = [StyleFrame.decode(b) for b in sent]  # every frame sent decodes: none holds a NaN
+    assert stats.non_finite == 2 and len(frames) == stats.frames_sent >= 40
+    assert all(f.z_f is not None for f in frames)  # the face's one bad frame is held over, not sent
