@@ -11,7 +11,15 @@ import numpy as np
 import sensors.frames as camera
 from operator_client.camera import LiveTracker, TrackerConfig, open_frames
 from operator_client.main import Decoupling, OperatorConfig, face_spec, operator_loop
-from operator_client.sources import LoopedFace, LoopedSkeleton, NoFace, TrackedFace, TrackedSkeleton, ZenohSkeleton
+from operator_client.sources import (
+    FaceSource,
+    LoopedFace,
+    LoopedSkeleton,
+    NoFace,
+    TrackedFace,
+    TrackedSkeleton,
+    ZenohSkeleton,
+)
 from shared.data.playback import Playback
 from shared.models.bundle import Models
 from shared.process import StopFlag
@@ -314,16 +322,15 @@ def test_an_external_trackers_frame_wakes_the_loop_when_it_arrives():
     assert source.stats()["external_tracker"]["waited_ms"]["max"] < 1000
 
 
-class FaceFor(LoopedFace):
+class FaceFor(FaceSource):
     """Recorded landmarks for the first `seen` reads, then no face."""
 
     def __init__(self, frames: np.ndarray, seen: int) -> None:
-        super().__init__(frames)
-        self.seen = seen
+        self.frames, self.seen, self.frame = frames, seen, 0
 
     def read(self) -> np.ndarray | None:
-        out = super().read()
-        return out if self.frame <= self.seen else None
+        self.frame += 1
+        return self.frames[self.frame - 1] if self.frame <= self.seen else None
 
 
 def test_a_face_unseen_past_the_hold_is_not_sent():
