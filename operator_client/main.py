@@ -74,8 +74,8 @@ class OperatorConfig:
     decouple: str = ""  # decoupling schedule in seconds from start, e.g. "10-15,30-40"
     keyboard: bool = True  # in a terminal, 'd' toggles decoupling and 'q' quits
     publish_pose: bool = True  # also send the newest pose (for pose-based baselines and evaluation)
-    face_hold_s: float = 0.5  # the face style goes out this long after the face was last seen, then not until it is
-    # seen again (a stale face is no face: the robot learns nothing from frames without one)
+    # a stale face is no face: the robot learns nothing from frames without one
+    face_hold_s: float = 0.5  # a face unseen this long [s] goes out no more until it is seen again
     models: str = "default"  # gesture checkpoint name or path prefix
     face_models: str = "default"  # face encoder checkpoint name or path
     status_every_s: float = 5.0  # one status line this often
