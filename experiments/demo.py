@@ -119,7 +119,11 @@ def print_summary(s: dict[str, Any]) -> None:
         print(f"  head:   {head['frames_with_head']} frames carried it; the neck turned yaw "
               f"{head['yaw_rad'][0]:+.2f}..{head['yaw_rad'][1]:+.2f} rad, pitch {head['pitch_rad'][0]:+.2f}.."
               f"{head['pitch_rad'][1]:+.2f} rad")
-    print(f"  associator: {s['associator']}")
+    a = s["associator"]
+    skipped = [f"{a[k]} {why}" for k, why in (("not_learned_arms_unseen", "with an arm out of view"),
+                                               ("not_learned_no_face", "without a face")) if a.get(k)]
+    print(f"  associator: {a['nodes']} nodes ({a['nodes_after_pruning']} after pruning), learned from "
+          f"{a.get('learned_frames', 0)} frames" + (f", not from {' or '.join(skipped)}" if skipped else ""))
     print(f"  exit codes: {s['exit_codes']}")
     for k, v in s["artifacts"].items():
         print(f"  {k:8s} {v}")
