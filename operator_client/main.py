@@ -233,7 +233,9 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
                 f"{'DECOUPLED' if decoupled else 'coupled'}, encode p50 "
                 f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs"
                 + (f"; your {' and '.join(resting)} arm{'s' * (len(resting) > 1)} out of the {skeleton.sensor}'s "
-                   f"view: the robot's rest{'s' * (len(resting) == 1)}" if resting else ""))
+                   f"view: the robot's rest{'s' * (len(resting) == 1)}" if resting else "")
+                + (f"; your face not seen for {t_s - face_seen_s:.1f} s: the robot gets none"
+                   if face_now is None and np.isfinite(face_seen_s) else ""))
             told = None if robot is None else robot.parts(now)
             if told is not None:
                 log(f"operator: {'; '.join(told)}")

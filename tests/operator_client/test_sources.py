@@ -337,9 +337,11 @@ def test_a_face_unseen_past_the_hold_is_not_sent():
     models = Models.load()
     pb = Playback.build("identity", seed=1, sequences=1, part_s=(2.0, 2.5))
     sent: list[bytes] = []
-    op = OperatorConfig(fps=100.0, duration_s=1.5)
+    op = OperatorConfig(fps=100.0, duration_s=1.5, status_every_s=0.4)
+    log: list[str] = []
     stats = operator_loop(op, LoopedSkeleton(pb.features), FaceFor(pb.face_operator, 30), models, sent.append,
-                          Decoupling([]), StopFlag(install=False), run=7, log=lambda _: None)
+                          Decoupling([]), StopFlag(install=False), run=7, log=log.append)
+    assert any("your face not seen for" in line and "the robot gets none" in line for line in log), log
     frames = [StyleFrame.decode(b) for b in sent]
     with_face = [f.z_f is not None for f in frames]
     assert with_face[:30] == [True] * 30
