@@ -59,7 +59,40 @@ ALIASES: Mapping[str, Mapping[str, tuple[str, ...]]] = {
         **{name: (name,) for name in JOINTS[12:]},
     },
     "kinect_v1": {name: (name,) for name in JOINTS},
+    # the Azure Kinect Body Tracking SDK's 32 joints (in millimetres, y down: the features are in the torso's frame,
+    # so neither matters)
+    "azure_kinect": {
+        "HipCenter": ("PELVIS",), "Spine": ("SPINE_NAVEL",), "ShoulderCenter": ("NECK",), "Head": ("HEAD",),
+        **{f"{part}{side}": (f"{part.upper()}_{side.upper()}",)
+           for side in ("Left", "Right") for part in ("Shoulder", "Elbow", "Wrist", "Hand", "Hip", "Knee", "Ankle",
+                                                      "Foot")},
+    },
+    # MediaPipe Pose's 33 landmarks by their names (its world landmarks: metres, y down); the hand is the index
+    # finger's knuckle, the torso's middle joints come from the shoulders and hips
+    "mediapipe": {
+        "Head": ("nose",),
+        **{f"{part}{side}": (f"{side.lower()}_{name}",)
+           for side in ("Left", "Right") for part, name in (("Shoulder", "shoulder"), ("Elbow", "elbow"),
+                                                            ("Wrist", "wrist"), ("Hand", "index"), ("Hip", "hip"),
+                                                            ("Knee", "knee"), ("Ankle", "ankle"),
+                                                            ("Foot", "foot_index"))},
+    },
 }  # fmt: skip
+
+# MediaPipe Pose's landmark names in its order (33), and the Azure Kinect's joint names in its SDK order (32).
+MEDIAPIPE_POSE_JOINTS: tuple[str, ...] = (
+    "nose", "left_eye_inner", "left_eye", "left_eye_outer", "right_eye_inner", "right_eye", "right_eye_outer",
+    "left_ear", "right_ear", "mouth_left", "mouth_right", "left_shoulder", "right_shoulder", "left_elbow",
+    "right_elbow", "left_wrist", "right_wrist", "left_pinky", "right_pinky", "left_index", "right_index",
+    "left_thumb", "right_thumb", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
+    "left_heel", "right_heel", "left_foot_index", "right_foot_index",
+)  # fmt: skip
+AZURE_KINECT_JOINTS: tuple[str, ...] = (
+    "PELVIS", "SPINE_NAVEL", "SPINE_CHEST", "NECK", "CLAVICLE_LEFT", "SHOULDER_LEFT", "ELBOW_LEFT", "WRIST_LEFT",
+    "HAND_LEFT", "HANDTIP_LEFT", "THUMB_LEFT", "CLAVICLE_RIGHT", "SHOULDER_RIGHT", "ELBOW_RIGHT", "WRIST_RIGHT",
+    "HAND_RIGHT", "HANDTIP_RIGHT", "THUMB_RIGHT", "HIP_LEFT", "KNEE_LEFT", "ANKLE_LEFT", "FOOT_LEFT", "HIP_RIGHT",
+    "KNEE_RIGHT", "ANKLE_RIGHT", "FOOT_RIGHT", "HEAD", "NOSE", "EYE_LEFT", "EAR_LEFT", "EYE_RIGHT", "EAR_RIGHT",
+)  # fmt: skip
 
 # Kinect v2 (25 joints) in its SDK order, and MSRC-12's order (the Kinect v1 order).
 KINECT_V2_JOINTS: tuple[str, ...] = (

@@ -18,7 +18,8 @@ from shared.errors import PlbmError
 SCHEMA_VERSION = 1
 MAX_FRAME_BYTES = 8192  # a frame is about 300 bytes; anything this large is hostile
 MAX_VECTOR = 512  # the largest style or pose vector we accept
-NOT_TRACKED, TRACKED = 0, 2  # a skeleton joint's tracking states (the Kinect SDKs'; 1 is inferred)
+NOT_TRACKED, MAX_STATE = 0, 3  # a skeleton joint's tracking state: 0 not tracked, above it used (Kinect v2: 1
+# inferred, 2 tracked; the Azure Kinect's confidence: 1 low, 2 medium, 3 high)
 SESSION_DEFAULT = "default"
 
 # Key expressions: the only place they are spelled.
@@ -305,13 +306,14 @@ class SkeletonFrame:
 
     `joints` is float32 bytes of J x 3 positions [m], in `names` order (default: the Kinect v1 order of 20 joints).
     `state` (optional) is J bytes, each joint's tracking state as the Kinect SDKs give it: 0 not tracked (its position
-    is not used and may be NaN), 1 inferred, 2 tracked. Without it every joint is tracked.
+    is not used and may be NaN), 1 inferred, 2 tracked (the Azure Kinect's confidence levels 0-3 pass as they are).
+    Without it every joint is tracked.
     """
 
     t_ns: int
     joints: np.ndarray  # (J, 3)
     names: tuple[str, ...] | None = None
-    state: np.ndarray | None = None  # (J,) uint8: 0 not tracked, 1 inferred, 2 tracked
+    state: np.ndarray | None = None  # (J,) uint8: 0 not tracked, 1 inferred, 2 tracked (3: the Azure Kinect's high)
 
     @property
     def seen(self) -> np.ndarray:
@@ -355,8 +357,8 @@ class SkeletonFrame:
             if not isinstance(state, bytes) or len(state) != len(joints):
                 raise WireError("bad_size", "'state' must be one byte per joint")
             state = np.frombuffer(state, dtype=np.uint8).copy()
-            if state.max() > TRACKED:
-                raise WireError("out_of_range", f"'state' holds {int(state.max())}; 0, 1 and 2 are states")
+            if state.max() > MAX_STATE:
+                raise WireError("out_of_range", f"'state' holds {int(state.max())}; states are 0 to {MAX_STATE}")
         used = np.ones(len(joints), dtype=bool) if state is None else state != NOT_TRACKED
         if not np.isfinite(joints[used]).all():
             raise WireError("non_finite", "'joints' holds NaN or Inf where a joint is tracked")

@@ -365,3 +365,56 @@ def test_a_source_frame_holding_nan_is_dropped_before_it_spoils_the_encoder():
     frames = [StyleFrame.decode(b) for b in sent]  # every frame sent decodes: none holds a NaN
     assert stats.non_finite == 2 and len(frames) == stats.frames_sent >= 40
     assert all(f.z_f is not None for f in frames)  # the face's one bad frame is held over, not sent
+
+
+def _through_the_source(frames: list[bytes]) -> np.ndarray:
+    session = FakeSession()
+    source = ZenohSkeleton(session, "plbm/default/tracker/skeleton")
+    out = []
+    for payload in frames:
+        session.callback(_sample(payload))
+        out.append(source.read())
+    assert source.stats()["external_tracker"]["rejected"] == {}
+    return np.array(out)
+
+
+def test_a_mediapipe_pose_by_its_landmark_names_gives_the_trackers_arms():
+    """MediaPipe's world landmarks of the committed clip, sent as they come (its 33 names, y down): the upper arms and
+    forearms are those our own tracker makes of them; the hand (the index knuckle here, the knuckles' middle there)
+    within 20 degrees."""
+    from shared.features import limb_vectors
+    from shared.skeleton import MEDIAPIPE_POSE_JOINTS
+    from shared.tracking.landmarks import skeleton_from_pose
+    from shared.wire import SkeletonFrame
+
+    world = np.load(REPO / "tests" / "data" / "video" / "landmarks.npz")["pose_world"].astype(float)
+    world = world[np.isfinite(world).all(axis=(1, 2))]
+    assert len(world) >= 20
+    got = _through_the_source([SkeletonFrame(k, w[:, :3], MEDIAPIPE_POSE_JOINTS).encode() for k, w in enumerate(world)])
+    want = np.array([limb_vectors(skeleton_from_pose(w)[0][None])[0] for w in world])
+    got, want = got.reshape(-1, 6, 3), want.reshape(-1, 6, 3)
+    angle = np.degrees(np.arccos(np.clip((got * want).sum(axis=2), -1.0, 1.0)))
+    assert angle[:, [0, 1, 3, 4]].max() < 0.01 and angle[:, [2, 5]].max() < 20.0
+
+
+def test_an_azure_kinect_skeleton_in_millimetres_and_y_down_gives_the_kinect_v2_arms():
+    """The Kinect v2 capture re-expressed as the Azure Kinect's SDK gives a body (its 32 names and order, mm, the
+    camera's y down, confidence 0-3): the same features as the capture read as it is."""
+    from shared.data.msrc import KINECT2, read_skeleton_csv
+    from shared.features import limb_vectors
+    from shared.skeleton import AZURE_KINECT_JOINTS, fill_torso, map_joint_names, place_hand_tips, to_canonical
+    from shared.wire import SkeletonFrame
+
+    _, points, _ = read_skeleton_csv(REPO / "tests" / "data" / "kinect" / "drawlines.csv")
+    points = points[:60]
+    want = limb_vectors(fill_torso(place_hand_tips(to_canonical(points, map_joint_names(KINECT2.joints)))))
+    v2 = {n.lower(): k for k, n in enumerate(KINECT2.joints)}
+    same = {"PELVIS": "spinebase", "SPINE_NAVEL": "spinemid", "SPINE_CHEST": "spinemid", "NECK": "spineshoulder",
+            "CLAVICLE_LEFT": "spineshoulder", "CLAVICLE_RIGHT": "spineshoulder", "NOSE": "head", "EYE_LEFT": "head",
+            "EAR_LEFT": "head", "EYE_RIGHT": "head", "EAR_RIGHT": "head"}
+    order = [v2[same.get(n, n.replace("_", "").lower())] for n in AZURE_KINECT_JOINTS]
+    azure = points[:, order] * np.array([-1000.0, -1000.0, 1000.0])  # mm, rotated half a turn about the view axis
+    confidence = np.full(len(AZURE_KINECT_JOINTS), 3, np.uint8)
+    got = _through_the_source([SkeletonFrame(k, a, AZURE_KINECT_JOINTS, confidence).encode()
+                               for k, a in enumerate(azure)])
+    np.testing.assert_allclose(got, want, atol=1e-5)

@@ -187,7 +187,7 @@ def test_a_skeleton_frame_says_which_joints_its_tracker_tracks():
     np.testing.assert_array_equal(g.state, state)
     assert g.seen.tolist() == [k not in (5, 7) for k in range(20)]
     assert SkeletonFrame.decode(SkeletonFrame(5, joints[[0, 1]]).encode()).seen.all()  # no state: all tracked
-    for bad_state, reason in ((np.full(19, 2, np.uint8), "bad_size"), (np.full(20, 3, np.uint8), "out_of_range"),
+    for bad_state, reason in ((np.full(19, 2, np.uint8), "bad_size"), (np.full(20, 4, np.uint8), "out_of_range"),
                               (np.full(20, 2, np.uint8), "non_finite")):  # NaN where a joint is tracked
         with pytest.raises(WireError) as info:
             SkeletonFrame.decode(SkeletonFrame(5, joints, state=bad_state).encode())
