@@ -107,6 +107,7 @@ class ZenohSkeleton(SkeletonSource):
     sensor = "tracker"
     paced = True  # each tracker frame goes out as soon as it arrives, not at the next tick of a timer of our own
     QUIET_S = 3.0  # no frame for this long after the start: the operator is told
+    GONE_S = 2.0  # a tracker that sent frames and then none for this long is said to have stopped (as a camera is)
     TELL_EVERY_S = 5.0  # rejected frames are said at most this often
 
     def __init__(self, session: Any, key: str, mapping: TrackingConfig | None = None,
@@ -129,6 +130,8 @@ class ZenohSkeleton(SkeletonSource):
         self._told_rejected, self._told_s = 0, -np.inf
         self._start_s = clock()
         self._quiet_told = False
+        self._last_s: float | None = None  # when the last frame arrived (this source's clock)
+        self._gone_since: float | None = None  # when the tracker was said to have stopped
         self._mappings: dict[tuple[str, ...] | None, Any] = {}  # joint names -> mapping, checked once per layout
         self._sub = session.declare_subscriber(key, self._on_sample)
 
@@ -155,6 +158,7 @@ class ZenohSkeleton(SkeletonSource):
             return
         with self._lock:
             self.frames += 1
+            self._last_s = self.clock()
             self.held_joints += kept.held
             if kept.features is None:
                 self.untracked += 1
@@ -189,7 +193,14 @@ class ZenohSkeleton(SkeletonSource):
         now = self.clock()
         out = []
         with self._lock:
-            frames, rejected, error = self.frames, sum(self.rejected.values()), self.last_error
+            frames, rejected, error, last_s = self.frames, sum(self.rejected.values()), self.last_error, self._last_s
+        if last_s is not None and self._gone_since is None and now - last_s >= self.GONE_S:
+            self._gone_since = last_s
+            out.append(f"the tracker on {self.key} sent nothing for {self.GONE_S:g} s (stopped?): no frames go out, "
+                       "the robot holds, recalls and rests")
+        elif self._gone_since is not None and last_s is not None and last_s > self._gone_since:
+            out.append(f"the tracker on {self.key} is back after {last_s - self._gone_since:.1f} s")
+            self._gone_since = None
         if not self._quiet_told and not frames and not rejected and now - self._start_s >= self.QUIET_S:
             self._quiet_told = True
             out.append(f"nothing from an external tracker on {self.key} yet: a tracker publishes SkeletonFrames there "

@@ -297,8 +297,14 @@ def test_an_external_trackers_junk_is_counted_and_said():
     assert len(notes) == 1 and "2 frames on plbm/default/tracker/skeleton rejected" in notes[0]
     assert "lacks joints the gesture features need" in notes[0]
     assert source.notes() == []  # said once, until more come
+    now[0] = 5.6  # the good frame came at 3.5: the tracker stopped
+    assert any("the tracker on plbm/default/tracker/skeleton sent nothing for 2 s" in n for n in source.notes())
+    assert source.notes() == []
+    now[0] = 9.0
+    session.callback(_sample(SkeletonFrame(1, np.random.default_rng(3).normal(size=(20, 3))).encode()))
+    assert source.notes() == ["the tracker on plbm/default/tracker/skeleton is back after 5.5 s"]
     s = source.stats()["external_tracker"]
-    assert s["rejected"] == {"malformed": 1, "skeleton": 1} and s["frames"] == 1 and s["untracked"] == 1
+    assert s["rejected"] == {"malformed": 1, "skeleton": 1} and s["frames"] == 2 and s["untracked"] == 1
 
 
 def test_an_external_trackers_frame_wakes_the_loop_when_it_arrives():
