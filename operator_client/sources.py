@@ -115,6 +115,7 @@ class ZenohSkeleton(SkeletonSource):
         mapping = mapping or TrackingConfig()
         self.key, self.clock = key, clock
         self._lock = threading.Lock()
+        self._hold_lock = threading.Lock()  # Zenoh may call back on two threads at once: the hold takes one at a time
         self._ready = threading.Event()  # set while a frame waits in the slot
         self._slot: tuple[np.ndarray, tuple[str, ...], float, int] | None = None  # features, resting, arrival
         self.waited_ms = Window()  # how long a tracker frame waited here before the loop took it
@@ -148,7 +149,8 @@ class ZenohSkeleton(SkeletonSource):
             points = np.where(frame.seen[:, None], frame.joints, np.nan)
             with np.errstate(over="ignore", invalid="ignore"):  # float32 extremes: no features, not a warning a frame
                 joints = fill_torso(place_hand_tips(to_canonical(points[None], mapping)))[0]
-                kept = self._hold(joints, np.isfinite(joints).all(axis=1), self.clock())
+                with self._hold_lock:
+                    kept = self._hold(joints, np.isfinite(joints).all(axis=1), self.clock())
         except Exception as exc:  # a callback that raises loses the frame silently: every failure is counted
             with self._lock:
                 reason = (exc.reason if isinstance(exc, WireError) else "skeleton" if isinstance(exc, PlbmError)
