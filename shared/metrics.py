@@ -146,7 +146,9 @@ class Window:
     """The last `size` values of a stream, for percentiles over a long-running process in bounded memory."""
 
     def __init__(self, size: int = 108_000) -> None:
-        self._buf = np.zeros(size)
+        # written through now (np.zeros would leave its pages to be mapped as the values come): a long-running process
+        # holds its whole memory from the start, so a growing resident size is a leak, not a window filling
+        self._buf = np.full(size, 0.0)
         self._n = 0
 
     def add(self, x: float) -> None:
