@@ -34,6 +34,9 @@ MIRROR_PERMUTATION: np.ndarray = np.array(
     [INDEX[n.replace("Left", "@").replace("Right", "Left").replace("@", "Right")] for n in JOINTS]
 )
 
+# A joint's tracking state as the Kinect SDKs give it (in their files and on the tracker key): 0 is not tracked.
+NOT_TRACKED = 0
+
 # Names in other skeleton conventions, per canonical joint, first match wins (case-insensitive).
 ALIASES: Mapping[str, Mapping[str, tuple[str, ...]]] = {
     "bandai": {

@@ -14,12 +14,13 @@ import msgpack
 import numpy as np
 
 from shared.errors import PlbmError
+from shared.skeleton import NOT_TRACKED
 
 SCHEMA_VERSION = 1
 MAX_FRAME_BYTES = 8192  # a frame is about 300 bytes; anything this large is hostile
 MAX_VECTOR = 512  # the largest style or pose vector we accept
-NOT_TRACKED, MAX_STATE = 0, 3  # a skeleton joint's tracking state: 0 not tracked, above it used (Kinect v2: 1
-# inferred, 2 tracked; the Azure Kinect's confidence: 1 low, 2 medium, 3 high)
+MAX_STATE = 3  # a skeleton joint's tracking state: NOT_TRACKED (0), above it used (Kinect v2: 1 inferred, 2 tracked;
+# the Azure Kinect's confidence: 1 low, 2 medium, 3 high)
 SESSION_DEFAULT = "default"
 
 # Key expressions: the only place they are spelled.

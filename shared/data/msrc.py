@@ -15,10 +15,16 @@ import numpy as np
 from shared.data.clip import Clip
 from shared.data.tables import fields, parse_rows, read_text
 from shared.errors import DataError
-from shared.skeleton import KINECT_V2_JOINTS, MSRC12_JOINTS, fill_torso, map_joint_names, place_hand_tips, to_canonical
+from shared.skeleton import (
+    KINECT_V2_JOINTS,
+    MSRC12_JOINTS,
+    NOT_TRACKED,
+    fill_torso,
+    map_joint_names,
+    place_hand_tips,
+    to_canonical,
+)
 from shared.timeseries import fill_gaps, resample
-
-NOT_TRACKED = 0
 
 
 @dataclass(frozen=True)
