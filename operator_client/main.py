@@ -209,6 +209,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             face_seen_s = t_s
         face_now = z_f if t_s - face_seen_s <= cfg.face_hold_s else None
         decoupled = decoupling(t_s)
+        arms_unseen = unseen_left > 0 and not decoupled
         if z_g is not None or decoupled:
             stats.encode_us.add((time.perf_counter_ns() - t_start) / 1e3)
             head = extras.get("head")
@@ -216,7 +217,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
                                z_g=None if decoupled else z_g, z_f=face_now,
                                pose=feats if cfg.publish_pose and feats is not None and not decoupled else None,
                                decoupled=decoupled, head=None if decoupled or head is None else head,
-                               arms_unseen=unseen_left > 0 and not decoupled,
+                               arms_unseen=arms_unseen,
                                stamps={**extras.get("stamps", {}), "encoded": time.time_ns()})
             t_pub = time.perf_counter_ns()
             publish(frame.encode(publish_stamp=time.time_ns))  # the stamp: just before the bytes go to Zenoh
@@ -224,7 +225,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             seq += 1
             stats.frames_sent += 1
             stats.frames_decoupled += int(decoupled)
-            stats.frames_arms_unseen += int(unseen_left > 0 and not decoupled)
+            stats.frames_arms_unseen += int(arms_unseen)
             stats.frames_without_face += int(face_now is None)
         if now - last_status >= cfg.status_every_s:
             last_status = now
