@@ -108,9 +108,12 @@ def _scenes(kind: str, seed: int, n: int, fps: float, part_s: tuple[float, float
     for k in range(n):
         plan = plan_scene(kind, k, rng, fps, part_s)
         plan.name = f"{kind}{seed}_{k:02d}"  # unique across sets: a validation set never shares a name with a test set
+        first = realize(plan, rng, fps)  # session 0's motion and faces, drawn from `rng`: the next plan comes after
         if session == 0:
-            out.append(realize(plan, rng, fps))
-        else:  # another session of the same plan: its own random numbers, which leave `rng` as it was
+            out.append(first)
+        else:  # another session of the same plan: its own random numbers. Session 0's are drawn all the same, so
+            # that `rng` reaches the next plan where it does in session 0 (skipped, every plan after the first was
+            # another one: other styles, people and expressions, no longer the same situation)
             out.append(realize(plan, np.random.default_rng([seed, k, session]), fps, f"{plan.name}_s{session}"))
     return out
 

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from shared.data.corpus import load_corpus, save_corpus
 from shared.data.scenarios import expression_set, identity_set
@@ -86,6 +87,24 @@ def test_identity_and_expression_sets_structure():
         by_part = [(s.expr_operator[s.part == p][0], s.expr_audience[s.part == p][0]) for p in range(4)]
         assert by_part[0] == (0, 0) and by_part[1][0] > 0 and by_part[1][1] == 0
         assert by_part[2][0] == 0 and by_part[2][1] > 0 and by_part[3][0] > 0 and by_part[3][1] > 0
+
+
+@pytest.mark.parametrize("make", [identity_set, expression_set])
+def test_another_session_is_the_same_situation_with_new_motion(make):
+    """Session 1 of every scene (not only the first) has session 0's plan: its styles, people and expressions part by
+    part; its motion and faces are drawn anew. Before, every scene after the first was another plan."""
+    first, again = make(seed=3, n=3, part_s=(3.0, 4.0)), make(seed=3, n=3, part_s=(3.0, 4.0), session=1)
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a.part, b.part)
+        np.testing.assert_array_equal(a.gesture.labels, b.gesture.labels)
+        np.testing.assert_array_equal(a.audience_id, b.audience_id)
+        np.testing.assert_array_equal(a.expr_operator, b.expr_operator)
+        np.testing.assert_array_equal(a.expr_audience, b.expr_audience)
+        assert b.name == f"{a.name}_s1"
+        assert not np.allclose(a.gesture.joints, b.gesture.joints)
+        assert not np.allclose(a.face_operator, b.face_operator)
+    assert first[1].face_audience.shape == make(seed=3, n=3, part_s=(3.0, 4.0))[1].face_audience.shape
+    np.testing.assert_array_equal(first[2].face_audience, make(seed=3, n=3, part_s=(3.0, 4.0))[2].face_audience)
 
 
 def test_corpus_round_trip(tmp_path):
