@@ -111,6 +111,7 @@ def test_associator_reduced(models, tmp_path):
     seqs, others = ([s.trimmed(600) for s in ss] for ss in (seqs, others))  # 12 s hold too few gestures to learn
     r = run_association(models, seqs, others, replicas=2, out=tmp_path, progress=False)
     assert r["checks"]["recalled_online_beats_random_node"]
+    assert r["checks"]["recalled_cross_beats_session_mean"]  # what was learned in another session of the situation
     res = r["results"]
     assert res["recalled_in_sample"]["mse"]["median"] <= res["recalled_online"]["mse"]["median"]
     assert r["pruning"]["nodes_before"] >= r["pruning"]["nodes_after"] > 0
