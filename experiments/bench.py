@@ -174,8 +174,10 @@ def nearest_pose_us(poses: np.ndarray, margin_m: float = 0.03) -> tuple[np.ndarr
 
 def bench_assoc() -> dict[str, float]:
     """Associator learn and recall per tick with 1k and 10k nodes; artlib's FusionART on the same recall task."""
+    from robot_server.brain import BrainConfig
     from shared.associator import Associator, AssociatorConfig
 
+    sharpness = BrainConfig().recall_sharpness
     out: dict[str, float] = {}
     rng = np.random.default_rng(0)
     for n in (1000, 10000):
@@ -189,10 +191,15 @@ def bench_assoc() -> dict[str, float]:
         def recall_once(a: Associator = a, x: list[np.ndarray] = x) -> None:
             a.recall({"face_operator": x[0], "face_audience": x[1]}, prune=False)  # every node competes: worst case
 
+        def blend_once(a: Associator = a, x: list[np.ndarray] = x, beta: float | None = sharpness) -> None:
+            a.recall({"face_operator": x[0], "face_audience": x[1]}, prune=False, sharpness=beta)  # as the robot does
+
         learn = timeit_us(learn_once, 300)
         recall = timeit_us(recall_once, 300)
+        blend = timeit_us(blend_once, 300)
         out[f"assoc_learn_us_{n // 1000}k"] = pct(learn, 50)
-        out[f"assoc_recall_us_{n // 1000}k"] = pct(recall, 50)
+        out[f"assoc_recall_us_{n // 1000}k"] = pct(recall, 50)  # the paper's: the best node alone
+        out[f"assoc_recall_blend_us_{n // 1000}k"] = pct(blend, 50)
     out.update(fusionart_comparison())
     return out
 

@@ -57,6 +57,11 @@ class BrainConfig:
     style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style [s]; 0 turns it off
     # a held style replaced by a fresh one glides instead of jumping
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
+    recall_sharpness: float | None = 10.0  # the recall blends the nodes, each weighted by its match ** this
+    # (its activation over the best node's, `Associator.recall`); None: the best node alone (the paper's eq. 24). On
+    # the 15 synthetic validation sequences (`plbm-lab associator`'s protocol, seeds 1100/1200, raw MSE medians):
+    # recalled from another session 0.234 against the best node's 0.284, learned online 0.281 against 0.322, with
+    # half the jerk; 20 and 30 gave 0.242 and 0.252 (experiments/NOTES.md, 2026-12-24)
     reanchor_s: float = 0.1  # anchored: after a gap, the command glides onto the received pose over this long [s]
     # when frames return after a gap, the command glides from the gap's fill onto the received pose over this long
     # (or with this time constant, exponential) instead of jumping
@@ -134,6 +139,7 @@ class BrainConfig:
         require_positive("--brain.rest-blend-s", self.rest_blend_s)
         require_positive("--brain.resume-blend-s", self.resume_blend_s)
         require_positive("--brain.relax-return-s", self.relax_return_s)
+        require_positive("--brain.recall-sharpness", self.recall_sharpness, none_means="recall the best node alone")
         if self.rest_s < self.hold_s:
             raise ConfigError(f"--brain.rest-s ({self.rest_s:g}) must be at least --brain.hold-s ({self.hold_s:g}): "
                               "the robot holds the last style, then recalls, then rests")
@@ -317,7 +323,7 @@ class Brain:
             observed["face_audience"] = audience_z
         if not observed:
             return None
-        r = self.associator.recall(observed, "gesture")
+        r = self.associator.recall(observed, "gesture", sharpness=self.cfg.recall_sharpness)
         return None if r is None else r.vector
 
     def choose(self, frame: StyleInput | None, audience_z: np.ndarray | None) -> tuple[np.ndarray, str]:

@@ -110,11 +110,15 @@ class Associator:
         self.created += 1
         return self.n - 1, True
 
-    def recall(self, observed: dict[str, np.ndarray], missing: str = "gesture", prune: bool = True) -> Recall | None:
+    def recall(self, observed: dict[str, np.ndarray], missing: str = "gesture", prune: bool = True,
+               sharpness: float | None = None) -> Recall | None:
         """Eq. (22)-(24): the missing channel of the best node for the observed channels; None with no nodes.
 
         With `prune`, nodes seen fewer than tau times do not compete (unless no node has been seen that often).
-        Learning state is not changed.
+        `sharpness` None is the paper's recall, the best node's channel alone; a number beta blends the competing
+        nodes' channels, each weighted by (its activation / the best one's) ** beta, so nodes that match the faces
+        nearly as well as the best have their say (beta -> inf: the best node alone). `node` and `activation` are
+        the best node's either way. Learning state is not changed.
         """
         if self.n == 0:
             return None
@@ -132,7 +136,13 @@ class Associator:
                 candidates = int(keep.sum())
         j = int(np.argmax(score))
         m = self._index(missing)
-        return Recall(self._w[j, self._block(m)].astype(np.float64), j, float(score[j]), candidates)
+        if sharpness is None or score[j] <= 0.0:
+            return Recall(self._w[j, self._block(m)].astype(np.float64), j, float(score[j]), candidates)
+        if not (np.isfinite(sharpness) and sharpness > 0):
+            raise ConfigError(f"the recall's sharpness must be a positive number, got {sharpness}")
+        weight = (np.maximum(score, 0.0).astype(np.float64) / float(score[j])) ** sharpness  # the best node: 1
+        vector = weight @ self._w[: self.n, self._block(m)].astype(np.float64) / weight.sum()
+        return Recall(vector, j, float(score[j]), candidates)
 
     def prune(self) -> int:
         """Drop the nodes seen fewer than tau times for good; returns how many remain."""

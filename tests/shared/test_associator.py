@@ -35,6 +35,25 @@ def test_learns_clusters_and_recalls_the_missing_channel():
         np.testing.assert_allclose(r.vector, g_c, atol=0.05)
 
 
+def test_blended_recall_weighs_the_nodes_by_how_well_they_match():
+    a = Associator(CFG)
+    face, other = np.zeros(4), np.full(4, 0.05)
+    a.learn([face, face, np.zeros(6)])
+    a.learn([face, np.full(4, 3.0), np.ones(6)])  # a node that matches the operator's face alone, less well
+    seen = {"face_operator": face, "face_audience": other}
+    best = a.recall(seen, prune=False)
+    np.testing.assert_allclose(best.vector, np.zeros(6))  # the paper's: the best node's gesture
+    act = [float(np.exp(-np.sqrt(np.mean((b - other) ** 2)))) for b in (face, np.full(4, 3.0))]  # eq. (18)
+    for beta in (1.0, 10.0):
+        blend = a.recall(seen, prune=False, sharpness=beta)
+        share = (act[1] / act[0]) ** beta / (1 + (act[1] / act[0]) ** beta)
+        np.testing.assert_allclose(blend.vector, np.full(6, share), rtol=1e-5)
+        assert blend.node == best.node and blend.activation == pytest.approx(best.activation)
+    assert a.recall(seen, prune=False, sharpness=1e6).vector == pytest.approx(np.zeros(6))
+    with pytest.raises(ConfigError, match="sharpness"):
+        a.recall(seen, sharpness=0.0)
+
+
 def test_slow_recoding_is_a_running_mean():
     a = Associator(CFG)
     xs = [np.full(4, v) for v in (1.0, 1.1, 0.9)]
