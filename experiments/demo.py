@@ -123,7 +123,9 @@ def print_summary(s: dict[str, Any]) -> None:
     skipped = [f"{a[k]} {why}" for k, why in (("not_learned_arms_unseen", "with an arm out of view"),
                                                ("not_learned_no_face", "without a face")) if a.get(k)]
     print(f"  associator: {a['nodes']} nodes ({a['nodes_after_pruning']} after pruning), learned from "
-          f"{a.get('learned_frames', 0)} frames" + (f", not from {' or '.join(skipped)}" if skipped else ""))
+          f"{a.get('learned_frames', 0)} frames" + (f", not from {' or '.join(skipped)}" if skipped else "")
+          + (f"; recalled the gesture of {a['recalled_arms_away']} frames with both arms out of view"
+             if a.get("recalled_arms_away") else ""))
     print(f"  exit codes: {s['exit_codes']}")
     for k, v in s["artifacts"].items():
         print(f"  {k:8s} {v}")

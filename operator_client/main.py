@@ -138,6 +138,7 @@ class OperatorStats:
     frames_decoupled: int = 0
     frames_without_skeleton: int = 0
     frames_arms_unseen: int = 0  # frames whose gesture style's window held an arm out of the camera's view
+    frames_arms_away: int = 0  # frames with both arms out of the camera's view (the robot may recall their gesture)
     frames_without_face: int = 0  # frames sent without a face style (no face seen for --face-hold-s)
     non_finite: int = 0  # skeleton or face frames of a source holding NaN or Inf, dropped before the encoders
     encode_us: Window = field(default_factory=Window)  # capture and style encoding, the last hour
@@ -155,7 +156,8 @@ class OperatorStats:
         return {"run": f"{run:016x}", "seconds": round(seconds, 2), "publishing_s": round(loop_s, 2),
                 "frames_sent": self.frames_sent, "frames_decoupled": self.frames_decoupled,
                 "frames_without_skeleton": self.frames_without_skeleton,
-                "frames_arms_unseen": self.frames_arms_unseen, "frames_without_face": self.frames_without_face,
+                "frames_arms_unseen": self.frames_arms_unseen, "frames_arms_away": self.frames_arms_away,
+                "frames_without_face": self.frames_without_face,
                 "non_finite_frames": self.non_finite,
                 "rate_hz": round(self.frames_sent / max(loop_s, 1e-9), 2),
                 "encode_us_p50": round(float(np.percentile(enc, 50)), 1),
@@ -210,6 +212,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         face_now = z_f if t_s - face_seen_s <= cfg.face_hold_s else None
         decoupled = decoupling(t_s)
         arms_unseen = unseen_left > 0 and not decoupled
+        arms_away = arms_unseen and len(set(extras.get("resting", ()))) == 2  # both out of view now
         if z_g is not None or decoupled:
             stats.encode_us.add((time.perf_counter_ns() - t_start) / 1e3)
             head = extras.get("head")
@@ -217,7 +220,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
                                z_g=None if decoupled else z_g, z_f=face_now,
                                pose=feats if cfg.publish_pose and feats is not None and not decoupled else None,
                                decoupled=decoupled, head=None if decoupled or head is None else head,
-                               arms_unseen=arms_unseen,
+                               arms_unseen=arms_unseen, arms_away=arms_away,
                                stamps={**extras.get("stamps", {}), "encoded": time.time_ns()})
             t_pub = time.perf_counter_ns()
             publish(frame.encode(publish_stamp=time.time_ns))  # the stamp: just before the bytes go to Zenoh
@@ -226,6 +229,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             stats.frames_sent += 1
             stats.frames_decoupled += int(decoupled)
             stats.frames_arms_unseen += int(arms_unseen)
+            stats.frames_arms_away += int(arms_away)
             stats.frames_without_face += int(face_now is None)
         if now - last_status >= cfg.status_every_s:
             last_status = now
@@ -234,7 +238,8 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
                 f"{'DECOUPLED' if decoupled else 'coupled'}, encode p50 "
                 f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs"
                 + (f"; your {' and '.join(resting)} arm{'s' * (len(resting) > 1)} out of the {skeleton.sensor}'s "
-                   f"view: the robot's rest{'s' * (len(resting) == 1)}" if resting else "")
+                   + ("view: the robot recalls its arms' gesture from the faces (or rests them, with nothing learned)"
+                      if len(set(resting)) == 2 else "view: the robot's rests") if resting else "")
                 + (f"; your face not seen for {t_s - face_seen_s:.1f} s: the robot gets none"
                    if face_now is None and np.isfinite(face_seen_s) else ""))
             told = None if robot is None else robot.parts(now)

@@ -57,6 +57,11 @@ class BrainConfig:
     style_smoothing_s: float = 0.1  # time constant of a low-pass on the decoded style [s]; 0 turns it off
     # a held style replaced by a fresh one glides instead of jumping
     recall_smoothing_s: float = 0.4  # the same while recalling, where one node's style may be far from the next
+    recall_arms_away: bool = True  # both of the operator's arms out of view: recall their gesture from the faces
+    # as for a decoupled operator (the paper's example of decoupling is an operator typing instead of gesturing; a
+    # webcam at a desk sees the head and shoulders, the hands on the keyboard below it); the head still follows the
+    # operator's. With nothing learned to recall, the frame's own style (its arms at rest). False: the arms rest
+    # until the camera sees one again
     recall_sharpness: float | None = 10.0  # the recall blends the nodes, each weighted by its match ** this
     # (its activation over the best node's, `Associator.recall`); None: the best node alone (the paper's eq. 24). On
     # the 15 synthetic validation sequences (`plbm-lab associator`'s protocol, seeds 1100/1200, raw MSE medians):
@@ -180,6 +185,8 @@ class StyleInput:
     # one (None: not known): a frame one tick late is told from a lost one by it (anchored: `search_fresh_s`)
     arms_unseen: bool = False  # the style's window held an arm out of the operator's camera (sent at rest): the
     # robot moves by it, and the associator learns nothing from it (a made-up gesture is no gesture of theirs)
+    arms_away: bool = False  # both arms are out of the operator's camera now: recall, as when decoupled
+    # (`BrainConfig.recall_arms_away`), while the head follows
 
 
 @dataclass
@@ -236,6 +243,7 @@ class BrainCounters:
     learned: int = 0
     not_learned_arms_unseen: int = 0  # fresh frames the associator did not learn from: an arm was out of view
     not_learned_no_face: int = 0  # ... the frame carried no operator face (none seen lately)
+    recalled_arms_away: int = 0  # frames with both of the operator's arms out of view whose gesture was recalled
     poseless: int = 0  # anchored decoding: fresh frames without the operator's pose, decoded from their style
 
 
@@ -333,6 +341,11 @@ class Brain:
             self.ticks_since_frame = 0
             # a frame without a face says the operator's face is not seen now: recall goes by the audience alone
             self.last_face = None if frame.z_f is None else np.asarray(frame.z_f, dtype=np.float64)
+            if frame.arms_away and cfg.recall_arms_away and not frame.decoupled:
+                recalled = self._recall(audience_z)
+                if recalled is not None:
+                    self.counters.recalled_arms_away += 1
+                    return recalled, "recalled"
             if not frame.decoupled and frame.z_g is not None:
                 z = np.asarray(frame.z_g, dtype=np.float64)
                 self.last_style = z

@@ -203,10 +203,13 @@ BURST_SHARE = 0.05  # frames overwritten before their tick, of those accepted si
 # line tells of: a few are usual (a frame just after its tick's phase); more is frames coming in bursts
 
 
-def unseen_note(not_learned: int) -> str:
-    """The status line's word on fresh frames the associator did not learn from since the last line."""
-    return (f"; {not_learned} frames not learned from (an arm out of the operator's camera, sent at rest)"
-            if not_learned > 0 else "")
+def unseen_note(not_learned: int, recalled_away: int = 0) -> str:
+    """The status line's word on fresh frames the associator did not learn from since the last line, and on those
+    whose gesture it recalled since (both of the operator's arms out of their camera)."""
+    return ((f"; {not_learned} frames not learned from (an arm out of the operator's camera, sent at rest)"
+             if not_learned > 0 else "")
+            + (f"; {recalled_away} frames' gesture recalled (both of the operator's arms out of their camera)"
+               if recalled_away > 0 else ""))
 
 
 def burst_note(overwritten: int, accepted: int) -> str:
@@ -251,7 +254,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     silence = Silence(brain.cfg.rest_s)
     tick = 0
     slowest_ms = latest_ms = 0.0  # the slowest tick and the latest wake-up since the last status line
-    told_overwritten = told_accepted = told_unseen = 0  # the counts at the last status line
+    told_overwritten = told_accepted = told_unseen = told_away = 0  # the counts at the last status line
     while not stop:
         now = time.monotonic()
         if timing.duration_s is not None and now - t0 >= timing.duration_s:
@@ -267,7 +270,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
             if hint is not None:
                 recorder.event(tick, hint)
                 log(f"robot: {hint}")
-            frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose, f.head, got.lost, f.arms_unseen)
+            frame = StyleInput(f.z_g, f.z_f, f.decoupled, f.pose, f.head, got.lost, f.arms_unseen, f.arms_away)
             taken_ns = time.time_ns()
             age_ms = got.age_ms(taken_ns)
             if age_ms is not None:
@@ -351,10 +354,11 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
                 f"{brain.counters.replans}; nodes {brain.associator.n}; "
                 + status_timing(slowest_ms, latest_ms, timer.period_s)
                 + burst_note(receiver.overwritten - told_overwritten, receiver.accepted - told_accepted)
-                + unseen_note(brain.counters.not_learned_arms_unseen - told_unseen))
+                + unseen_note(brain.counters.not_learned_arms_unseen - told_unseen,
+                              brain.counters.recalled_arms_away - told_away))
             slowest_ms = latest_ms = 0.0
             told_overwritten, told_accepted = receiver.overwritten, receiver.accepted
-            told_unseen = brain.counters.not_learned_arms_unseen
+            told_unseen, told_away = brain.counters.not_learned_arms_unseen, brain.counters.recalled_arms_away
         if lock is not None:
             timer.shift(lock.correction_s(receiver.arrivals(), timer.deadline))
             out.phase_locked_ticks += int(lock.locked)
@@ -417,6 +421,7 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "search_ms": percentiles(ticks.search_ms),
         "associator": {**brain.associator.stats(), "learned_frames": brain.counters.learned,
                        "not_learned_arms_unseen": brain.counters.not_learned_arms_unseen,
-                       "not_learned_no_face": brain.counters.not_learned_no_face},
+                       "not_learned_no_face": brain.counters.not_learned_no_face,
+                       "recalled_arms_away": brain.counters.recalled_arms_away},
         "source_segments": ticks.segments,
     }

@@ -170,8 +170,9 @@ class Pipeline:
         last command put them) -> this tick's command; a collision search it needs waits for `plan`."""
         self._project_from_here()
         out = self.brain.tick(frame, audience_z)
-        if out.source in ("rest", "recalled") or (frame is not None and frame.decoupled):
+        if (out.source in ("fresh", "recalled") and frame is not None and not frame.decoupled
+                and frame.head is not None):
+            self.head = frame.head  # a fresh frame's head, also while its arms' gesture is recalled (arms away)
+        elif out.source in ("rest", "recalled") or (frame is not None and frame.decoupled):
             self.head = (0.0, 0.0)  # the link is gone or the operator decoupled: the head faces ahead
-        elif out.source == "fresh" and frame is not None and frame.head is not None:
-            self.head = frame.head
         return PipelineOutput(out, self.joints(out.pose, self.head, measured))

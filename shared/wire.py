@@ -148,6 +148,9 @@ class StyleFrame:
     # down) relative to their torso [rad]; receivers that predate it ignore it
     arms_unseen: bool = False  # optional: the gesture style's window holds frames in which an arm was out of the
     # camera's view and sent at rest; the robot moves by such a style but learns nothing from it (sent only when True)
+    arms_away: bool = False  # optional: both arms are out of the camera's view in this frame (at a desk, the hands on
+    # the keyboard), sent at rest: the robot may recall their gesture from the faces, as for a decoupled operator,
+    # while the head follows (sent only when True)
 
     def encode(self, publish_stamp: Callable[[], int] | None = None) -> bytes:
         """The msgpack bytes; `publish_stamp()` is called last, just before serializing, for the "publish" stamp."""
@@ -155,6 +158,8 @@ class StyleFrame:
                              "t_ns": self.t_ns, "decoupled": self.decoupled}
         if self.arms_unseen:
             d["arms_unseen"] = True
+        if self.arms_away:
+            d["arms_away"] = True
         for key in ("z_g", "z_f", "pose", "head"):
             value = getattr(self, key)
             if value is not None:
@@ -197,9 +202,10 @@ class StyleFrame:
         decoupled = d.get("decoupled", False)
         if not isinstance(decoupled, bool):
             raise WireError("bad_type", "'decoupled' must be a bool")
-        arms_unseen = d.get("arms_unseen", False)
-        if not isinstance(arms_unseen, bool):
-            raise WireError("bad_type", "'arms_unseen' must be a bool")
+        arms_unseen, arms_away = d.get("arms_unseen", False), d.get("arms_away", False)
+        for key, flag in (("arms_unseen", arms_unseen), ("arms_away", arms_away)):
+            if not isinstance(flag, bool):
+                raise WireError("bad_type", f"'{key}' must be a bool")
         z_g = _vector(d, "z_g", sizes.get("z_g"), required=False)
         if z_g is None and not decoupled:
             raise WireError("missing_field", "'z_g' is required unless the operator is decoupled")
@@ -215,6 +221,7 @@ class StyleFrame:
             stamps=_stamps(d.get("stamps")),
             head=_head(d),
             arms_unseen=arms_unseen,
+            arms_away=arms_away,
         )
 
 

@@ -201,8 +201,9 @@ def test_the_demo_refuses_bad_flags_before_launching_and_names_a_process_that_fa
 
 def test_a_kinect_driver_on_the_tracker_key_drives_the_robot(launcher, endpoint, tmp_path, connect):
     """A real Kinect v2 capture published as SkeletonFrames with its tracking states (the right arm lost for 2 s of
-    each pass) through the operator's `--skeleton zenoh` to the robot: the frames go out, the lost arm rests and is
-    said, and the robot learns only from the frames whose arms were all seen."""
+    each pass, the left one too for the last second of it) through the operator's `--skeleton zenoh` to the robot:
+    the frames go out, the lost arm rests and is said, the robot learns only from the frames whose arms were all
+    seen, and recalls the gesture of those with both arms lost."""
     import numpy as np
 
     from shared.data.msrc import KINECT2, read_skeleton_csv
@@ -211,7 +212,8 @@ def test_a_kinect_driver_on_the_tracker_key_drives_the_robot(launcher, endpoint,
     from tests.integration.conftest import wait_matching
 
     t_s, points, state = read_skeleton_csv(REPO / "tests" / "data" / "kinect" / "wavehand.csv")
-    arm = [KINECT2.joints.index(n) for n in ("ElbowRight", "WristRight", "HandRight", "HandTipRight", "ThumbRight")]
+    arm, other = ([KINECT2.joints.index(f"{n}{side}") for n in ("Elbow", "Wrist", "Hand", "HandTip", "Thumb")]
+                  for side in ("Right", "Left"))
     robot = _robot(launcher, endpoint, tmp_path)
     robot.wait_for("robot: listening", 60)
     session = connect()
@@ -225,6 +227,8 @@ def test_a_kinect_driver_on_the_tracker_key_drives_the_robot(launcher, endpoint,
         st, joints = state[k].astype(np.uint8), points[k].copy()
         if 30 <= k < 90:
             st[arm], joints[arm] = 0, np.nan
+        if 60 <= k < 90:
+            st[other], joints[other] = 0, np.nan
         pub.put(SkeletonFrame(time.time_ns(), joints, KINECT2.joints, st).encode() if sent != 60 else b"junk")
         sent += 1
         time.sleep(1 / 30)
@@ -234,12 +238,13 @@ def test_a_kinect_driver_on_the_tracker_key_drives_the_robot(launcher, endpoint,
     tracker = o["external_tracker"]
     assert tracker["frames"] >= 100 and tracker["untracked"] == 0, tracker
     assert 0.05 < tracker["arms_resting_frac"] < 0.4 and tracker["held_joints"] > 0, tracker
-    assert 0 < o["frames_arms_unseen"] < o["frames_sent"], o
+    assert 0 < o["frames_arms_away"] < o["frames_arms_unseen"] < o["frames_sent"], o
     assert tracker["rejected"] == {"malformed": 1} and "1 frame on plbm/default/tracker/skeleton rejected" in op.text()
     assert "your right arm out of the tracker's view: the robot's rests" in op.text()
     assert re.search(r"the tracker on plbm/default/tracker/skeleton: \d+ frames, 0 without both shoulders", op.text())
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["accepted"] >= 100 and s["rejected"] == {}
     a = s["associator"]
-    assert a["learned_frames"] > 0 and a["not_learned_arms_unseen"] > 0, a
+    assert a["learned_frames"] > 0 and a["not_learned_arms_unseen"] > 0 and a["recalled_arms_away"] > 0, a
+    assert s["ticks"]["recalled"] >= a["recalled_arms_away"], s["ticks"]
     assert s["executed_collision_points"] == 0

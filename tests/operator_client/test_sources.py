@@ -226,6 +226,33 @@ def test_a_style_whose_window_held_an_unseen_arm_says_so():
     assert stats.frames_arms_unseen == 10 + window - 1
 
 
+class AwaySkeleton(LoopedSkeleton):
+    """Recorded features: the left arm out of view on frames 20-39, the right one too on frames 30-39."""
+
+    def extras(self) -> dict[str, object]:
+        k = self.frame - 1
+        return {"resting": ("left",) * (20 <= k < 40) + ("right",) * (30 <= k < 40)}
+
+
+def test_a_frame_with_both_arms_out_of_view_says_so():
+    models = Models.load()
+    skeleton = AwaySkeleton(np.random.default_rng(1).normal(size=(200, 18)))
+    sent: list[bytes] = []
+    stop = StopFlag(install=False)
+
+    def publish(b: bytes) -> None:
+        sent.append(b)
+        if len(sent) == 80:
+            stop.set()
+
+    stats = operator_loop(OperatorConfig(fps=200.0, duration_s=None), skeleton, NoFace(), models, publish,
+                          Decoupling([]), stop, run=7, log=lambda _: None)
+    frames = [StyleFrame.decode(b) for b in sent]
+    assert [k for k, f in enumerate(frames) if f.arms_away] == list(range(30, 40))  # both out of view: not one
+    assert all(f.arms_unseen and f.z_g is not None and not f.decoupled for f in frames[30:40])
+    assert stats.frames_arms_away == 10
+
+
 class FakeSession:
     """Takes the subscriber's callback; the test calls it."""
 

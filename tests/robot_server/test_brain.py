@@ -57,6 +57,28 @@ def test_a_style_made_with_an_arm_out_of_view_moves_the_robot_but_is_not_learned
     assert brain.associator.created == brain.associator.n and brain.associator.n <= 30
 
 
+def test_both_arms_out_of_view_recall_their_gesture_once_there_is_something_to_recall(setup):
+    m, _, z_g, z_f, z_a = setup
+    away = StyleInput(z_g[0], z_f[0], arms_unseen=True, arms_away=True)
+    fresh = _brain(m)  # nothing learned: the frame's own style (its arms at rest), as before
+    assert fresh.step(away, z_a[0]).source == "fresh" and fresh.counters.recalled_arms_away == 0
+    brain, resting = _brain(m), _brain(m, recall_arms_away=False)
+    for b in (brain, resting):
+        for t in range(150):
+            b.step(StyleInput(z_g[t], z_f[t]), z_a[t])
+    learned = brain.counters.learned
+    outs = [brain.step(StyleInput(z_g[t], z_f[t], arms_unseen=True, arms_away=True), z_a[t]) for t in range(150, 180)]
+    assert {o.source for o in outs} == {"recalled"} and brain.counters.recalled_arms_away == 30
+    assert brain.counters.learned == learned  # nothing learned from a recall
+    recalled = brain._recall(z_a[179])
+    assert recalled is not None  # the decoded style went to the recalled one, away from the frame's own
+    assert np.linalg.norm(outs[-1].style - recalled) < 0.5 * np.linalg.norm(outs[-1].style - z_g[179])
+    off = resting.step(StyleInput(z_g[150], z_f[150], arms_unseen=True, arms_away=True), z_a[150])
+    assert off.source == "fresh" and resting.counters.recalled_arms_away == 0
+    one_arm = brain.step(StyleInput(z_g[180], z_f[180], arms_unseen=True), z_a[180])  # an arm back in view
+    assert one_arm.source == "fresh"
+
+
 def test_a_frame_without_a_face_is_not_learned_and_recall_goes_by_the_audience(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m)
@@ -464,6 +486,19 @@ def test_the_neck_follows_the_operators_head_within_its_limits_and_rests(setup):
     for t in range(41, 60):
         q = pipe.step(StyleInput(None, z_f[t], decoupled=True, head=(-0.4, 0.0)), z_a[t]).q
     np.testing.assert_allclose(q[:2], [0.0, 0.0], atol=1e-9)
+
+
+def test_while_the_arms_gesture_is_recalled_for_an_operator_at_a_desk_the_head_follows_theirs(setup):
+    from robot_server.pipeline import Pipeline, PipelineConfig
+
+    m, _, z_g, z_f, z_a = setup
+    pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))), PipelineConfig())
+    for t in range(150):
+        pipe.step(StyleInput(z_g[t], z_f[t]), z_a[t])
+    for t in range(150, 200):
+        out = pipe.step(StyleInput(z_g[t], z_f[t], head=(0.3, 0.2), arms_unseen=True, arms_away=True), z_a[t])
+    assert out.brain.source == "recalled"
+    np.testing.assert_allclose(out.q[:2], [0.3, 0.2])  # a decoupled operator's would face ahead (above)
 
 
 def test_the_minimum_jerk_glide_leaves_less_of_the_offset_each_tick_and_none_at_its_end():

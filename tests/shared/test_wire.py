@@ -60,6 +60,9 @@ def test_unseen_arms_are_said_only_when_true():
     plain = _frame().encode()
     assert "arms_unseen" not in msgpack.unpackb(plain)  # the bytes of a frame with both arms seen are as before
     assert not StyleFrame.decode(plain, "default", SIZES).arms_unseen
+    away = StyleFrame.decode(_frame(arms_unseen=True, arms_away=True).encode(), "default", SIZES)
+    assert away.arms_away and away.arms_unseen
+    assert "arms_away" not in msgpack.unpackb(plain) and not StyleFrame.decode(plain, "default", SIZES).arms_away
 
 
 def test_decoupled_frames_carry_no_gesture():
@@ -87,6 +90,7 @@ def _mutate(**fields):
     (_mutate(z_g=b"abc"), "bad_size"), (_mutate(z_g=[1.0] * 30), "bad_type"),
     (_mutate(seq=-1), "out_of_range"), (_mutate(seq="7"), "bad_type"), (_mutate(run=True), "bad_type"),
     (_mutate(decoupled="no"), "bad_type"), (_mutate(arms_unseen=1), "bad_type"),
+    (_mutate(arms_away="yes"), "bad_type"),
     (_mutate(pose=np.zeros(17, "<f4").tobytes()), "bad_size"),
     (_mutate(stamps=[1, 2]), "bad_type"), (_mutate(stamps={"publish": -1}), "bad_type"),
     (_mutate(stamps={"publish": 1.5}), "bad_type"),
