@@ -287,6 +287,8 @@ class Brain:
         self.last_style: np.ndarray | None = None
         self.last_face: np.ndarray | None = None
         self.ticks_since_frame: int | None = None  # None: nothing received yet
+        self._recalling = False  # the last frame's gesture was recalled (decoupled, arms away): a tick without a
+        # frame goes on recalling, instead of going back to the last fresh style for a tick (or to rest, if none came)
         self._posed_ticks = 0  # ticks in a row with a fresh frame and its pose (anchored: `search_fresh_s`)
         self._held_posed: int | None = None  # _posed_ticks before one tick without a frame that followed a posed one
         self.rest_weight = 1.0  # start at rest
@@ -341,10 +343,12 @@ class Brain:
             self.ticks_since_frame = 0
             # a frame without a face says the operator's face is not seen now: recall goes by the audience alone
             self.last_face = None if frame.z_f is None else np.asarray(frame.z_f, dtype=np.float64)
+            self._recalling = False
             if frame.arms_away and cfg.recall_arms_away and not frame.decoupled:
                 recalled = self._recall(audience_z)
                 if recalled is not None:
                     self.counters.recalled_arms_away += 1
+                    self._recalling = True
                     return recalled, "recalled"
             if not frame.decoupled and frame.z_g is not None:
                 z = np.asarray(frame.z_g, dtype=np.float64)
@@ -360,18 +364,20 @@ class Brain:
                 return z, "fresh"
             recalled = self._recall(audience_z)
             if recalled is not None:
+                self._recalling = True
                 return recalled, "recalled"
             return (self.last_style, "last") if self.last_style is not None else (self.rest_z, "rest")
-        if self.ticks_since_frame is None or self.last_style is None:
+        if self.ticks_since_frame is None:
             return self.rest_z, "rest"
         self.ticks_since_frame += 1
         age_s = self._frame_age_s()
-        if age_s <= cfg.hold_s:
-            return self.last_style, "last"
-        if age_s <= cfg.rest_s:
+        if age_s <= cfg.rest_s and (self._recalling or age_s > cfg.hold_s):
             recalled = self._recall(audience_z)
-            return (recalled, "recalled") if recalled is not None else (self.last_style, "last")
-        return self.rest_z, "rest"
+            if recalled is not None:
+                return recalled, "recalled"
+        if self.last_style is None or age_s > cfg.rest_s:
+            return self.rest_z, "rest"
+        return self.last_style, "last"
 
     def _frame_age_s(self) -> float:
         """Seconds since the last frame (infinite before the first)."""

@@ -79,6 +79,25 @@ def test_both_arms_out_of_view_recall_their_gesture_once_there_is_something_to_r
     assert one_arm.source == "fresh"
 
 
+@pytest.mark.parametrize("away", [True, False])
+def test_a_tick_without_a_frame_goes_on_recalling_while_the_gesture_is_recalled(setup, away):
+    """A 25 fps camera and the robot's 30 Hz: every sixth tick has no frame. While the frames' gesture is recalled
+    (both arms out of view, or decoupled) such a tick recalls too, instead of the last fresh style (or the rest pose,
+    in a session that never had one)."""
+    m, _, z_g, z_f, z_a = setup
+    learned, never = _brain(m), _brain(m)
+    for t in range(150):
+        learned.step(StyleInput(z_g[t], z_f[t]), z_a[t])
+    never.associator = learned.associator  # what an earlier session learned, restored
+    for brain in (learned, never):
+        sources = []
+        for t in range(150, 210):
+            frame = (StyleInput(z_g[t], z_f[t], arms_unseen=True, arms_away=True) if away
+                     else StyleInput(None, z_f[t], decoupled=True))
+            sources.append(brain.step(None if t % 6 == 5 else frame, z_a[t]).source)
+        assert set(sources) == {"recalled"}, sources
+
+
 def test_a_frame_without_a_face_is_not_learned_and_recall_goes_by_the_audience(setup):
     m, _, z_g, z_f, z_a = setup
     brain = _brain(m)
