@@ -370,7 +370,7 @@ class Brain:
         if self.ticks_since_frame is None:
             return self.rest_z, "rest"
         self.ticks_since_frame += 1
-        age_s = self._frame_age_s()
+        age_s = self.frame_age_s()
         if age_s <= cfg.rest_s and (self._recalling or age_s > cfg.hold_s):
             recalled = self._recall(audience_z)
             if recalled is not None:
@@ -379,7 +379,7 @@ class Brain:
             return self.rest_z, "rest"
         return self.last_style, "last"
 
-    def _frame_age_s(self) -> float:
+    def frame_age_s(self) -> float:
         """Seconds since the last frame (infinite before the first)."""
         return np.inf if self.ticks_since_frame is None else self.ticks_since_frame / self.tick_hz
 
@@ -418,7 +418,7 @@ class Brain:
             # the fill carries a loss only while the watchdog still holds the last style; a fresh frame without
             # the operator's pose (an operator run with --no-publish-pose) is decoded from its style, as in `style`
             self.counters.poseless += int(source == "fresh" and not posed)
-            trusted = posed or (source == "last" and frame is None and self._frame_age_s() <= self.cfg.hold_s)
+            trusted = posed or (source == "last" and frame is None and self.frame_age_s() <= self.cfg.hold_s)
             pose = self._reanchor(pose, frame if source == "fresh" else None, fill=trusted)
             if self.cfg.relax and self.cfg.search and self.cfg.relax_nearest:
                 # the command follows the received poses, which the search cannot bend: near the boundary it is

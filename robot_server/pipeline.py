@@ -170,9 +170,11 @@ class Pipeline:
         last command put them) -> this tick's command; a collision search it needs waits for `plan`."""
         self._project_from_here()
         out = self.brain.tick(frame, audience_z)
+        # a tick without a frame within the hold time holds the head, as it holds (or goes on recalling) the arms
+        held = frame is None and out.source != "rest" and self.brain.frame_age_s() <= self.brain.cfg.hold_s
         if (out.source in ("fresh", "recalled") and frame is not None and not frame.decoupled
                 and frame.head is not None):
             self.head = frame.head  # a fresh frame's head, also while its arms' gesture is recalled (arms away)
-        elif out.source in ("rest", "recalled") or (frame is not None and frame.decoupled):
+        elif not held and (out.source in ("rest", "recalled") or (frame is not None and frame.decoupled)):
             self.head = (0.0, 0.0)  # the link is gone or the operator decoupled: the head faces ahead
         return PipelineOutput(out, self.joints(out.pose, self.head, measured))

@@ -514,10 +514,14 @@ def test_while_the_arms_gesture_is_recalled_for_an_operator_at_a_desk_the_head_f
     pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))), PipelineConfig())
     for t in range(150):
         pipe.step(StyleInput(z_g[t], z_f[t]), z_a[t])
-    for t in range(150, 200):
-        out = pipe.step(StyleInput(z_g[t], z_f[t], head=(0.3, 0.2), arms_unseen=True, arms_away=True), z_a[t])
-    assert out.brain.source == "recalled"
-    np.testing.assert_allclose(out.q[:2], [0.3, 0.2])  # a decoupled operator's would face ahead (above)
+    necks = []
+    for t in range(150, 200):  # every sixth tick without a frame, as with a 25 fps camera
+        frame = StyleInput(z_g[t], z_f[t], head=(0.3, 0.2), arms_unseen=True, arms_away=True)
+        out = pipe.step(None if t % 6 == 5 else frame, z_a[t])
+        assert out.brain.source == "recalled"
+        necks.append(out.q[:2])
+    np.testing.assert_allclose(necks[-20:], [[0.3, 0.2]] * 20)  # held through the ticks without a frame too
+    # (a decoupled operator's faces ahead: above)
 
 
 def test_the_minimum_jerk_glide_leaves_less_of_the_offset_each_tick_and_none_at_its_end():
