@@ -35,13 +35,15 @@ from shared.models.bundle import Models
 SIGNALS = ("recalled_online", "recalled_cross", "recalled_in_sample", "recalled_online_best_node",
            "recalled_cross_best_node", "session_mean", "random_node", "B")
 SHIPPED = BrainConfig().recall_sharpness  # the robot's recall; the `*_best_node` signals are the paper's (None)
+SHIPPED_MIN_HITS = BrainConfig().recall_min_hits  # ... and the hits a node needs to take part (the paper's: tau)
 METRICS = ("mse", "mse_dtw", "lag_frames", "mse_dtw_vs_B", "jerk", "ldlj", "sparc")
 
 
 def recalled_styles(a: Associator, seq: Sequence, learn_online: bool = False,
-                    sharpness: float | None = SHIPPED) -> np.ndarray:
+                    sharpness: float | None = SHIPPED, min_hits: int | None = SHIPPED_MIN_HITS) -> np.ndarray:
     """The gesture style recalled at every frame from the operator's and the audience's faces (eq. 22-24), blended
-    over the nodes with `sharpness` as the robot recalls (None: the best node alone, the paper's).
+    over the nodes with `sharpness` and `min_hits` as the robot recalls (None, None: the best node alone of those
+    seen tau times, the paper's).
 
     `learn_online`: recall frame t, then learn it, so each recall knows only the frames before it; before any node
     can recall, the running mean of the styles learned so far stands in (the brain would hold its last style).
@@ -50,7 +52,8 @@ def recalled_styles(a: Associator, seq: Sequence, learn_online: bool = False,
     out = []
     total, count = np.zeros(seq.z_g.shape[1]), 0
     for t in range(len(seq.z_g)):
-        r = a.recall({"face_operator": seq.z_f[t], "face_audience": seq.z_a[t]}, "gesture", sharpness=sharpness)
+        r = a.recall({"face_operator": seq.z_f[t], "face_audience": seq.z_a[t]}, "gesture", sharpness=sharpness,
+                     min_hits=min_hits)
         if r is not None:
             out.append(r.vector)
         else:
@@ -91,10 +94,10 @@ def run_association(models: Models, seqs: list[Sequence], other_sessions: list[S
         b = decode_styles(models, seq, seq.z_g)
         fixed = {"recalled_online": decode_styles(models, seq, z_online),
                  "recalled_cross": decode_styles(models, seq, z_cross),
-                 "recalled_online_best_node": decode_styles(
-                     models, seq, recalled_styles(new_associator(seq), seq, learn_online=True, sharpness=None)),
-                 "recalled_cross_best_node": decode_styles(models, seq, recalled_styles(learned_other, seq,
-                                                                                        sharpness=None)),
+                 "recalled_online_best_node": decode_styles(models, seq, recalled_styles(
+                     new_associator(seq), seq, learn_online=True, sharpness=None, min_hits=None)),
+                 "recalled_cross_best_node": decode_styles(models, seq, recalled_styles(
+                     learned_other, seq, sharpness=None, min_hits=None)),
                  "recalled_in_sample": decode_styles(models, seq, z_in),
                  "session_mean": decode_styles(models, seq, running_mean(seq.z_g)), "B": b}
         kept = np.nonzero(a.hits >= a.cfg.prune_hits)[0]
@@ -124,6 +127,7 @@ def run_association(models: Models, seqs: list[Sequence], other_sessions: list[S
     return write_outputs(out, "associator", {
         "results": results, "pruning": pruning, "replicas": replicas, "sequences": [s.name for s, _ in pairs],
         "other_sessions": [o.name for _, o in pairs], "files": files, "recall_sharpness": SHIPPED,
+        "recall_min_hits": SHIPPED_MIN_HITS,
         "checks": {"recalled_online_beats_random_node": med["recalled_online"] < med["random_node"],
                    "recalled_online_beats_session_mean": med["recalled_online"] < med["session_mean"],
                    "recalled_cross_beats_session_mean": med["recalled_cross"] < med["session_mean"],

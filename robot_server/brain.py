@@ -64,9 +64,15 @@ class BrainConfig:
     # until the camera sees one again
     recall_sharpness: float | None = 10.0  # the recall blends the nodes, each weighted by its match ** this
     # (its activation over the best node's, `Associator.recall`); None: the best node alone (the paper's eq. 24). On
-    # the 15 synthetic validation sequences (`plbm-lab associator`'s protocol, seeds 1100/1200, raw MSE medians):
-    # recalled from another session 0.234 against the best node's 0.284, learned online 0.281 against 0.322, with
-    # half the jerk; 20 and 30 gave 0.242 and 0.252 (experiments/NOTES.md, 2026-12-24)
+    # the 15 synthetic validation sequences (`plbm-lab associator`'s protocol, seeds 1100/1200, raw MSE medians,
+    # nodes hit 15 times): recalled from another session 0.234 against the best node's 0.284, learned online 0.281
+    # against 0.322, with half the jerk; 20 and 30 gave 0.242 and 0.252 (experiments/NOTES.md, 2026-12-24)
+    recall_min_hits: int = 2  # nodes seen fewer times than this do not take part in the recall (the paper: tau, 15)
+    # A node recalls once it has been hit this often; with the paper's 15 (half a second of frames) a situation
+    # learned in this session recalls only after it. On the same validation sequences, blended: learned online 0.179
+    # raw MSE (lag 9 frames) against 0.281 (lag 23) at 15, 0.184 at 3, 0.190 at 4, 0.215 at 8; from another
+    # session 0.242 at 1-4 against 0.234 at 15. The associator's own `prune_hits` (tau) still counts the nodes that
+    # survive pruning, as the paper does
     reanchor_s: float = 0.1  # anchored: after a gap, the command glides onto the received pose over this long [s]
     # when frames return after a gap, the command glides from the gap's fill onto the received pose over this long
     # (or with this time constant, exponential) instead of jumping
@@ -145,6 +151,8 @@ class BrainConfig:
         require_positive("--brain.resume-blend-s", self.resume_blend_s)
         require_positive("--brain.relax-return-s", self.relax_return_s)
         require_positive("--brain.recall-sharpness", self.recall_sharpness, none_means="recall the best node alone")
+        if self.recall_min_hits < 1:
+            raise ConfigError(f"--brain.recall-min-hits must be at least 1, got {self.recall_min_hits}")
         if self.rest_s < self.hold_s:
             raise ConfigError(f"--brain.rest-s ({self.rest_s:g}) must be at least --brain.hold-s ({self.hold_s:g}): "
                               "the robot holds the last style, then recalls, then rests")
@@ -333,7 +341,8 @@ class Brain:
             observed["face_audience"] = audience_z
         if not observed:
             return None
-        r = self.associator.recall(observed, "gesture", sharpness=self.cfg.recall_sharpness)
+        r = self.associator.recall(observed, "gesture", sharpness=self.cfg.recall_sharpness,
+                                   min_hits=self.cfg.recall_min_hits)
         return None if r is None else r.vector
 
     def choose(self, frame: StyleInput | None, audience_z: np.ndarray | None) -> tuple[np.ndarray, str]:

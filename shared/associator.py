@@ -111,10 +111,11 @@ class Associator:
         return self.n - 1, True
 
     def recall(self, observed: dict[str, np.ndarray], missing: str = "gesture", prune: bool = True,
-               sharpness: float | None = None) -> Recall | None:
+               sharpness: float | None = None, min_hits: int | None = None) -> Recall | None:
         """Eq. (22)-(24): the missing channel of the best node for the observed channels; None with no nodes.
 
-        With `prune`, nodes seen fewer than tau times do not compete (unless no node has been seen that often).
+        With `prune`, nodes seen fewer than `min_hits` times (None: tau, `prune_hits`) do not compete (unless no node
+        has been seen that often).
         `sharpness` None is the paper's recall, the best node's channel alone; a number beta blends the competing
         nodes' channels, each weighted by (its activation / the best one's) ** beta, so nodes that match the faces
         nearly as well as the best have their say (beta -> inf: the best node alone). `node` and `activation` are
@@ -130,7 +131,7 @@ class Associator:
             score *= np.exp(-np.sqrt(np.einsum("ij,ij->i", d, d) / self.cfg.sizes[k]))  # eq. (18), (23)
         candidates = self.n
         if prune:
-            keep = self.hits >= self.cfg.prune_hits
+            keep = self.hits >= (self.cfg.prune_hits if min_hits is None else min_hits)
             if keep.any():  # unless no node has been seen that often
                 score = np.where(keep, score, -1.0)
                 candidates = int(keep.sum())

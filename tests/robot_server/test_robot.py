@@ -120,6 +120,8 @@ def test_joint_safety_limits_and_velocity():
     (["--brain.gap-measurement-noise", "1e-5", "0"], "--brain.gap-measurement-noise needs positive values"),
     (["--brain.gap-gp-ells", "4", "0"], "--brain.gap-gp-ells needs positive length scales [ticks], got (4.0, 0.0)"),
     (["--brain.reanchor-keep", "1"], "--brain.reanchor-keep must be in [0, 1), got 1.0"),
+    (["--brain.recall-sharpness", "0"], "--brain.recall-sharpness must be positive (or None to recall the best node"),
+    (["--brain.recall-min-hits", "0"], "--brain.recall-min-hits must be at least 1, got 0"),
 ])
 def test_out_of_range_robot_flags_are_one_clear_line_and_exit_2(flags, message, capsys):
     from robot_server.main import main

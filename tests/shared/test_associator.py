@@ -74,6 +74,8 @@ def test_vigilance_creates_nodes_and_pruning_drops_rare_ones():
     assert st["nodes"] == 6 and st["nodes_after_pruning"] == 3 and st["pruned_fraction"] == 0.5
     r = a.recall({"face_audience": data[0][2]})
     assert r.candidates == 3
+    assert a.recall({"face_audience": data[0][2]}, min_hits=1).candidates == 6  # every node takes part
+    assert a.recall({"face_audience": data[0][2]}, min_hits=31).candidates == 6  # none seen that often: all
     assert a.prune() == 3 and a.n == 3
 
 
