@@ -193,6 +193,8 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         t_capture = time.time_ns()
         feats = skeleton.read()
         extras = skeleton.extras()
+        resting = extras.get("resting", ())  # the arms out of the camera's view, sent at rest
+        both_away = len(set(resting)) == 2
         for line in skeleton.notes():
             log(f"operator: {line}")
         landmarks = face.read()
@@ -203,7 +205,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         z_g = None
         if feats is not None:
             z_g = gesture_stream.push(feats)
-            unseen_left = window if extras.get("resting") else max(unseen_left - 1, 0)
+            unseen_left = window if resting else max(unseen_left - 1, 0)
         else:
             stats.frames_without_skeleton += 1
         if landmarks is not None:
@@ -212,7 +214,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         face_now = z_f if t_s - face_seen_s <= cfg.face_hold_s else None
         decoupled = decoupling(t_s)
         arms_unseen = unseen_left > 0 and not decoupled
-        arms_away = arms_unseen and len(set(extras.get("resting", ()))) == 2  # both out of view now
+        arms_away = arms_unseen and both_away
         if z_g is not None or decoupled:
             stats.encode_us.add((time.perf_counter_ns() - t_start) / 1e3)
             head = extras.get("head")
@@ -233,13 +235,12 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             stats.frames_without_face += int(face_now is None)
         if now - last_status >= cfg.status_every_s:
             last_status = now
-            resting = extras.get("resting", ())
             log(f"operator: {stats.frames_sent} frames sent ({stats.frames_sent / max(t_s, 1e-9):.1f} Hz), "
                 f"{'DECOUPLED' if decoupled else 'coupled'}, encode p50 "
                 f"{np.percentile(stats.encode_us.values() if len(stats.encode_us) else [0.0], 50):.0f} µs"
                 + (f"; your {' and '.join(resting)} arm{'s' * (len(resting) > 1)} out of the {skeleton.sensor}'s "
                    + ("view: the robot recalls its arms' gesture from the faces (or rests them, with nothing learned)"
-                      if len(set(resting)) == 2 else "view: the robot's rests") if resting else "")
+                      if both_away else "view: the robot's rests") if resting else "")
                 + (f"; your face not seen for {t_s - face_seen_s:.1f} s: the robot gets none"
                    if face_now is None and np.isfinite(face_seen_s) else ""))
             told = None if robot is None else robot.parts(now)
