@@ -33,9 +33,11 @@ class TrackerConfig:
     # robot's right arm follows your right. Without it such a camera swaps the robot's arms
 
 
-def open_frames(spec: str, cfg: TrackerConfig, loop: bool) -> Frames:
-    """`camera[:INDEX]` or `video:PATH` as started frames, as the tracker's config says (`sensors.frames`)."""
-    return sensor_frames.open_frames(spec, cfg.width, loop, cfg.mirrored, cfg.camera_fail_s, cfg.camera_retry_s)
+def open_frames(spec: str, cfg: TrackerConfig, loop: bool, start: bool = True) -> Frames:
+    """`camera[:INDEX]` or `video:PATH` as frames, as the tracker's config says (`sensors.frames`); started, or with
+    `start` False left for a `LiveTracker` to start once its models are loaded."""
+    return sensor_frames.open_frames(spec, cfg.width, loop, cfg.mirrored, cfg.camera_fail_s, cfg.camera_retry_s,
+                                     start=start)
 
 
 @dataclass
@@ -57,6 +59,7 @@ class LiveTracker:
         self.frames = frames
         self.cfg = cfg
         self.backend = backend if backend is not None else open_backend(cfg.models)
+        frames.start()  # unless started already: the images come once the models are loaded
         self.mapper = SkeletonTracker(cfg.mapping)
         self.preview = Preview(preview, frames.fps) if preview is not None else None
         self.view = view  # the live page (`operator_client.view.OperatorView`), or None

@@ -130,13 +130,17 @@ class Decoupling:
         return scheduled != self.toggled
 
 
+PACED_WAIT_S = 0.2  # the longest wait for a paced source's next frame: a camera down (or slower than 5 fps) still
+# lets the loop say its status, stop, and send a decoupled operator's frames (the robot recalls from them)
+
+
 @dataclass
 class OperatorStats:
     """What the client did."""
 
     frames_sent: int = 0
     frames_decoupled: int = 0
-    frames_without_skeleton: int = 0
+    frames_without_skeleton: int = 0  # source frames without the operator in them (a paced source: new images only)
     frames_arms_unseen: int = 0  # frames whose gesture style's window held an arm out of the camera's view
     frames_arms_away: int = 0  # frames with both arms out of the camera's view (the robot may recall their gesture)
     frames_without_face: int = 0  # frames sent without a face style (no face seen for --face-hold-s)
@@ -184,6 +188,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
     window = models.gesture_encoder.config.window_frames
     unseen_left = 0  # frames until the gesture style's window holds no frame with an arm out of view
     face_seen_s = -np.inf
+    fresh = not skeleton.paced  # whether the source has a new frame (a paced one may wake without one; none yet)
     while not stop:
         now = time.monotonic()
         t_s = now - t0
@@ -206,7 +211,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         if feats is not None:
             z_g = gesture_stream.push(feats)
             unseen_left = window if resting else max(unseen_left - 1, 0)
-        else:
+        elif fresh:  # a new image without the operator in it; not a camera slower than the wait below
             stats.frames_without_skeleton += 1
         if landmarks is not None:
             z_f = face_stream.push(face_features(landmarks[None])[0])
@@ -254,7 +259,7 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
                                                           if cfg.skeleton.startswith("video:") else ""))
             break
         if skeleton.paced:  # a camera's frames set the pace: publish each as soon as it is tracked
-            skeleton.wait(2 * timer.period_s)
+            fresh = skeleton.wait(PACED_WAIT_S)
         else:
             stats.late_ms.add(timer.wait(stop) * 1e3)
     stats.publishing_s = time.monotonic() - t0
@@ -348,7 +353,9 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = say) -> di
         if cfg.keyboard and sys.stdin.isatty() and os.name == "posix":
             threading.Thread(target=_keyboard, args=(decoupling, stop, log), daemon=True).start()
             log("operator: press 'd' to toggle decoupling, 'q' to quit")
-        log(f"operator: run {run_id:016x} publishing on {key} at {cfg.fps:g} Hz")
+        pace = (f"at {cfg.fps:g} Hz" if not skeleton.paced else f"as the {skeleton.sensor}'s frames come"
+                + ("" if skeleton.rate_hz is None else f" ({skeleton.rate_hz:g} fps)"))
+        log(f"operator: run {run_id:016x} publishing on {key} {pace}")
         try:
             with compute_slice():  # the encoding yields the cores to the threads a frame wakes (shared/process.py)
                 stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log,

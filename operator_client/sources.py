@@ -34,8 +34,12 @@ class SkeletonSource(ABC):
     def read(self) -> np.ndarray | None:
         """The newest frame's features."""
 
-    def wait(self, timeout_s: float) -> None:  # noqa: B027 (a timer-paced source never waits)
-        """Block until a new frame is ready or `timeout_s` passes (paced sources)."""
+    rate_hz: float | None = None  # the rate a paced source's frames come at, when it says so
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until a new frame is ready or `timeout_s` passes (paced sources); whether one is ready. A timer-paced
+        source never waits: its next frame is always ready."""
+        return True
 
     def extras(self) -> dict[str, Any]:
         """What the last frame read carries besides features: `t_ns` (capture time), `stamps`, `head` (yaw, pitch),
@@ -181,9 +185,9 @@ class ZenohSkeleton(SkeletonSource):
         self._extras = {"t_ns": got[3], "resting": got[1]}
         return got[0]
 
-    def wait(self, timeout_s: float) -> None:
-        """Until a tracker frame arrives or `timeout_s` passes."""
-        self._ready.wait(timeout_s)
+    def wait(self, timeout_s: float) -> bool:
+        """Until a tracker frame arrives or `timeout_s` passes; whether one did."""
+        return self._ready.wait(timeout_s)
 
     def extras(self) -> dict[str, Any]:
         """The last frame read's arrival here (its capture time on this clock: a tracker's own stamp may be on a clock
@@ -243,9 +247,14 @@ class TrackedSkeleton(SkeletonSource):
         """Why the images stopped."""
         return self.tracker.ended
 
-    def wait(self, timeout_s: float) -> None:
-        """Until the tracker has a newer image."""
-        self.tracker.wait_newer(self._count, timeout_s)
+    @property
+    def rate_hz(self) -> float | None:  # type: ignore[override]
+        """The images' rate, as the camera or the video says it."""
+        return self.tracker.frames.fps
+
+    def wait(self, timeout_s: float) -> bool:
+        """Until the tracker has a newer image or `timeout_s` passes; whether it has."""
+        return self.tracker.wait_newer(self._count, timeout_s) is not None
 
     def read(self) -> np.ndarray | None:
         """The newest tracked image's features, once; None when no person (of ours) is tracked in it."""
@@ -304,8 +313,9 @@ def _tracker(spec: str, ctx: dict[str, Any]) -> LiveTracker:
         from operator_client.camera import LiveTracker, open_frames
 
         cfg = ctx["tracker"]
-        trackers[spec] = LiveTracker(open_frames(spec, cfg, ctx.get("loop", False)), cfg, ctx.get("preview"),
-                                     view=ctx.get("view"))
+        # the images start once the tracker's models are loaded (LiveTracker): a video's first second is not lost
+        trackers[spec] = LiveTracker(open_frames(spec, cfg, ctx.get("loop", False), start=False), cfg,
+                                     ctx.get("preview"), view=ctx.get("view"))
     return trackers[spec]
 
 

@@ -60,8 +60,9 @@ class Frames(ABC):
         self._thread = threading.Thread(target=self._guarded, name="capture", daemon=True)
 
     def start(self) -> None:
-        """Begin capturing."""
-        self._thread.start()
+        """Begin capturing (once: a second call does nothing)."""
+        if self._thread.ident is None:
+            self._thread.start()
 
     def _guarded(self) -> None:
         try:
@@ -238,8 +239,9 @@ class VideoFrames(Frames):
 
 
 def open_frames(spec: str, width: int, loop: bool, mirrored: bool = False, fail_s: float = 2.0, retry_s: float = 1.0,
-                flag: str = "--skeleton") -> Frames:
-    """`camera[:INDEX]` or `video:PATH` as started frames, `width` pixels wide; `flag` names the option in errors."""
+                flag: str = "--skeleton", start: bool = True) -> Frames:
+    """`camera[:INDEX]` or `video:PATH` as frames, `width` pixels wide, started unless `start` is False (a video then
+    waits for its reader: its first images are not played to no one); `flag` names the option in errors."""
     require_positive("--tracker.camera-fail-s", fail_s)
     require_positive("--tracker.camera-retry-s", retry_s)
     if not 64 <= width <= 4096:
@@ -258,5 +260,6 @@ def open_frames(spec: str, width: int, loop: bool, mirrored: bool = False, fail_
         frames = VideoFrames(arg, loop, width, mirrored)
     else:
         raise ConfigError(f"{spec!r} is not a camera or video source")
-    frames.start()
+    if start:
+        frames.start()
     return frames

@@ -16,6 +16,7 @@ from operator_client.sources import (
     LoopedFace,
     LoopedSkeleton,
     NoFace,
+    SkeletonSource,
     TrackedFace,
     TrackedSkeleton,
     ZenohSkeleton,
@@ -198,6 +199,36 @@ def test_a_mirrored_camera_is_flipped_back_before_tracking(tmp_path):
         assert seen.shape == (64,) and (seen[:8].mean() > seen[-8:].mean() + 100) == bright_left
 
 
+def test_a_video_starts_playing_once_the_trackers_models_are_loaded(tmp_path, monkeypatch):
+    import cv2
+
+    import operator_client.camera as operator_camera
+    from operator_client.sources import SKELETON_SOURCES, make_source
+
+    path = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (64, 48))
+    for _ in range(30):
+        writer.write(np.zeros((48, 64, 3), dtype=np.uint8))
+    writer.release()
+
+    def slow_backend(cfg: object) -> RecordedBackend:
+        time.sleep(0.5)  # MediaPipe's graphs take about this long to load: 15 of the video's images
+        return RecordedBackend()
+
+    monkeypatch.setattr(operator_camera, "open_backend", slow_backend)
+    ctx = {"tracker": TrackerConfig(width=64), "loop": False}
+    skeleton = make_source(f"video:{path}", SKELETON_SOURCES, ctx)
+    try:
+        deadline = time.monotonic() + 10.0
+        while not skeleton.ended and time.monotonic() < deadline:
+            skeleton.wait(0.2)
+            skeleton.read()
+        tracker = skeleton.stats()["tracker"]
+    finally:
+        skeleton.close()
+    assert tracker["images"] == 30 and tracker["images_dropped"] <= 3  # not the 15 played while the models loaded
+
+
 class RestingSkeleton(LoopedSkeleton):
     """Recorded features whose arms are out of the camera's view (sent at rest) on frames 20-29."""
 
@@ -353,6 +384,48 @@ def test_an_external_trackers_frame_wakes_the_loop_when_it_arrives():
     timer.join()
     assert 0.15 < waited < 5.0 and source.read() is not None and "t_ns" in source.extras()
     assert source.stats()["external_tracker"]["waited_ms"]["max"] < 1000
+
+
+class SlowCamera(SkeletonSource):
+    """A paced source whose images come at 8 fps (a webcam in a dim room), the operator in all but images 10-14."""
+
+    paced = True
+    rate_hz = 8.0
+
+    def __init__(self, features: np.ndarray, images: int) -> None:
+        self.features, self.images, self.taken = features, images, 0
+        self._next_s = time.monotonic() + 1.0 / self.rate_hz
+        self._ready = False
+
+    def wait(self, timeout_s: float) -> bool:
+        if not self._ready and self.taken < self.images:
+            time.sleep(max(0.0, min(timeout_s, self._next_s - time.monotonic())))
+            if time.monotonic() >= self._next_s:
+                self._ready, self._next_s = True, self._next_s + 1.0 / self.rate_hz
+        return self._ready
+
+    def read(self) -> np.ndarray | None:
+        if not self._ready:
+            return None
+        self._ready, self.taken = False, self.taken + 1
+        return None if 10 <= self.taken - 1 < 15 else self.features[self.taken - 1]
+
+    @property
+    def ended(self) -> str:  # type: ignore[override]
+        return "the last image" if self.taken >= self.images else ""
+
+
+def test_a_camera_slower_than_the_wait_counts_only_its_images_without_a_person(monkeypatch):
+    import operator_client.main as operator_main
+
+    monkeypatch.setattr(operator_main, "PACED_WAIT_S", 0.05)  # shorter than the camera's 125 ms between images
+    skeleton = SlowCamera(np.random.default_rng(3).normal(size=(24, 18)), images=24)
+    sent: list[bytes] = []
+    stats = operator_loop(OperatorConfig(duration_s=10.0), skeleton, NoFace(), Models.load(), sent.append,
+                          Decoupling([]), StopFlag(install=False), run=7, log=lambda _: None)
+    assert skeleton.taken == 24 and stats.ended == "the last image"
+    assert stats.frames_without_skeleton == 5  # images 10-14, not the loop's wake-ups between images
+    assert stats.frames_sent == len(sent) == 19
 
 
 class FaceFor(FaceSource):
