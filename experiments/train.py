@@ -22,7 +22,7 @@ from shared.errors import PlbmError
 from shared.face_features import NUM_FACE_FEATURES, face_features
 from shared.features import mirror
 from shared.models.decoder import Decoder
-from shared.models.encoder import Encoder
+from shared.models.encoder import FRAME_HZ, Encoder
 from shared.models.fit_decoder import DecoderTrainConfig, Sequences, fit_decoder, validate
 from shared.models.fit_encoder import EncoderTrainConfig, fit_encoder, objective, repooled
 from shared.models.rbm import RBMConfig
@@ -70,7 +70,7 @@ def labelled(clips: list[Clip]) -> tuple[list[np.ndarray], list[np.ndarray]]:
     return feats, labels
 
 
-def face_corpus(seed: int, identities: int = 30, seconds: float = 30.0, fps: float = 30.0
+def face_corpus(seed: int, identities: int = 30, seconds: float = 30.0, fps: float = FRAME_HZ
                 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Synthetic face feature sequences with (identity, expression) labels."""
     rng = np.random.default_rng(seed)
@@ -118,7 +118,7 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
         val_clips += gesture_corpus(seed=cfg.seed + 1000, n_clips=max(cfg.synthetic_clips // 4, 2))
         sources.append(f"synthetic gesture corpus (seed {cfg.seed}, {cfg.synthetic_clips} clips)")
     if cfg.data:
-        real = load_clips(list(cfg.data), fps=30.0)
+        real = load_clips(list(cfg.data), fps=FRAME_HZ)
         for c in real:
             split = split_of(c.name, cfg.val_every)
             if split == "test":

@@ -23,6 +23,7 @@ from shared.errors import ConfigError, require_positive
 from shared.face_features import face_features
 from shared.metrics import Window
 from shared.models.bundle import Models
+from shared.models.encoder import FRAME_HZ
 from shared.process import (
     RateTimer,
     StopFlag,
@@ -33,6 +34,7 @@ from shared.process import (
     say,
     write_json,
 )
+from shared.timeseries import StreamResampler
 from shared.wire import (
     StyleFrame,
     encode_clock,
@@ -178,6 +180,11 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
     goes into the status line, and onto the live page (`view`)."""
     gesture_stream = models.gesture_encoder.stream()
     face_stream = models.face_encoder.stream()
+    # the encoders take frames at the rate they were trained at, whatever the source's (a 15 fps webcam's 25-frame
+    # window would span 1.7 s, not 0.83): each source frame gives them the grid frames up to its time
+    gesture_grid, face_grid = StreamResampler(FRAME_HZ), StreamResampler(FRAME_HZ)
+    z_g_last: np.ndarray | None = None
+    reads = 0  # frames read from a timer-paced source: its frames are its recording's at reads / its rate
     stats = OperatorStats()
     freeze_heap()  # everything is loaded: no full collection walks it while a frame is encoded
     timer = RateTimer(cfg.fps)
@@ -198,6 +205,8 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
         t_capture = time.time_ns()
         feats = skeleton.read()
         extras = skeleton.extras()
+        reads += 1
+        t_frame_s = extras.get("t_ns", t_capture) / 1e9 if skeleton.paced else reads / (skeleton.rate_hz or cfg.fps)
         resting = extras.get("resting", ())  # the arms out of the camera's view, sent at rest
         both_away = len(set(resting)) == 2
         for line in skeleton.notes():
@@ -209,12 +218,16 @@ def operator_loop(cfg: OperatorConfig, skeleton: SkeletonSource, face: FaceSourc
             landmarks, stats.non_finite = None, stats.non_finite + 1
         z_g = None
         if feats is not None:
-            z_g = gesture_stream.push(feats)
-            unseen_left = window if resting else max(unseen_left - 1, 0)
+            grid = gesture_grid.push(t_frame_s, feats)
+            for point in grid:
+                z_g_last = gesture_stream.push(point)
+            z_g = z_g_last
+            unseen_left = window if resting else max(unseen_left - len(grid), 0)
         elif fresh:  # a new image without the operator in it; not a camera slower than the wait below
             stats.frames_without_skeleton += 1
         if landmarks is not None:
-            z_f = face_stream.push(face_features(landmarks[None])[0])
+            for point in face_grid.push(t_frame_s, face_features(landmarks[None])[0]):
+                z_f = face_stream.push(point)
             face_seen_s = t_s
         face_now = z_f if t_s - face_seen_s <= cfg.face_hold_s else None
         decoupled = decoupling(t_s)

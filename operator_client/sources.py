@@ -34,7 +34,7 @@ class SkeletonSource(ABC):
     def read(self) -> np.ndarray | None:
         """The newest frame's features."""
 
-    rate_hz: float | None = None  # the rate a paced source's frames come at, when it says so
+    rate_hz: float | None = None  # the rate the source's frames come at (a paced one), or were recorded at, if known
 
     def wait(self, timeout_s: float) -> bool:
         """Block until a new frame is ready or `timeout_s` passes (paced sources); whether one is ready. A timer-paced
@@ -86,7 +86,12 @@ class Looped:
 
 
 class LoopedSkeleton(Looped, SkeletonSource):
-    """Recorded limb-vector features (T, 18), looped: the synthetic scenario's operator, or a recording."""
+    """Recorded limb-vector features (T, 18), looped: the synthetic scenario's operator, or a recording. Its frames
+    are `rate_hz` apart in the recording (None: as the client's `--fps` plays them, which the sources are made at)."""
+
+    def __init__(self, frames: np.ndarray, rate_hz: float | None = None) -> None:
+        super().__init__(frames)
+        self.rate_hz = rate_hz
 
 
 class LoopedFace(Looped, FaceSource):

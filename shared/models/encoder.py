@@ -17,6 +17,8 @@ from shared.models.checkpoint import load_npz, resolve, save_npz
 
 KIND = "plbm-encoder"
 VERSION = 1
+FRAME_HZ = 30.0  # the frame rate the encoders are trained at (experiments/train.py): a window of T frames is T / 30 s,
+# so a live source at another rate is resampled to it first (`shared.timeseries.StreamResampler`)
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from operator_client.sources import (
 )
 from shared.data.playback import Playback
 from shared.models.bundle import Models
+from shared.models.encoder import FRAME_HZ
 from shared.process import StopFlag
 from shared.tracking.landmarks import Landmarks
 from shared.wire import StyleFrame
@@ -240,7 +241,7 @@ def test_a_style_whose_window_held_an_unseen_arm_says_so():
     models = Models.load()
     window = models.gesture_encoder.config.window_frames
     rng = np.random.default_rng(0)
-    skeleton = RestingSkeleton(rng.normal(size=(200, 18)))
+    skeleton = RestingSkeleton(rng.normal(size=(200, 18)), rate_hz=FRAME_HZ)  # recorded at 30 Hz, played fast
     sent: list[bytes] = []
     op = OperatorConfig(fps=200.0, duration_s=None)
     stop = StopFlag(install=False)
@@ -426,6 +427,37 @@ def test_a_camera_slower_than_the_wait_counts_only_its_images_without_a_person(m
     assert skeleton.taken == 24 and stats.ended == "the last image"
     assert stats.frames_without_skeleton == 5  # images 10-14, not the loop's wake-ups between images
     assert stats.frames_sent == len(sent) == 19
+
+
+def test_a_slower_camera_gives_the_encoder_the_styles_of_its_own_rate():
+    """A webcam at 15 fps (a dim room): its 25-frame windows would span 1.7 s of motion where the encoder was trained
+    on 0.83 s. The client resamples it to the encoder's 30 Hz: the styles it sends are those of the motion at 30 Hz."""
+    from shared.data.load import load_clips
+    from shared.timeseries import resample
+
+    models = Models.load()
+    x = load_clips([str(REPO / "tests" / "data" / "kinect" / "wavehand.csv")], fps=FRAME_HZ)[0].features()
+    stream = models.gesture_encoder.stream()
+    truth = np.array([stream.push(f) for f in x])  # the styles of the 30 Hz capture
+    _, slow = resample(np.arange(len(x)) / FRAME_HZ, x, 15.0)
+    sent: list[bytes] = []
+    stop = StopFlag(install=False)
+
+    def publish(b: bytes) -> None:
+        sent.append(b)
+        if len(sent) == len(slow):
+            stop.set()
+
+    operator_loop(OperatorConfig(fps=300.0, duration_s=None), LoopedSkeleton(slow, rate_hz=15.0), NoFace(), models,
+                  publish, Decoupling([]), stop, run=7, log=lambda _: None)
+    got = np.array([StyleFrame.decode(b).z_g for b in sent])
+    k = np.arange(len(got))
+    err = ((got - truth[np.minimum(2 * k, len(truth) - 1)]) ** 2).sum(axis=1)[k >= 15].mean()
+    stream = models.gesture_encoder.stream()
+    as_sent = np.array([stream.push(f) for f in slow])  # what the encoder made of the frames as they came, before
+    err_before = ((as_sent - truth[np.minimum(2 * k, len(truth) - 1)]) ** 2).sum(axis=1)[k >= 15].mean()
+    spread = truth.var(axis=0).sum()
+    assert err < 0.02 * spread and err_before > 0.1 * spread  # measured: 0.3% and 21% of the styles' variance
 
 
 class FaceFor(FaceSource):
