@@ -17,6 +17,8 @@ from shared.data.playback import Playback
 from shared.errors import ConfigError
 from shared.face_features import face_features
 from shared.metrics import Window
+from shared.models.encoder import FRAME_HZ
+from shared.timeseries import StreamResampler
 from shared.tracking.landmarks import face_68
 
 
@@ -37,6 +39,24 @@ class AudienceSource(ABC):
 
     def close(self) -> None:  # noqa: B027 (most sources hold nothing)
         """Release what the source holds."""
+
+
+class AudienceStyle:
+    """The audience's face style: the face a tick in (features, or None when no face is seen), the face encoder's
+    style out, the faces resampled to the encoder's 30 Hz first whatever the tick's rate (at `--tick-hz 60` the
+    encoder would otherwise see the face twice as fast as it was trained on)."""
+
+    def __init__(self, stream: Any, tick_hz: float) -> None:
+        self.stream, self.tick_hz = stream, tick_hz
+        self.grid = StreamResampler(FRAME_HZ)
+        self.style: np.ndarray | None = None
+
+    def __call__(self, tick: int, features: np.ndarray | None) -> np.ndarray | None:
+        if features is None:
+            return None
+        for point in self.grid.push(tick / self.tick_hz, features):
+            self.style = self.stream.push(point)
+        return self.style
 
 
 class PlaybackAudience(AudienceSource):

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from robot_server.audience import AudienceStyle
 from robot_server.brain import StyleInput
 from robot_server.pipeline import Pipeline
 from robot_server.receiver import Receiver
@@ -255,6 +256,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     frame_rate = out.frame_rate = FrameRate(tick_hz)
     silence = Silence(brain.cfg.rest_s)
     tick = 0
+    audience_style = AudienceStyle(face_stream, tick_hz)
     slowest_ms = latest_ms = 0.0  # the slowest tick and the latest wake-up since the last status line
     told_overwritten = told_accepted = told_unseen = told_away = 0  # the counts at the last status line
     while not stop:
@@ -287,7 +289,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         landmarks = audience.read(operator_frame)
         for line in audience.notes():
             log(f"robot: audience: {line}")
-        z_a = None if landmarks is None else face_stream.push(landmarks)
+        z_a = audience_style(tick, landmarks)
         previous_q = pipeline.joints.safety.last
         command = pipeline.tick(frame, z_a, robot.qpos)  # the last line checks from where the arms are
         result, q = command.brain, command.q

@@ -162,7 +162,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
             querier = session.declare_querier(key_operator_clock(cfg.session), timeout=QUERY_TIMEOUT_S)
             clock = ClockProbe(receiver, querier.get).start()  # before the loop: not on the computing slice
             log(f"robot: {models.provenance()}")
-            if abs(tick_hz - FRAME_HZ) > 1e-6:  # one decoder step and one audience face a tick
+            if abs(tick_hz - FRAME_HZ) > 1e-6:  # one decoder step a tick (the audience face is resampled to 30 Hz)
                 log(f"robot: ticking at {tick_hz:g} Hz, the models at the {FRAME_HZ:g} Hz they were trained at: the "
                     f"decoder's own motion (a gap's fill, a recall) plays at {tick_hz / FRAME_HZ:.2f}x its speed")
             log(f"robot: listening on {key} (session {cfg.session!r}), ready for the operator")

@@ -64,3 +64,17 @@ def test_a_wrong_audience_path_is_said_before_the_robot_loads_anything(tmp_path,
     err = capsys.readouterr()
     assert "--audience 'video:/nonexistent/audience.mp4': no such file" in err.err + err.out
     assert "building the pipeline" not in err.err + err.out
+
+
+def test_the_audiences_face_reaches_its_encoder_at_30_hz_whatever_the_tick_rate():
+    from robot_server.audience import AudienceStyle
+    from shared.models.bundle import Models
+
+    encoder = Models.load().face_encoder
+    faces = np.random.default_rng(4).normal(size=(61, 136))
+    at_30 = AudienceStyle(encoder.stream(), 30.0)
+    styles_30 = [at_30(k, faces[k]) for k in range(31)]
+    at_60 = AudienceStyle(encoder.stream(), 60.0)  # the same faces seen twice as often: every other tick a new one
+    styles_60 = [at_60(k, faces[k // 2]) for k in range(61)]
+    assert all(np.allclose(styles_60[2 * k], styles_30[k]) for k in range(31))  # the same styles at the same times
+    assert at_60(61, None) is None  # no face seen: no style
