@@ -35,7 +35,10 @@ def load_openface(path: str | Path, fps: float = 30.0) -> FaceClip:
     need = [f"{a}_{k}" for a in "xy" for k in range(NUM_LANDMARKS)]
     missing = [n for n in need if n not in col]
     if missing:
-        raise DataError(f"header lacks {len(missing)} landmark columns, first {missing[:3]}", path, 1)
+        hint = (" (a video? `--face video:PATH` tracks the face in it)"
+                if path.suffix.lower() in (".mp4", ".avi", ".mov", ".mkv", ".webm") else "")
+        raise DataError(f"not an OpenFace CSV: its header lacks {len(missing)} of the 136 landmark columns "
+                        f"{need[0]}..{need[-1]}{hint}", path, 1)
     data = parse_rows(lines[1:], len(header), path, first_line=2)
     x = data[:, [col[f"x_{k}"] for k in range(NUM_LANDMARKS)]]
     y = data[:, [col[f"y_{k}"] for k in range(NUM_LANDMARKS)]]

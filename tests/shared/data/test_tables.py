@@ -79,5 +79,9 @@ def test_openface_loads_landmarks(tmp_path):
 def test_openface_missing_columns(tmp_path):
     path = tmp_path / "f.csv"
     path.write_text("frame, timestamp, x_0, y_0\n1, 0.0, 1, 2\n")
-    with pytest.raises(DataError, match="header lacks"):
+    with pytest.raises(DataError, match="not an OpenFace CSV: its header lacks 134 of the 136"):
         load_openface(path)
+    video = tmp_path / "face.mp4"  # a video given as a file: the error names the flag that tracks one
+    video.write_bytes(b"\x00\x00\x00\x18ftypmp42")
+    with pytest.raises(DataError, match="--face video:PATH"):
+        load_openface(video)
