@@ -19,7 +19,7 @@ from shared.data.synth_gestures import GestureSynth, Segment, Subject, rest_pose
 from shared.errors import ConfigError, require_positive
 from shared.features import DEFAULT_GEOMETRY, ArmGeometry, arm_points, renormalize, slerp
 from shared.models.decoder import Decoder
-from shared.models.encoder import Encoder
+from shared.models.encoder import FRAME_HZ, Encoder
 from shared.policies import GapPredictors, ReactiveClamp
 from shared.search import CollisionSearch, Constraint, SearchConfig, SearchResult, count_outside, nearest_inside
 
@@ -241,6 +241,42 @@ def rest_style(encoder: Encoder, seed: int = 0) -> np.ndarray:
     return encoder.encode_sequence(clip.features())[-1]
 
 
+class DecoderClock:
+    """Steps a decoder at the rate it was trained at (`FRAME_HZ`) whatever the tick's, so its own motion (a gap's
+    fill, a recall) keeps its speed at any `--tick-hz`. Each tick moves the decoder's time on by FRAME_HZ / tick_hz
+    frames and steps it up to that time (0, 1 or 2 steps a tick), each step with the tick's style, as at 30 Hz; a
+    tick between two of its frames takes the pose carried on from the last two, the part of a frame it is past
+    the last (a frame's step ahead with the style of a tick before its time would lag the style by a frame; a
+    blend of the last two, the pose by one). At 30 Hz: one step a tick, its pose as it is."""
+
+    def __init__(self, tick_hz: float) -> None:
+        self.ratio = FRAME_HZ / tick_hz
+        self.reset()
+
+    def reset(self) -> None:
+        """A new decoder state: the next tick steps it from there."""
+        self.ticks = self.steps = 0
+        self.prev: np.ndarray | None = None
+        self.last: np.ndarray | None = None
+
+    def tick(self, step: Callable[[], np.ndarray]) -> np.ndarray:
+        """This tick's raw pose (18,); `step()` advances the decoder a frame and returns its raw pose."""
+        self.ticks += 1
+        time = self.ticks * self.ratio
+        while self.last is None or self.steps <= time - 1.0 + 1e-9:
+            self.prev, self.last = self.last, step()
+            self.steps += 1
+        ahead = time - self.steps  # of a frame, past the last step ([0, 1); 0 at 30 Hz)
+        if self.prev is None or ahead <= 1e-9:
+            return self.last
+        return renormalize(self.last + ahead * (self.last - self.prev))
+
+    def anchor(self, pose: np.ndarray) -> None:
+        """The decoder's newest pose was replaced by a received one (anchored decoding): carry on from it."""
+        if self.last is not None:
+            self.last = np.asarray(pose, dtype=np.float64)
+
+
 @dataclass
 class BrainCounters:
     """Ticks by source, replans, clamps."""
@@ -308,6 +344,7 @@ class Brain:
         self.search_ms: deque[float] = deque(maxlen=100_000)  # wall time of the recent replans
         self._smoothed: np.ndarray | None = None
         self._free_state = self.state.copy()  # relax: the decoder run on the operator's styles without the search
+        self._clock, self._free_clock = DecoderClock(tick_hz), DecoderClock(tick_hz)  # both at the decoder's rate
         self._free_smoothed: np.ndarray | None = None
         # relax_nearest: the box the nearest pose keeps to, the distance's weights, each arm's last answer, the last
         # relaxed command
@@ -323,6 +360,8 @@ class Brain:
         self.clamp.last_inside = self.clamp.clamp_start(np.asarray(context_raw)[-1])
         self.rest_weight = 0.0
         self._free_state = self.state.copy()
+        self._clock.reset()
+        self._free_clock.reset()
         if style is not None:
             self.last_style = self._smoothed = self._free_smoothed = np.asarray(style, dtype=np.float64)
             self.ticks_since_frame = 0
@@ -420,7 +459,7 @@ class Brain:
             check = not (self.anchored and posed and self._posed_ticks > self.cfg.search_fresh_s * self.tick_hz)
             style = self._avoid(style, tau, out, check)
         style = self._smoothed = self._low_pass(self._smoothed, style, tau)
-        pose = self.dec.pose_std.invert(self.dec.step(self.state, style))
+        pose = self._clock.tick(lambda: self.dec.pose_std.invert(self.dec.step(self.state, style)))
         if self.cfg.relax and self.cfg.search and not self.anchored:
             pose = self._relax(pose, free_style, tau)
         if self.anchored:
@@ -502,6 +541,7 @@ class Brain:
         else:
             received = renormalize(np.asarray(frame.pose, dtype=np.float64))
             self.dec.anchor(self.state, self.dec.pose_std.apply(received))
+            self._clock.anchor(received)
             start: np.ndarray | None = None  # where the command glides from after a gap
             tau_s, ramp = cfg.reanchor_s, cfg.reanchor_profile == "min_jerk"
             keep: float | None = None  # a short gap's geometric glide
@@ -554,7 +594,7 @@ class Brain:
         and held the arms back further). A blend rises by at most 1 / `relax_return_s` a second, so an arm leaves
         the search's motion smoothly when it is no longer needed."""
         free_style = self._free_smoothed = self._low_pass(self._free_smoothed, free_style, tau_s)
-        free = self.dec.pose_std.invert(self.dec.step(self._free_state, free_style))
+        free = self._free_clock.tick(lambda: self.dec.pose_std.invert(self.dec.step(self._free_state, free_style)))
         if self.cfg.relax_nearest:
             free = self._nearest_inside(free)
 
@@ -623,9 +663,10 @@ class Brain:
         return style if tau_s <= 0 or smoothed is None else smoothed + self._gain(tau_s) * (style - smoothed)
 
     def _glide(self, tau_s: float) -> tuple[np.ndarray, float] | None:
-        """The low-pass the decoder's style goes through, for projecting it as the decoder will receive it."""
+        """The low-pass the decoder's style goes through, for projecting it as the decoder will receive it (a step
+        a decoder frame: the projection's frames are the decoder's, `DecoderClock`)."""
         if tau_s > 0 and self._smoothed is not None:
-            return self._smoothed, self._gain(tau_s)
+            return self._smoothed, 1.0 - float(np.exp(-1.0 / (FRAME_HZ * tau_s)))
         return None
 
     def _avoid(self, style: np.ndarray, tau_s: float, out: TickOutput, check: bool = True) -> np.ndarray:

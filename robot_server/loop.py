@@ -17,7 +17,6 @@ from robot_server.receiver import Receiver
 from robot_server.retarget import forward
 from robot_server.sim import SimRobot
 from shared.metrics import RunningJerk, Window, collision_points, percentiles
-from shared.models.encoder import FRAME_HZ
 from shared.policies import HoldLastPose, ReactiveClamp
 from shared.process import RateTimer, StopFlag, freeze_heap
 
@@ -167,8 +166,7 @@ class FrameRate:
         self._named = True
         return (f"the operator's frames come at {hz:.1f} Hz and the robot ticks at {self.tick_hz:g} Hz: no phase lock "
                 f"can hold, so a frame waits up to a tick ({1e3 / self.tick_hz:.0f} ms) for its use; "
-                f"plbm-robot --tick-hz {hz:.0f} would use each one as it arrives (its decoder's own motion then at "
-                f"{hz / FRAME_HZ:.2f}x its speed; a camera at {FRAME_HZ:g} fps keeps both)")
+                f"plbm-robot --tick-hz {hz:.0f} would use each one as it arrives")
 
     def unlockable(self) -> bool:
         """The frames come slower than the ticks, and not every k-th tick: no phase lock can hold."""

@@ -25,7 +25,6 @@ from shared.errors import ConfigError, require_positive
 from shared.loss import make_loss
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
-from shared.models.encoder import FRAME_HZ
 from shared.process import StopFlag, check_writable, compute_slice, entry_point, say, write_json
 from shared.wire import encode_state, key_netem_style, key_operator_clock, key_operator_style, key_robot_state
 from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config, open_session, watch_connections
@@ -162,9 +161,6 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
             querier = session.declare_querier(key_operator_clock(cfg.session), timeout=QUERY_TIMEOUT_S)
             clock = ClockProbe(receiver, querier.get).start()  # before the loop: not on the computing slice
             log(f"robot: {models.provenance()}")
-            if abs(tick_hz - FRAME_HZ) > 1e-6:  # one decoder step a tick (the audience face is resampled to 30 Hz)
-                log(f"robot: ticking at {tick_hz:g} Hz, the models at the {FRAME_HZ:g} Hz they were trained at: the "
-                    f"decoder's own motion (a gap's fill, a recall) plays at {tick_hz / FRAME_HZ:.2f}x its speed")
             log(f"robot: listening on {key} (session {cfg.session!r}), ready for the operator")
             try:
                 with compute_slice():  # the tick yields the cores to the threads a frame wakes (shared/process.py)

@@ -26,6 +26,7 @@ from shared.associator import Associator
 from shared.boundary import DEFAULT_BOUNDARY, Box
 from shared.errors import ConfigError, require_positive
 from shared.models.bundle import Models
+from shared.models.encoder import FRAME_HZ
 from shared.search import SearchConfig, SearchResult
 
 FOREVER_S = 1e9  # a watchdog time that never fires (offline experiments decide every frame's fate themselves)
@@ -128,7 +129,8 @@ class Pipeline:
         safety = cfg.safety
         body = BodyModel.of_robot(cfg.robot) if safety.model == "body" or safety.guard else None
         compile_kernels(body)  # the first run on a machine compiles them (20-30 s): here, not in a tick
-        self.constraint = (BodyConstraint(body, boundary, self.limits, cfg.max_joint_speed_rad_s / cfg.tick_hz, safety)
+        # the search's projection is in the decoder's frames (`DecoderClock`): the velocity limit a frame at its rate
+        self.constraint = (BodyConstraint(body, boundary, self.limits, cfg.max_joint_speed_rad_s / FRAME_HZ, safety)
                            if body is not None and safety.model == "body" else None)
         self.guard = (JointGuard(body, boundary, safety, self.limits, cfg.max_joint_speed_rad_s / cfg.tick_hz)
                       if body is not None and safety.guard else None)

@@ -85,7 +85,6 @@ def test_tick_hz_reaches_the_watchdog(launcher, endpoint, tmp_path):
     """`plbm-robot --tick-hz 60`: the hold and rest times stay in seconds (one config owns the rate)."""
     robot = _robot(launcher, endpoint, tmp_path, "--tick-hz", "60", "--brain.hold-s", "0.5", "--brain.rest-s", "2.0")
     robot.wait_for("robot: listening", 60)
-    assert "the decoder's own motion (a gap's fill, a recall) plays at 2.00x its speed" in robot.text()
     op = _operator(launcher, endpoint, tmp_path, "operator", "--duration-s", "3")
     assert op.popen.wait(60) == 0
     time.sleep(3.0)

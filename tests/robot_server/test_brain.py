@@ -612,3 +612,37 @@ def test_a_frame_one_tick_late_does_not_reopen_the_check_after_fresh_ticks_and_a
     assert per_tick[25:27] == [True, True] and all(per_tick[27:27 + window - 1])  # a loss: the window again
     assert not any(per_tick[27 + window:47])
     assert per_tick[47:49] == [True, True] and all(per_tick[49:])  # two ticks without a frame: a gap
+
+
+def test_the_decoder_keeps_its_speed_at_any_tick_rate(setup, monkeypatch):
+    """The decoder steps at the 30 Hz it was trained at whatever the tick's rate (`DecoderClock`), each step with the
+    newest frame's style: at 20, 25 and 60 Hz its motion at a given time is the 30 Hz one's (measured: 0.3-1.5% of
+    the motion's variance, against 26-83% with one step a tick)."""
+    import robot_server.brain as brain_module
+
+    m, pb, z_g, _, _ = setup
+    dec = m.decoder
+    context = dec.pose_std.apply(pb.features[:10])
+
+    def run(hz: float) -> np.ndarray:
+        state, clock, poses = dec.init_state(context), brain_module.DecoderClock(hz), []
+        for k in range(int(4.0 * hz)):
+            z = z_g[max(int(np.floor((k + 1) * 30 / hz - 1 + 1e-9)), 0)]  # the newest frame at tick k's time
+            poses.append(clock.tick(lambda: dec.pose_std.invert(dec.step(state, z))))  # noqa: B023 (called now)
+        return np.array(poses)
+
+    ref = run(30.0)
+
+    def error(hz: float) -> float:
+        p = run(hz)
+        t = (np.arange(len(p)) + 1) * 30 / hz - 1  # tick k (from 1) is at k / hz s: the 30 Hz run's tick there
+        keep = (t >= 0) & (t <= len(ref) - 2)
+        i, w = np.floor(t[keep]).astype(int), (t[keep] % 1)[:, None]
+        return float((((1 - w) * ref[i] + w * ref[i + 1] - p[keep]) ** 2).mean() / ref.var(axis=0).mean())
+
+    clocked = {hz: error(hz) for hz in (20.0, 25.0, 60.0)}
+    one_step_a_tick = {}
+    for hz in clocked:
+        monkeypatch.setattr(brain_module, "FRAME_HZ", hz)  # the clock's ratio 1: one step a tick, as before it
+        one_step_a_tick[hz] = error(hz)
+    assert all(clocked[hz] < 0.05 and one_step_a_tick[hz] > 0.2 for hz in clocked), (clocked, one_step_a_tick)
