@@ -15,6 +15,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -23,6 +24,8 @@ from typing import Any
 
 from experiments.launch import launched
 from shared.errors import ConfigError
+
+CLEAN_END_S = 1.0  # the operator's last second goes without loss (`run_condition`)
 
 
 @dataclass(frozen=True)
@@ -118,8 +121,11 @@ def run_condition(pair: Pair, percent: int, seconds: float, out: Path, port: int
             str(out / "operator.json"))
         operator.wait_for("publishing", 60)
         set_loss(pair, percent)
-        operator.popen.wait(seconds + 60)
+        # the loss ends a second before the operator does: frames still held up by a retransmission when it exits
+        # go with its session (the last 11 of 180 in one run of ten), a loss of the experiment's end, not of TCP's
+        time.sleep(max(seconds - CLEAN_END_S, 0.0))
         set_loss(pair, None)
+        operator.popen.wait(seconds + 60)
         robot.stop(60)
     r = json.loads((out / "robot.json").read_text())
     o = json.loads((out / "operator.json").read_text())
