@@ -527,11 +527,17 @@ class Brain:
         self._delivered += rate * (float(posed) - self._delivered)
         if blend and self._gap_fill is None:
             self._gap_fill = self._new_gap_fill(predicted)
+        held = False  # a tick between two frame periods of a gap, at a tick rate above the frames': it holds
         if frame is None or frame.pose is None:
             self._gap_frames += 1
             if self._gap_fill is None:
                 return predicted
-            if fill and not self._handed_over:
+            last = self._last_command
+            held = (fill and not self._handed_over and last is not None
+                    and self._gap_periods(self._gap_frames) == self._gap_periods(self._gap_frames - 1))
+            if held and last is not None:
+                base = last - self._offset  # the predictors take a tick a frame period
+            elif fill and not self._handed_over:
                 base = self._gap_fill.lost(predicted)
             else:  # a fill is a guess for a short loss: a long one, or a decoupled operator, is the decoder's
                 if not self._handed_over and self._last_command is not None:
@@ -540,6 +546,8 @@ class Brain:
                 self._handed_over, base = True, predicted
         else:
             received = renormalize(np.asarray(frame.pose, dtype=np.float64))
+            self._gap_frames = self._gap_periods(self._gap_frames)  # ticks faster than the frames: the frames'
+            # periods the gap spanned (the ticks between two frames are no gap to glide out of)
             self.dec.anchor(self.state, self.dec.pose_std.apply(received))
             self._clock.anchor(received)
             start: np.ndarray | None = None  # where the command glides from after a gap
@@ -582,8 +590,15 @@ class Brain:
             self._offset = o0 * _min_jerk_rest(k + 2, self.tick_hz * self._offset_tau_s)
         else:
             self._offset *= np.exp(-1.0 / (self.tick_hz * max(self._offset_tau_s, 1e-9)))
+        if held and self._last_command is not None:
+            return self._last_command
         self._last_command = command
         return command
+
+    def _gap_periods(self, ticks: int) -> int:
+        """How many of the decoder's frame periods `ticks` ticks of a gap span: the ticks themselves at 30 Hz, one
+        for two ticks at 60 Hz (the tick between two frames is no lost frame)."""
+        return ticks if self.tick_hz <= FRAME_HZ else int(ticks * FRAME_HZ / self.tick_hz + 1e-9)
 
     def _relax(self, pose: np.ndarray, free_style: np.ndarray, tau_s: float) -> np.ndarray:
         """The search's pose, each arm moved towards a target as far as its decoded points stay `relax_margin_m` inside

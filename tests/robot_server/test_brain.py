@@ -646,3 +646,39 @@ def test_the_decoder_keeps_its_speed_at_any_tick_rate(setup, monkeypatch):
         monkeypatch.setattr(brain_module, "FRAME_HZ", hz)  # the clock's ratio 1: one step a tick, as before it
         one_step_a_tick[hz] = error(hz)
     assert all(clocked[hz] < 0.05 and one_step_a_tick[hz] > 0.2 for hz in clocked), (clocked, one_step_a_tick)
+
+
+def test_ticks_faster_than_the_frames_hold_the_command_between_two(setup):
+    """Anchored, at 60 Hz with a frame every other tick: the tick between two frames holds the last command, and the
+    command's path is the 30 Hz robot's (before, the tick between was a one-tick gap, filled by extrapolating the
+    noisy tracked pose: on the demo scenario the path was 3.2 times the 30 Hz one, a tremble)."""
+    from dataclasses import replace
+
+    from robot_server.pipeline import Pipeline, PipelineConfig
+
+    m, pb, z_g, z_f, z_a = setup
+    if m.anchored is None:
+        pytest.skip("no anchored decoder ships beside the default pair")
+    noisy = renormalize(pb.features + np.random.default_rng(5).normal(0.0, 0.03, pb.features.shape))  # a tracker's
+
+    def run(hz: float) -> tuple[np.ndarray, list[bool]]:
+        cfg = replace(PipelineConfig.offline(mode="anchored"), tick_hz=hz)
+        pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))), cfg)
+        pipe.start(noisy[:10], z_g[9])
+        poses, fresh, taken = [], [], 9
+        for k in range(int(3.0 * hz)):
+            j = 10 + int(np.floor((k + 1) * 30 / hz - 1 + 1e-9))
+            frame = StyleInput(z_g[j], z_f[j], pose=noisy[j]) if j > taken else None
+            taken = max(taken, j)
+            poses.append(pipe.step(frame, z_a[j]).brain.pose)
+            fresh.append(frame is not None)
+        return np.array(poses), fresh
+
+    def path(p: np.ndarray) -> float:
+        return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+    p30, _ = run(30.0)
+    p60, fresh = run(60.0)
+    between = [k for k in range(1, len(p60)) if not fresh[k]]
+    assert len(between) > 80 and all(np.array_equal(p60[k], p60[k - 1]) for k in between)
+    assert path(p60) < 1.1 * path(p30), (path(p60), path(p30))
