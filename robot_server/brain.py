@@ -520,21 +520,23 @@ class Brain:
         cfg = self.cfg
         blend = cfg.gap_fill == "predictors"
         posed = frame is not None and frame.pose is not None
-        window = self.tick_hz * cfg.reanchor_loss_window_s
-        self._delivered_n += 1  # a link is trusted until it drops frames: the share starts at 1 with the weight of a
-        # sixth of the window, then is the mean of the ticks since, then of the window's
-        rate = max(1.0 / (self._delivered_n + window / 6.0), 1.0 / window)
-        self._delivered += rate * (float(posed) - self._delivered)
+        last = self._last_command
+        # a tick between two of the frames' periods, at a tick rate above theirs (60 Hz: every other tick without a
+        # frame): it holds the last command, and is neither a frame delivered nor one lost
+        held = (not posed and self._gap_fill is not None and fill and not self._handed_over and last is not None
+                and self._gap_periods(self._gap_frames + 1) == self._gap_periods(self._gap_frames))
+        if not held:
+            window = min(self.tick_hz, FRAME_HZ) * cfg.reanchor_loss_window_s  # frame periods
+            self._delivered_n += 1  # a link is trusted until it drops frames: the share starts at 1 with the weight
+            # of a sixth of the window, then is the mean of the periods since, then of the window's
+            rate = max(1.0 / (self._delivered_n + window / 6.0), 1.0 / window)
+            self._delivered += rate * (float(posed) - self._delivered)
         if blend and self._gap_fill is None:
             self._gap_fill = self._new_gap_fill(predicted)
-        held = False  # a tick between two frame periods of a gap, at a tick rate above the frames': it holds
         if frame is None or frame.pose is None:
             self._gap_frames += 1
             if self._gap_fill is None:
                 return predicted
-            last = self._last_command
-            held = (fill and not self._handed_over and last is not None
-                    and self._gap_periods(self._gap_frames) == self._gap_periods(self._gap_frames - 1))
             if held and last is not None:
                 base = last - self._offset  # the predictors take a tick a frame period
             elif fill and not self._handed_over:
