@@ -244,10 +244,10 @@ def rest_style(encoder: Encoder, seed: int = 0) -> np.ndarray:
 class DecoderClock:
     """Steps a decoder at the rate it was trained at (`FRAME_HZ`) whatever the tick's, so its own motion (a gap's
     fill, a recall) keeps its speed at any `--tick-hz`. Each tick moves the decoder's time on by FRAME_HZ / tick_hz
-    frames and steps it up to that time (0, 1 or 2 steps a tick), each step with the tick's style, as at 30 Hz; a
-    tick between two of its frames takes the pose carried on from the last two, the part of a frame it is past
-    the last (a frame's step ahead with the style of a tick before its time would lag the style by a frame; a
-    blend of the last two, the pose by one). At 30 Hz: one step a tick, its pose as it is."""
+    frames and steps it up to that time (0, 1 or 2 steps a tick), each step with the tick's style, as at 30 Hz. A
+    tick that falls between two of its frames carries the last two frames' motion on by the part of a frame it is
+    past the last. (Stepping a frame ahead of the tick would feed that frame an earlier tick's style; blending the
+    last two frames would lag the pose by a frame.) At 30 Hz: one step a tick, its pose as it is."""
 
     def __init__(self, tick_hz: float) -> None:
         self.ratio = FRAME_HZ / tick_hz
