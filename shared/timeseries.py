@@ -73,10 +73,6 @@ class StreamResampler:
         self._x: np.ndarray | None = None
         self._next = 0.0  # the next grid point's time
 
-    def reset(self) -> None:
-        """Forget the last frame: the next starts the grid."""
-        self._t = self._x = None
-
     def push(self, t_s: float, x: np.ndarray) -> np.ndarray:
         """One frame at `t_s` [s] in; the grid points it completes out, (k, ...) with k >= 0, oldest first."""
         x = np.asarray(x, dtype=np.float64)
