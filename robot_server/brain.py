@@ -38,7 +38,8 @@ class BrainConfig:
     resume_blend_s: float = 0.3  # how long leaving the rest pose takes
     learn: bool = True  # the associator learns online from fresh, coupled frames
     search: bool = True  # run the collision search when the projection leaves the boundary
-    commit_ticks: int = 4  # a winner (or its correction) is kept this many ticks before it may be replaced
+    commit_frames: int = 4  # a winner (or its correction) is kept this many of the decoder's frame periods (its
+    # FRAME_HZ; a tick each at 30 Hz) before it may be replaced
     follow_correction: bool = True  # keep a winner as a correction on the operator's styles, checked every tick
     # (winner minus the style it replaced, added to each fresh style, so the robot goes on following the operator);
     # False: the winner itself is held for the committed ticks, unchecked (the paper)
@@ -84,10 +85,10 @@ class BrainConfig:
     # stands still a tick)
     reanchor_gap_frames: int = 8  # ... after a gap of at least this many frames (a shorter: `reanchor_keep`)
     # a shorter gap's fill is close, and a glide costs accuracy on every frame it lasts
-    reanchor_keep: float = 0.27  # ... after a shorter gap, the share of the fill's offset kept a tick (0: none)
+    reanchor_keep: float = 0.27  # ... after a shorter gap, the share of the fill's offset kept a frame period
     # the command on the returning tick keeps this fraction of the fill's offset from the received pose (the fill's
-    # pose for the tick minus the received one), and this fraction of what is left on each tick after: a geometric
-    # glide that starts on the returning tick. 0: the
+    # pose for the tick minus the received one), and this fraction of what is left each frame period after (each
+    # tick at 30 Hz): a geometric glide that starts on the returning tick. 0: the
     # received pose at once (before 2026-12-23). On the 62 Bandai validation takes (two masks, medians): jerk 10-35%
     # lower at P 0.1-0.9 for 0-8% more raw MSE at P <= 0.5 (17-44% at P >= 0.7, where it is small); on the synthetic
     # validation sets (a noisy sensor) jerk 8-30% lower, `mse_clean` up to 3.3% higher (experiments/NOTES.md)
@@ -158,8 +159,8 @@ class BrainConfig:
                               "the robot holds the last style, then recalls, then rests")
         if not (self.relax_margin_m >= 0 and self.relax_inertia >= 0):
             raise ConfigError("--brain.relax-margin-m and --brain.relax-inertia must be at least 0")
-        if self.commit_ticks < 1 or self.reanchor_gap_frames < 1 or self.gap_horizons < 1:
-            raise ConfigError("--brain.commit-ticks, --brain.reanchor-gap-frames and --brain.gap-horizons must be at "
+        if self.commit_frames < 1 or self.reanchor_gap_frames < 1 or self.gap_horizons < 1:
+            raise ConfigError("--brain.commit-frames, --brain.reanchor-gap-frames and --brain.gap-horizons must be at "
                               "least 1")
         require_positive("--brain.gap-error-s", self.gap_error_s)
         if not self.search_fresh_s >= 0:
@@ -341,6 +342,7 @@ class Brain:
         self._pending: tuple[np.ndarray, float] | None = None  # a check for `plan`: (style, its low-pass time)
         self._correction = np.zeros_like(self.rest_z)  # follow_correction: added to the style, fading
         self._commit_left = 0  # follow_correction: ticks the correction is kept whole before it may fade
+        self._commit_ticks = max(1, round(cfg.commit_frames * tick_hz / FRAME_HZ))  # commit_frames in ticks
         self.search_ms: deque[float] = deque(maxlen=100_000)  # wall time of the recent replans
         self._smoothed: np.ndarray | None = None
         self._free_state = self.state.copy()  # relax: the decoder run on the operator's styles without the search
@@ -499,7 +501,8 @@ class Brain:
 
     def _new_gap_fill(self, initial: np.ndarray) -> GapPredictors:
         cfg = self.cfg
-        return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise, cfg.gap_error_s * self.tick_hz,
+        steps_hz = min(self.tick_hz, FRAME_HZ)  # the predictors take a step a tick, or a frame period at most
+        return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise, cfg.gap_error_s * steps_hz,
                              horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate,
                              gp_ells=cfg.gap_gp_ells)
 
@@ -569,7 +572,7 @@ class Brain:
                     start = renormalize(self._gap_fill.predict(predicted)) if self._gap_fill is not None else predicted
                 if not long_gap:  # a short gap's geometric glide: k of the offset left each tick
                     ramp, keep = False, self._keep()
-                    tau_s = -1.0 / (self.tick_hz * np.log(keep))
+                    tau_s = -1.0 / (FRAME_HZ * np.log(keep))  # k kept a frame period, at any tick rate
             base = received
             if self._gap_fill is not None:
                 estimate = self._gap_fill.received(received, predicted)
@@ -707,7 +710,7 @@ class Brain:
             self._pending = (style, tau_s)
             return style
         if self._collides(style, tau_s):
-            result = self._search(style, tau_s, self.cfg.commit_ticks)  # this tick takes the winner at once
+            result = self._search(style, tau_s, self._commit_ticks)  # this tick takes the winner at once
             out.replanned, out.search = True, result
             return result.style
         return style
@@ -741,9 +744,9 @@ class Brain:
             return None
         if ahead and self._commit_left == 0 and np.any(self._correction) and not self._collides(
                 style + self._correction, tau_s):
-            self._commit_left = self.cfg.commit_ticks + ahead
+            self._commit_left = self._commit_ticks + ahead
             return None
-        return self._search(style, tau_s, self.cfg.commit_ticks + ahead)
+        return self._search(style, tau_s, self._commit_ticks + ahead)
 
     def _collides(self, style: np.ndarray, tau_s: float) -> bool:
         """Whether the style's projection from the decoder's state now collides."""
@@ -751,7 +754,7 @@ class Brain:
 
     def plan(self) -> SearchResult | None:
         """The check `tick` left, from the decoder's state after the tick: when the style's projection collides, a
-        search for the ticks that follow (None when none ran); its winner drives the next `commit_ticks` ticks
+        search for the ticks that follow (None when none ran); its winner drives the next `commit_frames` frame periods
         (held, or as a correction on their styles, which is checked every tick: `follow_correction`)."""
         if self._pending is None:
             return None
@@ -761,7 +764,7 @@ class Brain:
             return self._follow_check(style, tau_s, ahead=1)
         if not self._collides(style, tau_s):
             return None
-        return self._search(style, tau_s, self.cfg.commit_ticks + 1)  # checked again on its last tick
+        return self._search(style, tau_s, self._commit_ticks + 1)  # checked again on its last tick
 
     def _search(self, style: np.ndarray, tau_s: float, commit: int) -> SearchResult:
         """One replan from the decoder's state now; its winner is kept for the next `commit` ticks."""

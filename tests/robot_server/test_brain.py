@@ -203,7 +203,7 @@ def test_a_winner_is_kept_as_a_correction_the_operator_moves_under(setup):
         pytest.fail("the clip's projection never left the boundary: no replan to test")
     correction = searched.style - z_g[t]
     alpha = 1.0 - np.exp(-1.0 / (brain.tick_hz * brain.cfg.style_smoothing_s))
-    for k in range(t + 1, t + 1 + brain.cfg.commit_ticks):  # the committed ticks: fresh style + the same correction
+    for k in range(t + 1, t + 1 + brain._commit_ticks):  # the committed ticks: fresh style + the same correction
         before = brain._smoothed.copy()
         out = brain.tick(StyleInput(z_g[k], z_f[k]), z_a[k])
         np.testing.assert_allclose(out.style, before + alpha * (z_g[k] + correction - before))
@@ -682,3 +682,36 @@ def test_ticks_faster_than_the_frames_hold_the_command_between_two(setup):
     between = [k for k in range(1, len(p60)) if not fresh[k]]
     assert len(between) > 80 and all(np.array_equal(p60[k], p60[k - 1]) for k in between)
     assert path(p60) < 1.1 * path(p30), (path(p60), path(p30))
+
+
+def test_what_the_frames_count_keeps_its_time_at_any_tick_rate(setup):
+    """Settings counted in the decoder's frames take as long at 60 Hz as at 30: a winner's commitment, the gap
+    predictors' error window and a short gap's glide (before, each counted ticks, half the time at 60 Hz)."""
+    from dataclasses import replace
+
+    from robot_server.pipeline import Pipeline, PipelineConfig
+
+    m, pb, z_g, z_f, z_a = setup
+    if m.anchored is None:
+        pytest.skip("no anchored decoder ships beside the default pair")
+
+    def run(hz: float) -> tuple[Brain, float]:
+        cfg = replace(PipelineConfig.offline(mode="anchored"), tick_hz=hz)
+        pipe = Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))), cfg)
+        pipe.start(pb.features[:10], z_g[9])
+        per_frame, taken, offsets = int(hz / 30), 9, []
+        for k in range(int(2.0 * hz)):
+            j = 10 + int(np.floor((k + 1) * 30 / hz - 1 + 1e-9))
+            frame = StyleInput(z_g[j], z_f[j], pose=pb.features[j]) if j > taken and j != 40 else None  # 40 lost
+            taken = max(taken, j)
+            pipe.step(frame, z_a[j])
+            offsets.append(float(np.linalg.norm(pipe.brain._offset)))
+        back = 32 * per_frame - 1  # the tick frame 41 comes on, after the gap
+        return pipe.brain, offsets[back + per_frame] / offsets[back]  # what is left a frame period after
+
+    b30, kept30 = run(30.0)
+    b60, kept60 = run(60.0)
+    assert b60._commit_ticks == 2 * b30._commit_ticks == 2 * b30.cfg.commit_frames
+    assert b60._gap_fill is not None and b30._gap_fill is not None
+    assert b60._gap_fill.rate == pytest.approx(b30._gap_fill.rate)  # the predictors step once a frame at 60 Hz
+    assert kept30 == pytest.approx(b30._keep(), rel=1e-6) and kept60 == pytest.approx(b60._keep(), rel=1e-6)
