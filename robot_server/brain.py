@@ -38,8 +38,8 @@ class BrainConfig:
     resume_blend_s: float = 0.3  # how long leaving the rest pose takes
     learn: bool = True  # the associator learns online from fresh, coupled frames
     search: bool = True  # run the collision search when the projection leaves the boundary
-    commit_frames: int = 4  # a winner (or its correction) is kept this many of the decoder's frame periods (its
-    # FRAME_HZ; a tick each at 30 Hz) before it may be replaced
+    commit_frames: int = 4  # a winner (or its correction) is kept this many frame periods before it may be replaced
+    # the decoder's frame periods (FRAME_HZ, 30 Hz: a tick each at 30 Hz, two at 60), so it lasts as long at any rate
     follow_correction: bool = True  # keep a winner as a correction on the operator's styles, checked every tick
     # (winner minus the style it replaced, added to each fresh style, so the robot goes on following the operator);
     # False: the winner itself is held for the committed ticks, unchecked (the paper)

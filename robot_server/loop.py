@@ -17,6 +17,7 @@ from robot_server.receiver import Receiver
 from robot_server.retarget import forward
 from robot_server.sim import SimRobot
 from shared.metrics import RunningJerk, Window, collision_points, percentiles
+from shared.models.encoder import FRAME_HZ
 from shared.policies import HoldLastPose, ReactiveClamp
 from shared.process import RateTimer, StopFlag, freeze_heap
 
@@ -28,6 +29,8 @@ class TickLog:
     """What the loop keeps for the summary, in bounded memory (the server may run for days)."""
 
     keep_qpos: bool = False  # joint angles of every tick, for the video (only when one is asked for)
+    tick_hz: float = FRAME_HZ  # the ticks' rate: at a multiple of the decoder's frames' rate the jerks are per
+    # frame of that (`RunningJerk`), so they compare with a 30 Hz robot's; at another rate, per tick
     qpos: list[np.ndarray] = field(default_factory=list)
     tick_ms: Window = field(default_factory=Window)  # the last hour of each figure
     late_ms: Window = field(default_factory=Window)
@@ -38,9 +41,9 @@ class TickLog:
     phase_locked_ticks: int = 0  # ticks whose phase followed the frames' arrivals (`PhaseLock`)
     frame_rate: FrameRate | None = None  # the operator's capture rate, from its frames (set by the loop)
     segments: list[list[Any]] = field(default_factory=list)  # the last MAX_SEGMENTS runs of one source
-    jerk: RunningJerk = field(default_factory=RunningJerk)  # of the commanded, standardized poses
-    executed_jerk: RunningJerk = field(default_factory=RunningJerk)  # of the motion the robot executed: what is seen
-    shadow_jerk: RunningJerk = field(default_factory=RunningJerk)  # imitation + reactive clamp on the same frames
+    jerk: RunningJerk = field(init=False)  # of the commanded, standardized poses
+    executed_jerk: RunningJerk = field(init=False)  # of the motion the robot executed: what is seen
+    shadow_jerk: RunningJerk = field(init=False)  # imitation + reactive clamp on the same frames
     collision_points: int = 0  # eq. (32) points of the command after the reactive clamp
     crossings_pre_clamp: int = 0  # eq. (32) points of the command before the clamp: the figure that can fail
     crossing_ticks: int = 0  # ticks with any such point
@@ -50,6 +53,11 @@ class TickLog:
     head_frames: int = 0  # fresh frames that carried the operator's head
     neck_lo: np.ndarray = field(default_factory=lambda: np.zeros(2))  # the neck's commanded range (yaw, pitch) [rad]
     neck_hi: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    def __post_init__(self) -> None:
+        ratio = self.tick_hz / FRAME_HZ
+        every = round(ratio) if ratio > 1 and abs(ratio - round(ratio)) < 1e-6 else 1
+        self.jerk, self.executed_jerk, self.shadow_jerk = (RunningJerk(every) for _ in range(3))
 
     def add_source(self, tick: int, source: str) -> None:
         """Extend the run-length record of sources."""
@@ -243,7 +251,7 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     # a shadow of the reactive baseline on the same frames, for comparing smoothness live (it commands nothing)
     shadow_hold = HoldLastPose(brain.rest)
     shadow_clamp = ReactiveClamp(brain.boundary, brain.rest, brain.geometry)
-    out = TickLog(keep_qpos=keep_qpos)
+    out = TickLog(keep_qpos=keep_qpos, tick_hz=tick_hz)
     std = brain.dec.pose_std
     freeze_heap()  # everything is loaded: no full collection walks it during a tick
     timer = RateTimer(tick_hz)

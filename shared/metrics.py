@@ -120,15 +120,22 @@ def smoothness(features: np.ndarray, fps: float, geometry: ArmGeometry = DEFAULT
 
 
 class RunningJerk:
-    """Eq. (31) over a stream, in constant memory: feed one frame (M,) at a time."""
+    """Eq. (31) over a stream, in constant memory: feed one frame (M,) at a time. With `every` k, only every k-th
+    frame counts: a robot ticking at 60 Hz (k 2) reports the jerk of its motion per frame of the paper's 30 Hz, as a
+    30 Hz robot would (the third difference of a smooth motion over half the period is an eighth of it)."""
 
-    def __init__(self) -> None:
+    def __init__(self, every: int = 1) -> None:
         self._last: list[np.ndarray] = []
         self._sum = 0.0
         self._count = 0
+        self._every = every
+        self._seen = 0
 
     def add(self, y: np.ndarray) -> None:
         """One more frame."""
+        self._seen += 1
+        if (self._seen - 1) % self._every:
+            return
         self._last.append(np.asarray(y, dtype=np.float64))
         if len(self._last) == 4:
             a, b, c, d = self._last

@@ -98,6 +98,21 @@ def test_running_jerk_and_window_match_the_batch_versions():
     assert len(w) == 50 and sorted(w.values()) == list(range(70, 120))
 
 
+def test_running_jerk_of_a_stream_at_twice_the_rate_is_per_frame_of_the_papers():
+    # the same smooth motion sampled at 60 Hz: per sample its jerk index is an eighth of the 30 Hz one's; every
+    # other sample, it is that
+    def motion(hz: float) -> np.ndarray:
+        t = np.arange(int(6 * hz)) / hz
+        return np.stack([np.sin(2 * np.pi * 0.8 * t), np.cos(2 * np.pi * 0.5 * t) * 0.7], axis=1)
+
+    ref = jerk_index(motion(30.0))
+    rj = RunningJerk(every=2)
+    for row in motion(60.0):
+        rj.add(row)
+    assert rj.value == pytest.approx(ref, rel=1e-9)
+    assert jerk_index(motion(60.0)) < 0.2 * ref
+
+
 def test_lag_frames_finds_a_delay_that_dtw_hides():
     from shared.metrics import lag_frames, mse, mse_dtw
 
