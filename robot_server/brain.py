@@ -113,12 +113,12 @@ class BrainConfig:
     gap_error_s: float = 1.5  # ... the predictors' errors averaged over this long
     gap_process_noise: float = 1e-2  # ... the Kalman filters' (the dropout experiment's tuned baseline on Bandai)
     gap_measurement_noise: tuple[float, ...] = (1e-5, 1e-3, 3e-2, 1e-1)  # ... one filter per sensor noise assumed
-    gap_horizons: int = 4  # ... the predictors scored at each gap length up to this many ticks (1: one score)
+    gap_horizons: int = 4  # ... the predictors scored at each gap length up to this many steps (1: one score)
     # and weighted by their errors at the gap's length so far (1: one error for every length, the weights fixed for
-    # a gap)
-    gap_weight_rate: float = 0.3  # ... how far the weights move each lost tick towards the gap length's (1: at once)
+    # a gap). The predictors take a step a frame period (a tick at 30 Hz, every other at 60), or a tick below 30 Hz
+    gap_weight_rate: float = 0.3  # ... how far the weights move each lost step towards the gap length's (1: at once)
     gap_gp_ells: tuple[float, ...] = (3.0, 4.0, 6.0, 8.0)  # ... and Gaussian-process predictors, one a length scale
-    # [ticks] (`shared.policies.GaussianProcessBank`, of the last received poses; empty: none, the blend before
+    # [steps] (`shared.policies.GaussianProcessBank`, of the last received poses; empty: none, the blend before
     # 2026-12-23). On the 62 Bandai validation takes (two masks, medians): raw MSE 2.5-38% lower and jerk 8-21% lower
     # at P 0.3-0.9, 3% more error at P 0.1; on the synthetic validation sets (a noisy sensor) within 3%
     fresh_pose: Literal["filtered", "received"] = "filtered"  # anchored: what a fresh tick's command follows
@@ -176,7 +176,7 @@ class BrainConfig:
             raise ConfigError(f"--brain.gap-weight-rate must be in (0, 1], got {self.gap_weight_rate}")
         require_positive("--brain.gap-process-noise", self.gap_process_noise)
         if any(not (np.isfinite(ell) and ell > 0) for ell in self.gap_gp_ells):
-            raise ConfigError(f"--brain.gap-gp-ells needs positive length scales [ticks], got {self.gap_gp_ells}")
+            raise ConfigError(f"--brain.gap-gp-ells needs positive length scales [steps], got {self.gap_gp_ells}")
         if not self.gap_measurement_noise or min(self.gap_measurement_noise) <= 0:
             raise ConfigError(f"--brain.gap-measurement-noise needs positive values, got {self.gap_measurement_noise}")
 
