@@ -118,7 +118,7 @@ def test_joint_safety_limits_and_velocity():
     (["--search.elite", "40"], "--search.elite must lie in [1, --search.population = 32]"),
     (["--search.budget-ms", "0"], "--search.budget-ms must be positive"),
     (["--brain.gap-measurement-noise", "1e-5", "0"], "--brain.gap-measurement-noise needs positive values"),
-    (["--brain.gap-gp-ells", "4", "0"], "--brain.gap-gp-ells needs positive length scales [ticks], got (4.0, 0.0)"),
+    (["--brain.gap-gp-ells", "4", "0"], "--brain.gap-gp-ells needs positive length scales [steps], got (4.0, 0.0)"),
     (["--brain.reanchor-keep", "1"], "--brain.reanchor-keep must be in [0, 1), got 1.0"),
     (["--brain.recall-sharpness", "0"], "--brain.recall-sharpness must be positive (or None to recall the best node"),
     (["--brain.recall-min-hits", "0"], "--brain.recall-min-hits must be at least 1, got 0"),
