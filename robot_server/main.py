@@ -113,6 +113,11 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
     robot = SimRobot(tick_hz=tick_hz)
     log("robot: building the pipeline (the first run on a machine also compiles its numeric kernels, 20-30 s)")
     pipeline = Pipeline(models, associator, cfg.pipeline, DEFAULT_BOUNDARY, robot.limits(), robot.qpos)
+    fitted, asked = pipeline.search_cfg, cfg.pipeline.search
+    if fitted != asked:
+        log(f"robot: a replan has {fitted.budget_ms:.1f} ms (hard limit {fitted.limit_ms:.1f}) at {tick_hz:g} Hz, "
+            f"to end before the next tick (--search.budget-ms {asked.budget_ms:g} and --search.limit-ms "
+            f"{asked.limit_ms:g} are for a longer period)")
     audience = make_audience(cfg.audience, AUDIENCE_SOURCES, {"scenario": cfg.scenario, "seed": cfg.pipeline.seed,
                                                                "sequences": cfg.scenario_sequences, "fps": tick_hz})
     loss = make_loss(cfg.loss_rate, cfg.burst_len, cfg.loss_seed)

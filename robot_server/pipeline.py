@@ -134,9 +134,10 @@ class Pipeline:
                            if body is not None and safety.model == "body" else None)
         self.guard = (JointGuard(body, boundary, safety, self.limits, cfg.max_joint_speed_rad_s / cfg.tick_hz)
                       if body is not None and safety.guard else None)
+        self.search_cfg = cfg.search.within(1e3 / cfg.tick_hz)  # a replan fits in what the tick leaves of its period
         self.brain = Brain(decoder, associator, boundary, rest_style(models.gesture_encoder), cfg=cfg.brain,
-                           search_cfg=cfg.search, clock=clock, tick_hz=cfg.tick_hz, seed=cfg.seed, anchored=anchored,
-                           constraint=self.constraint)
+                           search_cfg=self.search_cfg, clock=clock, tick_hz=cfg.tick_hz, seed=cfg.seed,
+                           anchored=anchored, constraint=self.constraint)
         self.joints = JointCommand(self.limits, cfg.tick_hz, cfg.max_joint_speed_rad_s, initial_q, self.brain.rest,
                                    guard=self.guard)
         self.head = (0.0, 0.0)  # the neck's target: the operator's head, held and rested like the arms

@@ -8,7 +8,7 @@ import time
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import minimize
@@ -36,7 +36,9 @@ class SearchConfig:
     gamma: float = 0.5  # stop once some F_i < gamma (one collision point costs 1, so F < 0.5 means none)
     max_iterations: int = 12  # generations per replan at most (the budget may stop it sooner)
     budget_ms: float | None = 25.0  # wall-clock budget per replan (the p99 of its time); None: the iteration cap alone
+    # A live robot's replan runs in what is left of its tick's period (`within`): at most 3/4 of it (25 ms at 30 Hz)
     limit_ms: float = 30.0  # hard wall-clock limit per replan, kept through a stall of --search.stall-ms
+    # ... at most 9/10 of the tick's period (30 ms at 30 Hz)
     stall_ms: float = 7.0  # the pause a generation may suffer when the machine takes the core away
     # (a 2-core VM: +4-6.5 ms of steal time, about once in 1500 generations of 3 ms)
     margin_m: float = 0.02  # the search aims this far inside the boundary, so decoding noise stays inside
@@ -57,6 +59,20 @@ class SearchConfig:
         if self.budget_ms is not None and not (self.limit_ms >= self.budget_ms and self.stall_ms >= 0):
             raise ConfigError(f"--search.limit-ms must be at least --search.budget-ms = {self.budget_ms} and "
                               f"--search.stall-ms at least 0, got {self.limit_ms} and {self.stall_ms}")
+
+
+    def within(self, period_ms: float) -> SearchConfig:
+        """This config with its budget and hard limit cut to fit a tick of `period_ms`, so a replan (which runs
+        once the tick's command is out) ends before the next tick is due: at most `BUDGET_SHARE` and `LIMIT_SHARE`
+        of the period (the same as these at 30 Hz; at 60 Hz a 25 ms replan made every replan's next tick late)."""
+        if self.budget_ms is None:
+            return self
+        limit = min(self.limit_ms, LIMIT_SHARE * period_ms)
+        return replace(self, budget_ms=min(self.budget_ms, BUDGET_SHARE * period_ms, limit), limit_ms=limit)
+
+
+BUDGET_SHARE = 0.75  # of a tick's period, a replan's budget at most (`SearchConfig.within`)
+LIMIT_SHARE = 0.9  # ... and its hard limit
 
 
 @dataclass(frozen=True)

@@ -85,6 +85,7 @@ def test_tick_hz_reaches_the_watchdog(launcher, endpoint, tmp_path):
     """`plbm-robot --tick-hz 60`: the hold and rest times stay in seconds (one config owns the rate)."""
     robot = _robot(launcher, endpoint, tmp_path, "--tick-hz", "60", "--brain.hold-s", "0.5", "--brain.rest-s", "2.0")
     robot.wait_for("robot: listening", 60)
+    assert "a replan has 12.5 ms (hard limit 15.0) at 60 Hz" in robot.text()  # the search fits a 16.7 ms tick
     op = _operator(launcher, endpoint, tmp_path, "operator", "--duration-s", "3")
     assert op.popen.wait(60) == 0
     time.sleep(3.0)

@@ -272,6 +272,7 @@ def test_the_pipeline_owns_rate_and_seed(setup):
         pipe.step(StyleInput(z_g[0], z_f[0]), z_a[0])
         sources = [pipe.step(None).brain.source for _ in range(int(2 * hz))]
         assert sources.index("rest") == int(1.0 * hz)  # nothing to recall from: the last style until rest_s
+        assert pipe.brain.searcher.cfg == PipelineConfig().search.within(1e3 / hz)  # a replan fits in a tick
     draws = [Pipeline(m, Associator(AssociatorConfig(sizes=(16, 16, z_g.shape[1]))),
                       PipelineConfig(seed=s)).brain.rng.random() for s in (1, 1, 2)]
     assert draws[0] == draws[1] != draws[2]

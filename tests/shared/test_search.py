@@ -85,6 +85,18 @@ def test_a_generation_stalled_by_the_machine_keeps_the_replan_within_its_limit(m
     assert max(_search_with_a_stall(models, replace(cfg, stall_ms=0.0), k).elapsed_ms for k in range(12)) > 30.0
 
 
+def test_a_replan_fits_the_ticks_period():
+    # the replan runs once the tick's command is out, in what is left of the period: at 30 Hz the defaults are that
+    # (25 ms, 30 at most), at 60 Hz they would make the next tick late, so they are cut to 3/4 and 9/10 of 16.7 ms
+    cfg = SearchConfig()
+    assert cfg.within(1e3 / 30.0) == cfg
+    fitted = cfg.within(1e3 / 60.0)
+    assert (fitted.budget_ms, fitted.limit_ms) == (pytest.approx(12.5), pytest.approx(15.0))
+    assert replace(cfg, budget_ms=None).within(1e3 / 60.0).budget_ms is None  # the iteration cap alone: no clock
+    short = replace(cfg, budget_ms=5.0, limit_ms=8.0)
+    assert short.within(1e3 / 60.0) == short  # a budget that fits already is the user's
+
+
 def test_a_gliding_rollout_is_the_rollout_of_the_glided_styles(models):
     """The search projects a style as the robot's low-pass feeds it: from the current style, a fraction a a frame."""
     dec = models.decoder
