@@ -93,7 +93,9 @@ def print_summary(s: dict[str, Any]) -> None:
     print(f"\nPLBM demo: {s['seconds']:.1f} s, netem loss {s['loss_rate']:g}")
     why = f" {s['rejected']}" if s["rejected"] else ""  # the reasons, when there are any
     print(f"  frames: received {s['received']}, accepted {s['accepted']}, rejected {sum(s['rejected'].values())}{why}")
-    print("  ticks:  " + ", ".join(f"{k} {v} ({100 * v / total:.0f}%)" for k, v in t.items()))
+    from robot_server.loop import ticks_line  # the robot's own wording
+
+    print("  ticks:  " + ticks_line(s))
     print(f"  safety: crossings before the clamp {s['crossings_pre_clamp']} ({s['crossing_ticks']} ticks), clamp ticks "
           f"{s['clamp_ticks']}, replans {s['replans']}; executed collision points {s['executed_collision_points']}, "
           f"contacts table {s['contacts_table']} audience {s['contacts_audience']} self {s['contacts_self']}; "

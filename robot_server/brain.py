@@ -290,6 +290,8 @@ class BrainCounters:
     not_learned_no_face: int = 0  # ... the frame carried no operator face (none seen lately)
     recalled_arms_away: int = 0  # frames with both of the operator's arms out of view whose gesture was recalled
     poseless: int = 0  # anchored decoding: fresh frames without the operator's pose, decoded from their style
+    between_frames: int = 0  # "last" ticks without a frame that lost none: at a tick rate above the frames' (60 Hz
+    # and frames at 30: every other tick), the ticks between two frames, counted as "last" in `ticks` too
 
 
 class Brain:
@@ -484,6 +486,9 @@ class Brain:
         out.pose, out.clamped = self.clamp(pose)
         out.style, out.rest_weight = style, self.rest_weight
         self.counters.ticks[source] += 1
+        n = self.ticks_since_frame
+        self.counters.between_frames += int(source == "last" and frame is None and n is not None and n > 0
+                                            and self._gap_periods(n) == self._gap_periods(n - 1))
         self.counters.clamped += int(out.clamped)
         return out
 

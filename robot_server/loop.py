@@ -379,6 +379,16 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
     return out
 
 
+def ticks_line(s: dict[str, Any]) -> str:
+    """The summary's ticks by source, for a person: "fresh 310 (43%), last 110 (15%), ..."; above the frames' rate
+    the ticks between two frames are said, so a 60 Hz robot's "last" is not read as lost frames."""
+    t, between = s["ticks"], s.get("ticks_between_frames", 0)
+    total = max(sum(t.values()), 1)
+    return ", ".join(f"{k} {v} ({100 * v / total:.0f}%" + (f"; {between} of them between two frames" if
+                                                            k == "last" and between else "") + ")"
+                     for k, v in t.items())
+
+
 def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: TickLog, seconds: float
               ) -> dict[str, Any]:
     """The exit summary's figures: counters, safety where it can fail, smoothness, timing (DESIGN §6)."""
@@ -395,6 +405,7 @@ def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: Ti
         "shim_dropped": receiver.shim_dropped,
         "overwritten": receiver.overwritten,
         "ticks": dict(brain.counters.ticks),
+        "ticks_between_frames": brain.counters.between_frames,  # of the ticks, those between two frames (above 30 Hz)
         "decoder_mode": pipeline.cfg.decoder.mode,
         "poseless_frames": brain.counters.poseless,  # anchored: fresh frames without a pose, decoded from the style
         "replans": brain.counters.replans,

@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import tyro
 
 from robot_server.audience import AUDIENCE_SOURCES, check_audience, make_audience
-from robot_server.loop import LoopTiming, TickLog, robot_loop, summarize
+from robot_server.loop import LoopTiming, TickLog, robot_loop, summarize, ticks_line
 from robot_server.pipeline import Pipeline, PipelineConfig
 from robot_server.receiver import ClockProbe, Receiver
 from robot_server.recording import ViewConfig, make_recorder, render_video
@@ -213,7 +213,7 @@ def human_summary(s: dict[str, Any]) -> str:
     lines = [
         f"robot: {s['seconds']:.1f} s, {s['accepted']} frames accepted of {s['received']}"
         + (f" (rejected: {s['rejected']})" if s["rejected"] else ""),
-        "robot: ticks " + ", ".join(f"{k} {v} ({100 * v / total:.0f}%)" for k, v in t.items()),
+        "robot: ticks " + ticks_line(s),
         f"robot: safety: executed collision points {s['executed_collision_points']}, contacts table "
         f"{s['contacts_table']} audience {s['contacts_audience']} self {s['contacts_self']}; replans "
         f"{s['replans']}, last-line cuts on {s['guard_ticks']} of {total} ticks "

@@ -716,3 +716,21 @@ def test_what_the_frames_count_keeps_its_time_at_any_tick_rate(setup):
     assert b60._gap_fill is not None and b30._gap_fill is not None
     assert b60._gap_fill.rate == pytest.approx(b30._gap_fill.rate)  # the predictors step once a frame at 60 Hz
     assert kept30 == pytest.approx(b30._keep(), rel=1e-6) and kept60 == pytest.approx(b60._keep(), rel=1e-6)
+
+
+def test_the_ticks_between_two_frames_are_counted_apart_from_lost_frames(setup):
+    """At 60 Hz with frames at 30, every other tick has no frame and lost none: the summary says how many of its
+    "last" ticks were such ticks, so they are not read as lost frames (none at 30 Hz)."""
+    from robot_server.loop import ticks_line
+
+    m, _, z_g, z_f, z_a = setup
+    a = Associator(AssociatorConfig(sizes=(m.face_encoder.style_size,) * 2 + (m.gesture_encoder.style_size,)))
+    frames = [1, 0, 1, 0, 0, 0, 1, 0]  # a frame every other tick, and one lost (ticks 4-5: one frame period)
+    for hz, between in ((60.0, 4), (30.0, 0)):
+        brain = Brain(m.decoder, a, DEFAULT_BOUNDARY, rest_style(m.gesture_encoder), tick_hz=hz)
+        for t, fresh in enumerate(frames):
+            brain.tick(StyleInput(z_g[t], z_f[t]) if fresh else None, z_a[t])
+        assert brain.counters.between_frames == between, hz
+    summary = {"ticks": {"fresh": 3, "last": 5, "recalled": 0, "rest": 0}, "ticks_between_frames": 4}
+    assert ticks_line(summary) == ("fresh 3 (38%), last 5 (62%; 4 of them between two frames), recalled 0 (0%), "
+                                   "rest 0 (0%)")
