@@ -345,6 +345,7 @@ class Brain:
         self._correction = np.zeros_like(self.rest_z)  # follow_correction: added to the style, fading
         self._commit_left = 0  # follow_correction: ticks the correction is kept whole before it may fade
         self._commit_ticks = max(1, round(cfg.commit_frames * tick_hz / FRAME_HZ))  # commit_frames in ticks
+        self._steps_hz = min(tick_hz, FRAME_HZ)  # the gap fill's steps a second: a tick each, a frame period at most
         self.search_ms: deque[float] = deque(maxlen=100_000)  # wall time of the recent replans
         self._smoothed: np.ndarray | None = None
         self._free_state = self.state.copy()  # relax: the decoder run on the operator's styles without the search
@@ -488,7 +489,7 @@ class Brain:
         self.counters.ticks[source] += 1
         n = self.ticks_since_frame
         self.counters.between_frames += int(source == "last" and frame is None and n is not None and n > 0
-                                            and self._gap_periods(n) == self._gap_periods(n - 1))
+                                            and self._between_frames(n))
         self.counters.clamped += int(out.clamped)
         return out
 
@@ -506,8 +507,8 @@ class Brain:
 
     def _new_gap_fill(self, initial: np.ndarray) -> GapPredictors:
         cfg = self.cfg
-        steps_hz = min(self.tick_hz, FRAME_HZ)  # the predictors take a step a tick, or a frame period at most
-        return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise, cfg.gap_error_s * steps_hz,
+        return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise,
+                             cfg.gap_error_s * self._steps_hz,
                              horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate,
                              gp_ells=cfg.gap_gp_ells)
 
@@ -532,9 +533,9 @@ class Brain:
         # a tick between two of the frames' periods, at a tick rate above theirs (60 Hz: every other tick without a
         # frame): it holds the last command, and is neither a frame delivered nor one lost
         held = (not posed and self._gap_fill is not None and fill and not self._handed_over and last is not None
-                and self._gap_periods(self._gap_frames + 1) == self._gap_periods(self._gap_frames))
+                and self._between_frames(self._gap_frames + 1))
         if not held:
-            window = min(self.tick_hz, FRAME_HZ) * cfg.reanchor_loss_window_s  # frame periods
+            window = self._steps_hz * cfg.reanchor_loss_window_s  # frame periods
             self._delivered_n += 1  # a link is trusted until it drops frames: the share starts at 1 with the weight
             # of a sixth of the window, then is the mean of the periods since, then of the window's
             rate = max(1.0 / (self._delivered_n + window / 6.0), 1.0 / window)
@@ -604,6 +605,11 @@ class Brain:
             return self._last_command
         self._last_command = command
         return command
+
+    def _between_frames(self, ticks: int) -> bool:
+        """Whether the `ticks`-th tick since the last frame opens no new frame period (above 30 Hz: the tick between
+        two frames, no frame lost)."""
+        return self._gap_periods(ticks) == self._gap_periods(ticks - 1)
 
     def _gap_periods(self, ticks: int) -> int:
         """How many of the decoder's frame periods `ticks` ticks of a gap span: the ticks themselves at 30 Hz, one
