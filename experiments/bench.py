@@ -27,6 +27,21 @@ def pct(samples: np.ndarray, q: float) -> float:
     return round(float(np.percentile(samples, q)), 3)
 
 
+AVX512_KERNELS = frozenset({"SkylakeX", "Cooperlake", "SapphireRapids"})  # OpenBLAS's cores with AVX-512 kernels
+
+
+def blas_kernel() -> str:
+    """The kernels numpy's BLAS runs (OpenBLAS's core name, as threadpoolctl reads it), or "unknown". OpenBLAS picks
+    them when it loads, by the CPU or by `OPENBLAS_CORETYPE` in the environment: a machine that pins an older core
+    there (as this project's does, against older builds' faults) runs the rollout's GEMMs at that core's speed."""
+    from threadpoolctl import threadpool_info
+
+    for lib in threadpool_info():
+        if lib.get("user_api") == "blas":
+            return str(lib.get("architecture") or lib.get("internal_api") or "unknown")
+    return "unknown"
+
+
 def bench_models() -> dict[str, float]:
     """Encoder step (one frame in, one style out), decoder step (batch 1), batched rollout 64 x 20."""
     from shared.data.synth_gestures import gesture_corpus
@@ -64,6 +79,7 @@ def bench_models() -> dict[str, float]:
         "decoder_rollout_ms_p50": pct(roll_us / 1e3, 50), "decoder_rollout_ms_p99": pct(roll_us / 1e3, 99),
         "decoder_rollout_gemm_ms_p50": pct(gemm_us / 1e3, 50),
         "decoder_rollout_over_gemm_p50": round(float(np.median(roll_us) / np.median(gemm_us)), 3),
+        "blas_avx512_kernels": float(blas_kernel() in AVX512_KERNELS),
     }
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import functools
 import inspect
 import json
+import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -103,8 +105,11 @@ def bench(only: list[str] | None = None, json_out: JsonFlag = False) -> None:
         only: run only these groups.
         json_out: print one flat JSON object, metric name -> number.
     """
-    from experiments.bench import run
+    from experiments.bench import blas_kernel, run
 
+    forced = os.environ.get("OPENBLAS_CORETYPE")
+    print(f"bench: numpy's BLAS runs OpenBLAS's {blas_kernel()} kernels"
+          + (f" (OPENBLAS_CORETYPE={forced} in the environment)" if forced else ""), file=sys.stderr)
     figures = run(only)
     if json_out:
         print(json.dumps(figures, indent=2))
