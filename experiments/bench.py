@@ -33,7 +33,8 @@ AVX512_KERNELS = frozenset({"SkylakeX", "Cooperlake", "SapphireRapids"})  # Open
 def blas_kernel() -> str:
     """The kernels numpy's BLAS runs (OpenBLAS's core name, as threadpoolctl reads it), or "unknown". OpenBLAS picks
     them when it loads, by the CPU or by `OPENBLAS_CORETYPE` in the environment: a machine that pins an older core
-    there (as this project's does, against older builds' faults) runs the rollout's GEMMs at that core's speed."""
+    there (as the one this project is built on does, against older builds' faults) runs the rollout's GEMMs at
+    that core's speed."""
     from threadpoolctl import threadpool_info
 
     for lib in threadpool_info():

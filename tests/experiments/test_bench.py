@@ -15,7 +15,7 @@ from experiments.bench import blas_kernel
 
 def _has_avx2() -> bool:
     try:
-        return platform.machine() == "x86_64" and " avx2 " in Path("/proc/cpuinfo").read_text() + " "
+        return platform.machine() == "x86_64" and "avx2" in Path("/proc/cpuinfo").read_text().split()
     except OSError:
         return False
 
