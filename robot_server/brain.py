@@ -529,12 +529,11 @@ class Brain:
         cfg = self.cfg
         blend = cfg.gap_fill == "predictors"
         posed = frame is not None and frame.pose is not None
-        last = self._last_command
         # a tick between two of the frames' periods, at a tick rate above theirs (60 Hz: every other tick without a
         # frame): it holds the last command, and is neither a frame delivered nor one lost
-        held = (not posed and self._gap_fill is not None and fill and not self._handed_over and last is not None
-                and self._between_frames(self._gap_frames + 1))
-        if not held:
+        hold = (self._last_command if not posed and self._gap_fill is not None and fill and not self._handed_over
+                and self._between_frames(self._gap_frames + 1) else None)
+        if hold is None:
             window = self._steps_hz * cfg.reanchor_loss_window_s  # frame periods
             self._delivered_n += 1  # a link is trusted until it drops frames: the share starts at 1 with the weight
             # of a sixth of the window, then is the mean of the periods since, then of the window's
@@ -546,8 +545,8 @@ class Brain:
             self._gap_frames += 1
             if self._gap_fill is None:
                 return predicted
-            if held and last is not None:
-                base = last - self._offset  # the predictors take a tick a frame period
+            if hold is not None:
+                base = hold - self._offset  # the predictors take a tick a frame period
             elif fill and not self._handed_over:
                 base = self._gap_fill.lost(predicted)
             else:  # a fill is a guess for a short loss: a long one, or a decoupled operator, is the decoder's
@@ -601,8 +600,8 @@ class Brain:
             self._offset = o0 * _min_jerk_rest(k + 2, self.tick_hz * self._offset_tau_s)
         else:
             self._offset *= np.exp(-1.0 / (self.tick_hz * max(self._offset_tau_s, 1e-9)))
-        if held and self._last_command is not None:
-            return self._last_command
+        if hold is not None:
+            return hold
         self._last_command = command
         return command
 
