@@ -13,18 +13,18 @@ from typing import Literal
 
 import numpy as np
 
+from robot_server.anchoring import Anchoring
+from robot_server.relaxation import Relaxation
 from shared.associator import Associator
 from shared.boundary import Box
 from shared.data.synth_gestures import GestureSynth, Segment, Subject, rest_pose
 from shared.errors import ConfigError, require_positive
-from shared.features import DEFAULT_GEOMETRY, ArmGeometry, arm_points, renormalize, slerp
+from shared.features import DEFAULT_GEOMETRY, ArmGeometry, renormalize, slerp
 from shared.models.decoder import Decoder
 from shared.models.encoder import FRAME_HZ, Encoder
-from shared.policies import GapPredictors, ReactiveClamp
-from shared.search import CollisionSearch, Constraint, SearchConfig, SearchResult, count_outside, nearest_inside
+from shared.policies import ReactiveClamp
+from shared.search import CollisionSearch, Constraint, SearchConfig, SearchResult
 
-_ARMS = (slice(0, 9), slice(9, 18))  # the left and the right arm's three limb vectors
-_RELAX_GRID = 8  # blends per arm and round of the relaxation
 SOURCES: tuple[str, ...] = ("fresh", "last", "recalled", "rest")
 
 
@@ -212,30 +212,6 @@ class TickOutput:
     pre_clamp: np.ndarray | None = None  # the command before the reactive clamp (where crossings are counted)
 
 
-def _blend(pose: np.ndarray, free: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Each arm of `pose` moved towards `free` by its weight (0: pose, 1: free), on the unit sphere per limb."""
-    out = pose.copy()
-    for arm, cols in enumerate(_ARMS):
-        out[cols] += weights[arm] * (free - pose)[cols]
-    return renormalize(out)
-
-
-def _min_jerk_rest(k: int, ticks: float) -> float:
-    """What is left of an offset k ticks into a minimum-jerk glide that lasts `ticks` (1 - 10x^3 + 15x^4 - 6x^5,
-    x = k / (ticks + 1)); 0 from the end on."""
-    x = min(k / (max(ticks, 0.0) + 1.0), 1.0)
-    return 1.0 - x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
-
-
-def _keep_of_received(keep: float, start: np.ndarray, estimate: np.ndarray, received: np.ndarray) -> float:
-    """The share of the offset `start - estimate` a glide keeps so that the command keeps `keep` of `start -
-    received` in all: the estimate (a filtered pose) already leans a share a of the way from the received pose
-    towards `start` (its offset projected on start's, 0 to 1), so the share is max(keep - a, 0) / (1 - a)."""
-    span = start - received
-    lean = float(np.clip(np.dot(estimate - received, span) / max(float(np.dot(span, span)), 1e-12), 0.0, 0.999))
-    return max(keep - lean, 0.0) / (1.0 - lean)
-
-
 def rest_style(encoder: Encoder, seed: int = 0) -> np.ndarray:
     """The settled style of the rest pose."""
     clip = GestureSynth().clip([Segment("rest", 3.0)], Subject(), np.random.default_rng(seed), noisy=False)
@@ -308,16 +284,7 @@ class Brain:
         self.cfg = cfg
         self.tick_hz = tick_hz
         self.anchored = anchored  # re-anchor the decoder on every received pose (its decoder was trained for it)
-        self._offset = np.zeros(18)  # anchored: command minus received pose, decaying after a re-anchor
-        self._offset_tau_s = 0.0  # ... its decay's time constant (reanchor_s; recall_smoothing_s after a hand-over)
-        self._ramp: tuple[np.ndarray, int] | None = None  # ... or the offset a min-jerk glide started from, and the
-        # ticks since
-        self._handed_over = False  # anchored: past hold_s or decoupled, the decoder's own motion has the command
-        self._gap_frames = 0
-        self._delivered = 1.0  # anchored: the share of recent ticks with a received pose (`reanchor_keep_lossy`)
-        self._delivered_n = 0  # ... ticks averaged so far
-        self._gap_fill: GapPredictors | None = None  # anchored, gap_fill "predictors": what fills a gap
-        self._last_command: np.ndarray | None = None
+        self.anchoring = Anchoring(cfg, tick_hz)  # anchored: the command follows the received poses
         self.dec = decoder
         self.associator = associator
         self.boundary = boundary
@@ -345,36 +312,22 @@ class Brain:
         self._correction = np.zeros_like(self.rest_z)  # follow_correction: added to the style, fading
         self._commit_left = 0  # follow_correction: ticks the correction is kept whole before it may fade
         self._commit_ticks = max(1, round(cfg.commit_frames * tick_hz / FRAME_HZ))  # commit_frames in ticks
-        self._steps_hz = min(tick_hz, FRAME_HZ)  # the gap fill's steps a second: a tick each, a frame period at most
         self.search_ms: deque[float] = deque(maxlen=100_000)  # wall time of the recent replans
         self._smoothed: np.ndarray | None = None
-        self._free_state = self.state.copy()  # relax: the decoder run on the operator's styles without the search
-        self._clock, self._free_clock = DecoderClock(tick_hz), DecoderClock(tick_hz)  # both at the decoder's rate
-        self._free_smoothed: np.ndarray | None = None
-        # relax_nearest: the box the nearest pose keeps to, the distance's weights, each arm's last answer, the last
-        # relaxed command
-        self._near_box = boundary.shrunk(self.cfg.relax_margin_m)
-        self._near_weights = 1.0 / self.dec.pose_std.std ** 2
-        self._near_start: list[np.ndarray | None] = [None, None]
-        self._last_relaxed: np.ndarray | None = None
-        self.relax_weight = np.ones(2)  # relax: each arm's blend from the search's pose (0) to the unconstrained (1)
+        self._clock = DecoderClock(tick_hz)  # the decoder at its own rate
+        self.relaxation = Relaxation(decoder, boundary, geometry, cfg, tick_hz, self.state, DecoderClock(tick_hz))
 
     def start(self, context_raw: np.ndarray, style: np.ndarray | None = None) -> None:
         """Begin mid-motion (offline experiments): p raw poses as the boundary condition, no rest blend."""
         self.state = self.dec.init_state(self.dec.pose_std.apply(np.asarray(context_raw)))
         self.clamp.last_inside = self.clamp.clamp_start(np.asarray(context_raw)[-1])
         self.rest_weight = 0.0
-        self._free_state = self.state.copy()
         self._clock.reset()
-        self._free_clock.reset()
         if style is not None:
-            self.last_style = self._smoothed = self._free_smoothed = np.asarray(style, dtype=np.float64)
+            self.last_style = self._smoothed = np.asarray(style, dtype=np.float64)
             self.ticks_since_frame = 0
-        self._gap_fill, self._last_command, self._handed_over = None, None, False
-        if self.anchored and self.cfg.gap_fill == "predictors":  # the filter starts from the context, not from rest
-            context = renormalize(np.asarray(context_raw, dtype=np.float64))
-            self._gap_fill = self._new_gap_fill(context[0])
-            self._gap_fill.seed(context)
+        self.relaxation.restart(self.state, self.last_style if style is not None else None)
+        self.anchoring.restart(context_raw if self.anchored else None)  # its fill starts from the context, not rest
 
     # ------------------------------------------------------------------------------------------------------------
     def _recall(self, audience_z: np.ndarray | None) -> np.ndarray | None:
@@ -456,7 +409,8 @@ class Brain:
         # the style fed to the decoder glides towards the chosen one: a fresh style after a hold, a recalled node
         # after another, a search winner after the original would otherwise jump
         tau = self.cfg.recall_smoothing_s if source == "recalled" else self.cfg.style_smoothing_s
-        free_style = self._free_smoothed if source == "rest" and self._free_smoothed is not None else style
+        free = self.relaxation.free_smoothed
+        free_style = free if source == "rest" and free is not None else style
         if source == "rest" and self._smoothed is not None:
             style = self._smoothed  # the decoder keeps its last style; the output blends into the rest pose
         elif self.cfg.search:
@@ -466,17 +420,18 @@ class Brain:
         style = self._smoothed = self._low_pass(self._smoothed, style, tau)
         pose = self._clock.tick(lambda: self.dec.pose_std.invert(self.dec.step(self.state, style)))
         if self.cfg.relax and self.cfg.search and not self.anchored:
-            pose = self._relax(pose, free_style, tau)
+            pose = self.relaxation(pose, free_style, tau, self._low_pass)
         if self.anchored:
             # the fill carries a loss only while the watchdog still holds the last style; a fresh frame without
             # the operator's pose (an operator run with --no-publish-pose) is decoded from its style, as in `style`
             self.counters.poseless += int(source == "fresh" and not posed)
             trusted = posed or (source == "last" and frame is None and self.frame_age_s() <= self.cfg.hold_s)
-            pose = self._reanchor(pose, frame if source == "fresh" else None, fill=trusted)
+            received = frame.pose if source == "fresh" and frame is not None else None
+            pose = self.anchoring.command(pose, received, trusted, self._anchor)
             if self.cfg.relax and self.cfg.search and self.cfg.relax_nearest:
                 # the command follows the received poses, which the search cannot bend: near the boundary it is
                 # their nearest safe pose instead
-                pose = self._last_relaxed = self._nearest_inside(pose)
+                pose = self.relaxation.last = self.relaxation.nearest(pose)
         # the watchdog's rest: a smooth blend towards the rest pose, and back out when frames return
         step = 1.0 / (self.tick_hz * (self.cfg.rest_blend_s if source == "rest" else self.cfg.resume_blend_s))
         self.rest_weight = float(np.clip(self.rest_weight + (step if source == "rest" else -step), 0.0, 1.0))
@@ -489,7 +444,7 @@ class Brain:
         self.counters.ticks[source] += 1
         n = self.ticks_since_frame
         self.counters.between_frames += int(source == "last" and frame is None and n is not None and n > 0
-                                            and self._between_frames(n))
+                                            and self.anchoring.between_frames(n))
         self.counters.clamped += int(out.clamped)
         return out
 
@@ -505,184 +460,10 @@ class Brain:
         held, self._held_posed = self._held_posed, None
         return (held if held is not None and frame.lost == 0 else self._posed_ticks) + 1
 
-    def _new_gap_fill(self, initial: np.ndarray) -> GapPredictors:
-        cfg = self.cfg
-        return GapPredictors(initial, cfg.gap_process_noise, cfg.gap_measurement_noise,
-                             cfg.gap_error_s * self._steps_hz,
-                             horizons=cfg.gap_horizons, weight_rate=cfg.gap_weight_rate,
-                             gp_ells=cfg.gap_gp_ells)
-
-    def _keep(self) -> float:
-        """A short gap's glide keep: `reanchor_keep_lossy` on a link that delivers few frames, `reanchor_keep` on
-        one that delivers more, blended across `reanchor_lossy_band` (the share of recent ticks with a pose)."""
-        cfg = self.cfg
-        lo, hi = cfg.reanchor_lossy_band
-        w = min(max((self._delivered - lo) / (hi - lo), 0.0), 1.0)  # 0: lossy, 1: not
-        return cfg.reanchor_keep_lossy + w * (cfg.reanchor_keep - cfg.reanchor_keep_lossy)
-
-    def _reanchor(self, predicted: np.ndarray, frame: StyleInput | None, fill: bool = True) -> np.ndarray:
-        """Anchored decoding: a received pose replaces the decoder's own in its context, and the command follows it
-        (filtered as `GapPredictors` has it, with `fresh_pose` "filtered"; gliding from the gap's fill when a long
-        gap ends). Through a gap the command is the blend of `GapPredictors` (`gap_fill` "predictors") or the
-        decoder's continuation alone. Without `fill` (past hold_s, decoupled, recalling or resting) the decoder's own
-        motion takes the command over from the fill, gliding like a recalled style, as in `style` decoding."""
-        cfg = self.cfg
-        blend = cfg.gap_fill == "predictors"
-        posed = frame is not None and frame.pose is not None
-        # a tick between two of the frames' periods, at a tick rate above theirs (60 Hz: every other tick without a
-        # frame): it holds the last command, and is neither a frame delivered nor one lost
-        hold = (self._last_command if not posed and self._gap_fill is not None and fill and not self._handed_over
-                and self._between_frames(self._gap_frames + 1) else None)
-        if hold is None:
-            window = self._steps_hz * cfg.reanchor_loss_window_s  # frame periods
-            self._delivered_n += 1  # a link is trusted until it drops frames: the share starts at 1 with the weight
-            # of a sixth of the window, then is the mean of the periods since, then of the window's
-            rate = max(1.0 / (self._delivered_n + window / 6.0), 1.0 / window)
-            self._delivered += rate * (float(posed) - self._delivered)
-        if blend and self._gap_fill is None:
-            self._gap_fill = self._new_gap_fill(predicted)
-        if frame is None or frame.pose is None:
-            self._gap_frames += 1
-            if self._gap_fill is None:
-                return predicted
-            if hold is not None:
-                base = hold - self._offset  # the predictors take a tick a frame period
-            elif fill and not self._handed_over:
-                base = self._gap_fill.lost(predicted)
-            else:  # a fill is a guess for a short loss: a long one, or a decoupled operator, is the decoder's
-                if not self._handed_over and self._last_command is not None:
-                    self._offset, self._offset_tau_s = self._last_command - predicted, cfg.recall_smoothing_s
-                    self._ramp = None
-                self._handed_over, base = True, predicted
-        else:
-            received = renormalize(np.asarray(frame.pose, dtype=np.float64))
-            self._gap_frames = self._gap_periods(self._gap_frames)  # ticks faster than the frames: the frames'
-            # periods the gap spanned (the ticks between two frames are no gap to glide out of)
-            self.dec.anchor(self.state, self.dec.pose_std.apply(received))
-            self._clock.anchor(received)
-            start: np.ndarray | None = None  # where the command glides from after a gap
-            tau_s, ramp = cfg.reanchor_s, cfg.reanchor_profile == "min_jerk"
-            keep: float | None = None  # a short gap's geometric glide
-            if self._handed_over:  # the fill stood still meanwhile: it starts again from this pose; the command
-                # may be far from it, so it glides back as slowly as it left
-                start, tau_s = self._last_command, cfg.recall_smoothing_s
-                ramp = False
-                self._gap_fill = self._new_gap_fill(received) if blend else None
-                self._handed_over = False
-            elif self._gap_frames >= cfg.reanchor_gap_frames or (self._gap_frames > 0 and self._keep() > 0):
-                long_gap = self._gap_frames >= cfg.reanchor_gap_frames
-                if long_gap and cfg.reanchor_from == "command" and self._last_command is not None:
-                    start = self._last_command
-                else:
-                    start = renormalize(self._gap_fill.predict(predicted)) if self._gap_fill is not None else predicted
-                if not long_gap:  # a short gap's geometric glide: k of the offset left each tick
-                    ramp, keep = False, self._keep()
-                    tau_s = -1.0 / (FRAME_HZ * np.log(keep))  # k kept a frame period, at any tick rate
-            base = received
-            if self._gap_fill is not None:
-                estimate = self._gap_fill.received(received, predicted)
-                if cfg.fresh_pose == "filtered":
-                    base = renormalize(estimate)
-            if start is not None:
-                self._offset, self._offset_tau_s = start - base, tau_s
-                self._ramp = (self._offset, 0) if ramp else None
-                if ramp:
-                    self._offset = self._offset * _min_jerk_rest(1, self.tick_hz * tau_s)
-                elif keep is not None:
-                    if cfg.reanchor_keep_of == "received":
-                        keep = _keep_of_received(keep, start, base, received)
-                    self._offset = self._offset * keep
-            self._gap_frames = 0
-        command = renormalize(base + self._offset)
-        if self._ramp is not None:
-            o0, k = self._ramp
-            self._ramp = (o0, k + 1)
-            self._offset = o0 * _min_jerk_rest(k + 2, self.tick_hz * self._offset_tau_s)
-        else:
-            self._offset *= np.exp(-1.0 / (self.tick_hz * max(self._offset_tau_s, 1e-9)))
-        if hold is not None:
-            return hold
-        self._last_command = command
-        return command
-
-    def _between_frames(self, ticks: int) -> bool:
-        """Whether the `ticks`-th tick since the last frame opens no new frame period (above 30 Hz: the tick between
-        two frames, no frame lost)."""
-        return self._gap_periods(ticks) == self._gap_periods(ticks - 1)
-
-    def _gap_periods(self, ticks: int) -> int:
-        """How many of the decoder's frame periods `ticks` ticks of a gap span: the ticks themselves at 30 Hz, one
-        for two ticks at 60 Hz (the tick between two frames is no lost frame)."""
-        return ticks if self.tick_hz <= FRAME_HZ else int(ticks * FRAME_HZ / self.tick_hz + 1e-9)
-
-    def _relax(self, pose: np.ndarray, free_style: np.ndarray, tau_s: float) -> np.ndarray:
-        """The search's pose, each arm moved towards a target as far as its decoded points stay `relax_margin_m` inside
-        the boundary: the largest blend of a grid, then of a finer one, with no point outside. The target is the
-        unconstrained decoder's pose, or where that is near the boundary, its nearest pose inside (`relax_nearest`):
-        then the blend is whole and the command is that pose. The body, the table and the executed motion are the last
-        line's, which checks this command from the measured joints (a second check here cost a MuJoCo query a tick
-        and held the arms back further). A blend rises by at most 1 / `relax_return_s` a second, so an arm leaves
-        the search's motion smoothly when it is no longer needed."""
-        free_style = self._free_smoothed = self._low_pass(self._free_smoothed, free_style, tau_s)
-        free = self._free_clock.tick(lambda: self.dec.pose_std.invert(self.dec.step(self._free_state, free_style)))
-        if self.cfg.relax_nearest:
-            free = self._nearest_inside(free)
-
-        def outside(poses: np.ndarray) -> np.ndarray:  # the paper's test, with the margin: decoded points outside
-            return count_outside(poses, self._near_box, self.geometry)
-
-        step = 1.0 / (self.tick_hz * self.cfg.relax_return_s)
-        caps = np.minimum(1.0, self.relax_weight + step)
-        if np.all(caps >= 1.0) and outside(free[None, None])[0] == 0:
-            self.relax_weight[:] = 1.0
-            self._last_relaxed = free
-            return free
-        lo, hi = np.zeros(2), caps
-        for _ in range(2):  # each arm on a grid (the other at the search's pose), then on a finer one
-            alphas = np.linspace(lo, hi, _RELAX_GRID)  # (grid, arm)
-            cands = np.repeat(pose[None, None], _RELAX_GRID, 0).repeat(2, 1)  # (grid, arm, 18)
-            for arm, cols in enumerate(_ARMS):
-                cands[:, arm, cols] += alphas[:, arm, None] * (free - pose)[cols]
-            clear = outside(renormalize(cands).reshape(-1, 1, 18)).reshape(_RELAX_GRID, 2) == 0
-            for arm in range(2):
-                k = np.flatnonzero(clear[:, arm])
-                if len(k):
-                    lo[arm] = alphas[k[-1], arm]
-                    hi[arm] = alphas[min(k[-1] + 1, _RELAX_GRID - 1), arm]
-                else:
-                    hi[arm] = alphas[1, arm]
-        out = _blend(pose, free, lo)
-        if np.any(lo > 0) and outside(out[None, None])[0] > 0:  # the arms together collide: the one
-            lo[int(np.argmin(lo))] = 0.0  # that moved less goes back to the search's pose, then both if need be
-            out = _blend(pose, free, lo)
-            if outside(out[None, None])[0] > 0:
-                lo[:] = 0.0
-                out = pose
-        self.relax_weight[:] = lo
-        self._last_relaxed = out
-        return out
-
-    def _nearest_inside(self, free: np.ndarray) -> np.ndarray:
-        """The relaxation's target: each arm whose points come within `relax_margin_m` of the boundary moved to the
-        nearest pose whose points are that far inside, found for the unconstrained pose drawn towards the last
-        command (`relax_inertia`). An arm the solver fails on keeps the unconstrained pose (the blend then stops at
-        the boundary, as without this)."""
-        out = free.copy()
-        pts = arm_points(free, self.geometry)[:, 1:]
-        outside: np.ndarray = np.asarray(self._near_box.outside(pts).any(axis=(1, 2)))
-        k = self.cfg.relax_inertia
-        for arm, cols in enumerate(_ARMS):
-            if not outside[arm]:
-                self._near_start[arm] = None
-                continue
-            last = self._last_relaxed
-            target = free[cols] if last is None else (free[cols] + k * last[cols]) / (1 + k)
-            x = nearest_inside(target, arm, self.boundary, self.geometry, self._near_weights[cols],
-                               self.cfg.relax_margin_m, start=self._near_start[arm])
-            if x is not None:
-                out[cols] = x
-            self._near_start[arm] = x  # the next tick's solve starts here: it stays on this branch
-        return out
+    def _anchor(self, received: np.ndarray) -> None:
+        """Anchored decoding: a received raw pose (18,) replaces the decoder's newest in its context."""
+        self.dec.anchor(self.state, self.dec.pose_std.apply(received))
+        self._clock.anchor(received)
 
     def _gain(self, tau_s: float) -> float:
         """The style low-pass's step a tick for time constant `tau_s` > 0."""

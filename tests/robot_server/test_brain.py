@@ -232,16 +232,16 @@ def test_the_relaxation_brings_the_searched_command_back_towards_the_unconstrain
     for t in range(len(z_g)):
         frame = StyleInput(z_g[t], z_f[t])
         target = free.step(frame, z_a[t]).pre_clamp
-        before = blend.relax_weight.copy()
+        before = blend.relaxation.weight.copy()
         out = {"searched": searched.step(frame, z_a[t]).pre_clamp}
         for name, brain in relaxed.items():
             out[name] = brain.step(frame, z_a[t]).pre_clamp
             assert count_outside(out[name][None, None], DEFAULT_BOUNDARY, brain.geometry)[0] == 0
-        assert np.all(blend.relax_weight <= before + step + 1e-9)
-        weights.append(blend.relax_weight.copy())
-        blended += int(np.any(blend.relax_weight < 1.0))
+        assert np.all(blend.relaxation.weight <= before + step + 1e-9)
+        weights.append(blend.relaxation.weight.copy())
+        blended += int(np.any(blend.relaxation.weight < 1.0))
         nearest = relaxed["nearest"]
-        clear = not nearest._near_box.outside(arm_points(target, nearest.geometry)[:, 1:]).any()
+        clear = not nearest.relaxation.box.outside(arm_points(target, nearest.geometry)[:, 1:]).any()
         if clear and nearest.rest_weight == 0.0:  # (the first ticks blend out of the rest pose)
             np.testing.assert_allclose(out["nearest"], target, atol=1e-12)
             followed += 1
@@ -306,7 +306,7 @@ def test_anchored_decoding_follows_and_reanchors_without_a_jump(setup, gap_fill,
     out, offset = [], []
     for t in range(5, 150):
         out.append(pipe.step(None if t in gap else StyleInput(z[t], None, pose=feats[t])).brain.pose)
-        offset.append(float(np.abs(pipe.brain._offset).max()))  # what the next tick's command carries
+        offset.append(float(np.abs(pipe.brain.anchoring.offset).max()))  # what the next tick's command carries
     out = np.array(out)
     ramp = round(brain_cfg.reanchor_s * cfg.tick_hz)  # the glide's ticks
     assert offset[110 - 5] > 0.0  # the command glides ...
@@ -343,7 +343,7 @@ def test_a_short_gap_ends_in_a_geometric_glide_that_keeps_the_return_smooth(setu
         out, offset = [], []
         for t in range(5, 90):
             out.append(pipe.step(None if t in gap else StyleInput(z[t], None, pose=feats[t])).brain.pose)
-            offset.append(pipe.brain._offset.copy())
+            offset.append(pipe.brain.anchoring.offset.copy())
         runs[keep] = (np.array(out), np.array(offset))
     ret = 64 - 5  # the returning tick's index
     assert np.abs(runs[0.0][1]).max() == 0.0  # no glide: the received pose at once
@@ -374,8 +374,8 @@ def test_on_a_lossy_link_a_short_gaps_glide_keeps_the_lossy_share_and_on_a_good_
     for t in range(5, 245):  # 8 s at 1 frame in 6 (gaps of 5: short); the share starts at 1
         got = t % 6 == 0
         pipe.step(StyleInput(z[t], None, pose=feats[t]) if got else None)
-        offsets.append(pipe.brain._offset.copy())
-        keeps.append(pipe.brain._keep())
+        offsets.append(pipe.brain.anchoring.offset.copy())
+        keeps.append(pipe.brain.anchoring.keep())
     assert keeps[0] == pytest.approx(0.27) and keeps[-1] == pytest.approx(0.6)  # trusted until it drops frames
     with pytest.raises(ConfigError, match="reanchor-lossy-band"):
         BrainConfig(reanchor_lossy_band=(0.3, 0.2))
@@ -384,32 +384,9 @@ def test_on_a_lossy_link_a_short_gaps_glide_keeps_the_lossy_share_and_on_a_good_
     np.testing.assert_allclose(offsets[ret + 1], 0.6 * offsets[ret], rtol=1e-9, atol=1e-15)
     for t in range(245, 365):  # 4 s with every frame
         pipe.step(StyleInput(z[t], None, pose=feats[t]))
-    assert pipe.brain._keep() == pytest.approx(0.27)
-    pipe.brain._delivered = 0.25  # halfway across the band
-    assert pipe.brain._keep() == pytest.approx(0.5 * (0.6 + 0.27))
-
-
-def test_a_glide_keeps_its_share_of_the_offset_from_the_received_pose_counting_what_the_filter_keeps():
-    """reanchor_keep_of "received": a filtered estimate that already leans a share a of the way from the received
-    pose towards the fill's pose leaves the glide max(k - a, 0) / (1 - a) of its own offset, so the command keeps k
-    of the fill's offset from the received pose in all (what is off the line between them counts nothing)."""
-    from robot_server.brain import _keep_of_received
-
-    rng = np.random.default_rng(0)
-    k = 0.27
-    for lean in (0.0, 0.1, 0.2, 0.26, 0.3, 0.8):
-        received, start = rng.normal(size=18), rng.normal(size=18)
-        span = start - received
-        side = rng.normal(size=18)
-        side -= side @ span / (span @ span) * span
-        estimate = received + lean * span + 0.3 * side
-        share = _keep_of_received(k, start, estimate, received)
-        command = estimate + share * (start - estimate)
-        kept = (command - received) @ span / (span @ span)
-        assert kept == pytest.approx(max(k, lean), abs=1e-9), (lean, share)
-        assert 0.0 <= share <= k
-    received = rng.normal(size=18)
-    assert _keep_of_received(k, received, received, received) == pytest.approx(k)  # no offset: nothing to count
+    assert pipe.brain.anchoring.keep() == pytest.approx(0.27)
+    pipe.brain.anchoring.delivered = 0.25  # halfway across the band
+    assert pipe.brain.anchoring.keep() == pytest.approx(0.5 * (0.6 + 0.27))
 
 
 def test_on_a_noisy_sensor_the_returning_command_counts_what_the_filtered_pose_keeps(setup):
@@ -473,7 +450,7 @@ def test_a_loss_past_hold_s_hands_the_anchored_command_to_the_decoder_and_back_w
     out, handed = [], []
     for t in range(5, 260):
         out.append(pipe.step(None if t in loss else StyleInput(z[t], None, pose=feats[t])).brain.pose)
-        handed.append(pipe.brain._handed_over)
+        handed.append(pipe.brain.anchoring.handed_over)
     out_a, truth = np.array(out), feats[5:260]
     assert not any(handed[: 100 - 5 + 30]) and all(handed[100 - 5 + 31 : 190 - 5])  # handed over after 1 s
     assert not handed[-1]
@@ -523,18 +500,6 @@ def test_while_the_arms_gesture_is_recalled_for_an_operator_at_a_desk_the_head_f
         necks.append(out.q[:2])
     np.testing.assert_allclose(necks[-20:], [[0.3, 0.2]] * 20)  # held through the ticks without a frame too
     # (a decoupled operator's faces ahead: above)
-
-
-def test_the_minimum_jerk_glide_leaves_less_of_the_offset_each_tick_and_none_at_its_end():
-    from itertools import pairwise
-
-    from robot_server.brain import _min_jerk_rest
-
-    rest = [_min_jerk_rest(k, 3.0) for k in range(7)]
-    assert rest[0] == 1.0 and rest[4:] == [0.0, 0.0, 0.0]
-    assert all(a > b for a, b in pairwise(rest[:5]))
-    np.testing.assert_allclose(rest[2], 0.5)  # symmetric: half way at the middle of the ramp
-    np.testing.assert_allclose(rest[1] + rest[3], 1.0)
 
 
 def test_anchored_decoding_of_frames_without_a_pose_decodes_their_style(setup):
@@ -706,16 +671,18 @@ def test_what_the_frames_count_keeps_its_time_at_any_tick_rate(setup):
             frame = StyleInput(z_g[j], z_f[j], pose=pb.features[j]) if j > taken and j != 40 else None  # 40 lost
             taken = max(taken, j)
             pipe.step(frame, z_a[j])
-            offsets.append(float(np.linalg.norm(pipe.brain._offset)))
+            offsets.append(float(np.linalg.norm(pipe.brain.anchoring.offset)))
         back = 32 * per_frame - 1  # the tick frame 41 comes on, after the gap
         return pipe.brain, offsets[back + per_frame] / offsets[back]  # what is left a frame period after
 
     b30, kept30 = run(30.0)
     b60, kept60 = run(60.0)
     assert b60._commit_ticks == 2 * b30._commit_ticks == 2 * b30.cfg.commit_frames
-    assert b60._gap_fill is not None and b30._gap_fill is not None
-    assert b60._gap_fill.rate == pytest.approx(b30._gap_fill.rate)  # the predictors step once a frame at 60 Hz
-    assert kept30 == pytest.approx(b30._keep(), rel=1e-6) and kept60 == pytest.approx(b60._keep(), rel=1e-6)
+    assert b60.anchoring.gap_fill is not None and b30.anchoring.gap_fill is not None
+    # the predictors step once a frame at 60 Hz
+    assert b60.anchoring.gap_fill.rate == pytest.approx(b30.anchoring.gap_fill.rate)
+    assert kept30 == pytest.approx(b30.anchoring.keep(), rel=1e-6)
+    assert kept60 == pytest.approx(b60.anchoring.keep(), rel=1e-6)
 
 
 def test_the_ticks_between_two_frames_are_counted_apart_from_lost_frames(setup):
