@@ -93,7 +93,7 @@ def print_summary(s: dict[str, Any]) -> None:
     print(f"\nPLBM demo: {s['seconds']:.1f} s, netem loss {s['loss_rate']:g}")
     why = f" {s['rejected']}" if s["rejected"] else ""  # the reasons, when there are any
     print(f"  frames: received {s['received']}, accepted {s['accepted']}, rejected {sum(s['rejected'].values())}{why}")
-    from robot_server.loop import ticks_line  # the robot's own wording
+    from robot_server.status import ticks_line  # the robot's own wording
 
     print("  ticks:  " + ticks_line(s))
     print(f"  safety: crossings before the clamp {s['crossings_pre_clamp']} ({s['crossing_ticks']} ticks), clamp ticks "

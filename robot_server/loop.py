@@ -10,12 +10,14 @@ from typing import Any
 
 import numpy as np
 
+from robot_server.arrivals import FrameRate, PhaseLock
 from robot_server.audience import AudienceStyle
 from robot_server.brain import StyleInput
 from robot_server.pipeline import Pipeline
 from robot_server.receiver import Receiver
 from robot_server.retarget import forward
 from robot_server.sim import SimRobot
+from robot_server.status import Silence, burst_note, status_timing, unseen_note
 from shared.metrics import RunningJerk, Window, collision_points, percentiles
 from shared.models.encoder import FRAME_HZ
 from shared.policies import HoldLastPose, ReactiveClamp
@@ -78,166 +80,6 @@ class LoopTiming:
     status_every_s: float = 5.0  # one status line this often
     save_every_s: float = 10.0  # save the associator this often
     phase_lock: bool = True  # place the ticks just after the frames arrive (`PhaseLock`): the rate stays fixed
-
-
-class PhaseLock:
-    """Shift a fixed-rate tick's phase so each tick comes just after the operator's frame arrives.
-
-    Without it a frame waits for the next tick a uniform 0 to 1 period (33 ms at 30 Hz), the largest share of capture
-    to command. The recent arrivals it is given (the receiver keeps them) are taken as phases of the tick grid; the
-    tick goes to their `quantile` (so nearly every frame is in before its tick: one that misses waits a whole period)
-    plus `margin_s`.
-    Arrivals that do not keep the tick's rate (a 25 fps camera against a 30 Hz tick) spread over every phase; with
-    their concentration (the circular mean's length) below `min_concentration` there is nothing to lock to, and the
-    phase stays. Once locked, each tick moves at most `max_step_s`, so the tick intervals stay within the period +-
-    that while the phase follows the arrivals' slow drift; the tick that finds the lock moves the whole way at once
-    (one interval up to half a period longer or shorter), so an operator's first frames do not wait up to a period
-    each while the phase walks there.
-    """
-
-    def __init__(self, period_s: float, quantile: float = 0.995, margin_s: float = 1e-3,
-                 min_concentration: float = 0.35, max_step_s: float = 3e-3, min_frames: int = 6) -> None:
-        self.period_s = period_s
-        self.quantile = quantile
-        self.margin_s = margin_s
-        self.min_concentration = min_concentration
-        self.max_step_s = max_step_s
-        self.min_frames = min_frames  # arrivals needed before the phase moves (0.2 s at 30 Hz)
-        self.locked = False
-        self.concentration = 0.0
-
-    def _wrap(self, x: np.ndarray | float) -> Any:
-        return (x + self.period_s / 2) % self.period_s - self.period_s / 2
-
-    def correction_s(self, arrivals_s: np.ndarray, tick_s: float) -> float:
-        """How much later the ticks after `tick_s` (a deadline, same clock as the arrivals) should come [s]."""
-        a = np.asarray(arrivals_s, dtype=float)
-        if len(a) < self.min_frames:
-            self.locked = False
-            return 0.0
-        phase = (a - tick_s) % self.period_s
-        mean = np.exp(2j * np.pi * phase / self.period_s).mean()
-        self.concentration = float(abs(mean))
-        finding = not self.locked  # not held before this tick: if it holds now, this tick finds it
-        self.locked = self.concentration >= self.min_concentration
-        if not self.locked:
-            return 0.0
-        centre = float(np.angle(mean)) / (2 * np.pi) * self.period_s
-        spread = self._wrap(phase - centre)
-        k = min(len(spread) - 1, int(np.ceil(self.quantile * (len(spread) - 1))))  # the quantile, rounded up: a
-        # partition costs a tenth of np.quantile's 50 us a tick
-        want = float(self._wrap(centre + np.partition(spread, k)[k] + self.margin_s))
-        return want if finding else float(np.clip(want, -self.max_step_s, self.max_step_s))
-
-
-class FrameRate:
-    """The operator's capture rate from its frames' own stamps and sequence numbers (a run's first frame to its
-    newest, so lost frames do not bias it), and whether the robot's tick rate can lock onto it.
-
-    The phase lock needs the frames to come every tick or every k-th tick (a 15 fps camera at 30 Hz); a camera a
-    little slower than the tick (25 fps at 30 Hz) drifts through every phase, and each frame then waits up to a
-    tick for its use. That is worth telling the user once, with the rate that would lock."""
-
-    def __init__(self, tick_hz: float, min_s: float = 3.0, tolerance: float = 0.03) -> None:
-        self.tick_hz = tick_hz
-        self.min_s = min_s  # of a run's frames before its rate is known
-        self.tolerance = tolerance  # relative: a ratio of tick rate to frame rate this near an integer locks
-        self._first: tuple[int, int, int] | None = None  # run, seq, t_ns of the run's first frame
-        self._last: tuple[int, int] | None = None  # seq, t_ns of its newest
-        self._named = False  # this run's rate has been reported as one the tick cannot lock onto
-
-    def add(self, run: int, seq: int, t_ns: int) -> None:
-        """One received frame."""
-        if self._first is None or self._first[0] != run or self._last is None or seq <= self._last[0]:
-            self._first, self._last, self._named = (run, seq, t_ns), (seq, t_ns), False
-        else:
-            self._last = (seq, t_ns)
-
-    @property
-    def hz(self) -> float | None:
-        """The current run's frame rate [Hz], once it has lasted `min_s`; None before."""
-        if self._first is None or self._last is None:
-            return None
-        span_s = (self._last[1] - self._first[2]) / 1e9
-        return None if span_s < self.min_s else (self._last[0] - self._first[1]) / span_s
-
-    @property
-    def run(self) -> int | None:
-        """The run the rate is of."""
-        return None if self._first is None else self._first[0]
-
-    def hint(self) -> str | None:
-        """Once a run, when its rate is `unlockable`: what to tell the user; None otherwise."""
-        hz = self.hz
-        if self._named or hz is None or not self.unlockable():
-            return None
-        self._named = True
-        return (f"the operator's frames come at {hz:.1f} Hz and the robot ticks at {self.tick_hz:g} Hz: no phase lock "
-                f"can hold, so a frame waits up to a tick ({1e3 / self.tick_hz:.0f} ms) for its use; "
-                f"plbm-robot --tick-hz {hz:.0f} would use each one as it arrives")
-
-    def unlockable(self) -> bool:
-        """The frames come slower than the ticks, and not every k-th tick: no phase lock can hold."""
-        hz = self.hz
-        if hz is None or hz <= 0 or hz >= self.tick_hz * (1 - self.tolerance):
-            return False
-        ratio = self.tick_hz / hz
-        return abs(ratio - round(ratio)) > self.tolerance * ratio
-
-
-class Silence:
-    """Says when the operator's frames have stopped for the watchdog's rest time (the arms go to rest) and when they
-    come back, for the robot's log: the status line every 5 s shows the source, not since when."""
-
-    def __init__(self, rest_s: float) -> None:
-        self.rest_s = rest_s
-        self.last_frame_s: float | None = None
-        self.silent = False
-
-    def update(self, now_s: float, got_frame: bool) -> str | None:
-        """This tick's line, if any: the rest reached, or the frames back after it."""
-        if got_frame:
-            line = None
-            if self.silent and self.last_frame_s is not None:
-                line = f"the operator's frames are back after {now_s - self.last_frame_s:.1f} s"
-            self.silent, self.last_frame_s = False, now_s
-            return line
-        if self.last_frame_s is None or self.silent or now_s - self.last_frame_s < self.rest_s:
-            return None
-        self.silent = True
-        return f"no frame from the operator for {self.rest_s:g} s: the arms rest until frames come back"
-
-
-BURST_SHARE = 0.05  # frames overwritten before their tick, of those accepted since the last status line, that the
-# line tells of: a few are usual (a frame just after its tick's phase); more is frames coming in bursts
-
-
-def unseen_note(not_learned: int, recalled_away: int = 0) -> str:
-    """The status line's word on fresh frames the associator did not learn from since the last line, and on those
-    whose gesture it recalled since (both of the operator's arms out of their camera)."""
-    return ((f"; {not_learned} frames not learned from (an arm out of the operator's camera, sent at rest)"
-             if not_learned > 0 else "")
-            + (f"; {recalled_away} frames' gesture recalled (both of the operator's arms out of their camera)"
-               if recalled_away > 0 else ""))
-
-
-def burst_note(overwritten: int, accepted: int) -> str:
-    """The status line's word on frames that came in bursts since the last line (empty when few did): a link that
-    retransmits lost packets (Zenoh's TCP) holds frames back and lets them go together, and a tick uses the newest."""
-    if accepted <= 0 or overwritten < BURST_SHARE * accepted:
-        return ""
-    return (f"; {overwritten} of the {accepted} frames came in bursts, the older unused (a link losing packets? "
-            "docs/deployment.md)")
-
-
-def status_timing(slowest_ms: float, latest_ms: float, period_s: float) -> str:
-    """The status line's timing: the slowest tick and the latest wake-up since the last line, and a plain word when
-    the ticks fell behind the rate by more than a period (a machine whose cores other work keeps busy: a frame then
-    waits too, docs/deployment.md)."""
-    text = f"slowest tick {slowest_ms:.1f} ms, latest wake-up {latest_ms:.1f} ms"
-    if latest_ms > 1e3 * period_s:
-        text += " (behind the tick rate: the machine's cores are busy)"
-    return text
 
 
 def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience: Any, face_stream: Any,
@@ -377,16 +219,6 @@ def robot_loop(pipeline: Pipeline, receiver: Receiver, robot: SimRobot, audience
         latest_ms = max(latest_ms, late_ms)
         tick += 1
     return out
-
-
-def ticks_line(s: dict[str, Any]) -> str:
-    """The summary's ticks by source, for a person: "fresh 310 (43%), last 110 (15%), ..."; above the frames' rate
-    the ticks between two frames are said, so a 60 Hz robot's "last" is not read as lost frames."""
-    t, between = s["ticks"], s.get("ticks_between_frames", 0)
-    total = max(sum(t.values()), 1)
-    return ", ".join(f"{k} {v} ({100 * v / total:.0f}%" + (f"; {between} of them between two frames" if
-                                                            k == "last" and between else "") + ")"
-                     for k, v in t.items())
 
 
 def summarize(receiver: Receiver, pipeline: Pipeline, robot: SimRobot, ticks: TickLog, seconds: float

@@ -12,11 +12,12 @@ from typing import Annotated, Any
 import tyro
 
 from robot_server.audience import AUDIENCE_SOURCES, check_audience, make_audience
-from robot_server.loop import LoopTiming, TickLog, robot_loop, summarize, ticks_line
+from robot_server.loop import LoopTiming, TickLog, robot_loop, summarize
 from robot_server.pipeline import Pipeline, PipelineConfig
 from robot_server.receiver import ClockProbe, Receiver
 from robot_server.recording import ViewConfig, make_recorder, render_video
 from robot_server.sim import SimRobot
+from robot_server.status import ticks_line
 from shared.associator import Associator, AssociatorConfig
 from shared.boundary import DEFAULT_BOUNDARY
 from shared.clock import QUERY_TIMEOUT_S

@@ -10,7 +10,8 @@ import numpy as np
 
 import sensors.frames as camera
 from operator_client.camera import LiveTracker, TrackerConfig, open_frames
-from operator_client.main import Decoupling, OperatorConfig, face_spec, operator_loop
+from operator_client.loop import Decoupling, operator_loop
+from operator_client.main import OperatorConfig, face_spec
 from operator_client.sources import (
     FaceSource,
     LoopedFace,
@@ -172,7 +173,7 @@ def test_out_of_range_operator_flags_are_one_clear_line_and_exit_2(capsys):
 
 
 def test_the_operators_rate_is_over_its_publishing_time_not_its_start_up():
-    from operator_client.main import OperatorStats
+    from operator_client.loop import OperatorStats
 
     stats = OperatorStats(frames_sent=60, publishing_s=2.0)
     s = stats.summary(run=1, seconds=2.8)
@@ -417,9 +418,9 @@ class SlowCamera(SkeletonSource):
 
 
 def test_a_camera_slower_than_the_wait_counts_only_its_images_without_a_person(monkeypatch):
-    import operator_client.main as operator_main
+    import operator_client.loop as operator_loop_module
 
-    monkeypatch.setattr(operator_main, "PACED_WAIT_S", 0.05)  # shorter than the camera's 125 ms between images
+    monkeypatch.setattr(operator_loop_module, "PACED_WAIT_S", 0.05)  # shorter than the camera's 125 ms between images
     skeleton = SlowCamera(np.random.default_rng(3).normal(size=(24, 18)), images=24)
     sent: list[bytes] = []
     stats = operator_loop(OperatorConfig(duration_s=10.0), skeleton, NoFace(), Models.load(), sent.append,

@@ -688,7 +688,7 @@ def test_what_the_frames_count_keeps_its_time_at_any_tick_rate(setup):
 def test_the_ticks_between_two_frames_are_counted_apart_from_lost_frames(setup):
     """At 60 Hz with frames at 30, every other tick has no frame and lost none: the summary says how many of its
     "last" ticks were such ticks, so they are not read as lost frames (none at 30 Hz)."""
-    from robot_server.loop import ticks_line
+    from robot_server.status import ticks_line
 
     m, _, z_g, z_f, z_a = setup
     a = Associator(AssociatorConfig(sizes=(m.face_encoder.style_size,) * 2 + (m.gesture_encoder.style_size,)))

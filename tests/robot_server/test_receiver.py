@@ -93,7 +93,7 @@ def _locked_grid(arrival_hz: float, offset_s: float, jitter_s: float, tick_hz: f
                  from_tick: int | None = None) -> tuple[object, list[float]]:
     """Simulate a loop ticking at `tick_hz` whose phase lock sees frames arrive at `arrival_hz`; returns the lock and
     each frame's wait from arrival to the next tick [s] from `from_tick` on (default: over the last third)."""
-    from robot_server.loop import PhaseLock
+    from robot_server.arrivals import PhaseLock
     from robot_server.receiver import ARRIVALS
     from shared.process import RateTimer
 
@@ -136,7 +136,7 @@ def test_phase_lock_is_found_within_an_operators_first_frames():
 
 def test_phase_lock_leaves_a_mismatched_rate_alone():
     # a 25 fps camera against a 30 Hz tick: its frames land on every phase, there is nothing to lock to
-    from robot_server.loop import PhaseLock
+    from robot_server.arrivals import PhaseLock
 
     lock, _ = _locked_grid(25.0, 0.0, 0.001)
     assert not lock.locked
@@ -146,7 +146,7 @@ def test_phase_lock_leaves_a_mismatched_rate_alone():
 def test_the_frame_rate_is_read_from_the_frames_and_an_unlockable_one_is_named():
     # a 25 fps operator through 50% loss: its rate from the frames' own sequence numbers and stamps, and a 30 Hz
     # tick cannot lock onto it; 15 fps (every second tick) and 30 fps can be locked onto; a new run starts afresh
-    from robot_server.loop import FrameRate
+    from robot_server.arrivals import FrameRate
 
     rng = np.random.default_rng(0)
 

@@ -212,7 +212,7 @@ def test_the_batched_retargeting_starts_from_the_given_angles():
 def test_the_status_line_says_when_the_ticks_fall_behind_the_rate():
     """The robot's status line gives the slowest tick and the latest wake-up since the last line, and says in words
     when the ticks fell more than a period behind (a machine whose cores are busy)."""
-    from robot_server.loop import status_timing
+    from robot_server.status import status_timing
 
     on_time = status_timing(4.21, 0.3, 1 / 30)
     assert on_time == "slowest tick 4.2 ms, latest wake-up 0.3 ms"
@@ -221,7 +221,7 @@ def test_the_status_line_says_when_the_ticks_fall_behind_the_rate():
 
 
 def test_the_status_line_tells_of_frames_that_came_in_bursts_only_when_many_did():
-    from robot_server.loop import burst_note
+    from robot_server.status import burst_note
 
     assert burst_note(1, 150) == "" and burst_note(0, 0) == ""  # a frame just after its tick now and then
     assert burst_note(38, 150) == ("; 38 of the 150 frames came in bursts, the older unused (a link losing packets? "
@@ -229,7 +229,7 @@ def test_the_status_line_tells_of_frames_that_came_in_bursts_only_when_many_did(
 
 
 def test_the_robot_says_once_when_the_operators_frames_stop_for_the_rest_time_and_when_they_return():
-    from robot_server.loop import Silence
+    from robot_server.status import Silence
 
     s = Silence(rest_s=4.0)
     assert s.update(0.0, False) is None  # no frame ever: nothing stopped
