@@ -21,14 +21,8 @@ from operator_client.view import OperatorView, OperatorViewConfig
 from shared.data.playback import Playback, ScenarioKind
 from shared.errors import ConfigError, require_positive
 from shared.models.bundle import Models
-from shared.process import (
-    StopFlag,
-    check_writable,
-    compute_slice,
-    entry_point,
-    say,
-    write_json,
-)
+from shared.process import StopFlag, check_writable, entry_point, say, write_json
+from shared.scheduling import compute_slice
 from shared.wire import (
     encode_clock,
     key_operator_clock,

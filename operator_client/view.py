@@ -11,7 +11,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from shared.process import RerunWebServer
+from shared.rerun_web import RerunWebServer
 from shared.tracking.landmarks import POSE_JOINTS, Landmarks
 from shared.tracking.stream import Tracked
 

@@ -26,7 +26,8 @@ from shared.errors import ConfigError, require_positive
 from shared.loss import make_loss
 from shared.models.bundle import Models
 from shared.models.checkpoint import CheckpointError
-from shared.process import StopFlag, check_writable, compute_slice, entry_point, say, write_json
+from shared.process import StopFlag, check_writable, entry_point, say, write_json
+from shared.scheduling import compute_slice
 from shared.wire import encode_state, key_netem_style, key_operator_clock, key_operator_style, key_robot_state
 from shared.zenoh_config import ROBOT_ENDPOINT, ZenohArgs, build_config, open_session, watch_connections
 

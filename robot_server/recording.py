@@ -14,7 +14,7 @@ from robot_server.retarget import TORSO_TO_WORLD
 from robot_server.sim import SimRobot
 from shared.boundary import Box
 from shared.features import DEFAULT_GEOMETRY, arm_points
-from shared.process import RerunWebServer
+from shared.rerun_web import RerunWebServer
 
 SOURCE_IDS = {"fresh": 0, "last": 1, "recalled": 2, "rest": 3}
 SHOULDER_CENTRE_M = (0.0, 0.0, 1.25)  # where plbm_bot.xml puts the shoulder centre (the torso frame's origin)
