@@ -29,6 +29,9 @@ ARM_CHAINS: tuple[tuple[int, int, int, int], ...] = (
 REQUIRED: tuple[str, ...] = (
     "ShoulderLeft", "ElbowLeft", "WristLeft", "ShoulderRight", "ElbowRight", "WristRight",
 )  # fmt: skip
+# Joints the features take from a source once its torso is filled in (`fill_torso`: the hip centre from both hips):
+# the arms' chains without the synthesizable hand tips, and the hip centre for the torso frame's spine direction.
+FEATURE_JOINTS: tuple[str, ...] = (*REQUIRED, "HipCenter")
 # Left/right swap used by mirroring.
 MIRROR_PERMUTATION: np.ndarray = np.array(
     [INDEX[n.replace("Left", "@").replace("Right", "Left").replace("@", "Right")] for n in JOINTS]

@@ -52,6 +52,8 @@ def inspect(paths: Annotated[list[Path], tyro.conf.Positional], json_out: Annota
         if "tracked_frac" in r:
             print(f"  tracked in {100 * r['tracked_frac']:.0f}% of the frames (the face in "
                   f"{100 * r.get('face_frac', 0):.0f}%)")
+        if r.get("never_tracked"):
+            print(f"  never tracked (left out; the features do not need them): {', '.join(r['never_tracked'])}")
 
 
 def _is_openface(path: Path) -> bool:

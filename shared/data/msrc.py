@@ -13,9 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from shared.data.clip import Clip
-from shared.data.tables import fields, parse_rows, read_text
+from shared.data.tables import fields, last_line_cut_short, parse_rows, read_text
 from shared.errors import DataError
 from shared.skeleton import (
+    FEATURE_JOINTS,
+    INDEX,
     KINECT_V2_JOINTS,
     MSRC12_JOINTS,
     NOT_TRACKED,
@@ -63,39 +65,58 @@ def sniff_format(path: Path) -> SkeletonCsvFormat:
 def read_skeleton_csv(path: str | Path, fmt: SkeletonCsvFormat | None = None
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A Kinect skeleton CSV as it is: times from the first frame [s] (T,), points (T, J, 3) in `fmt.joints` order
-    and tracking states (T, J) (0 not tracked, 1 inferred, 2 tracked); `DataError` on timestamps that do not
-    increase."""
-    path = Path(path)
+    and tracking states (T, J) (0 not tracked, 1 inferred, 2 tracked); `DataError` on a malformed line or on
+    timestamps that do not increase. A last line cut short (a capture stopped while it wrote) is left out."""
+    t_s, points, state, _ = _read(Path(path), fmt)
+    return t_s, points, state
+
+
+def _read(path: Path, fmt: SkeletonCsvFormat | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int | None]:
+    """`read_skeleton_csv`, and the number of the cut-short last line it left out (None: none was)."""
     fmt = fmt or sniff_format(path)
-    data = parse_rows(read_text(path), fmt.columns, path)
+    lines = read_text(path)
+    cut = last_line_cut_short(lines, fmt.columns)
+    data = parse_rows(lines if cut is None else lines[: cut - 1], fmt.columns, path)
+    if len(data) < 2:
+        raise DataError(f"{len(data)} frame; a recording needs at least 2", path)
     t_s = (data[:, 0] - data[0, 0]) * fmt.seconds_per_tick
     if np.any(np.diff(t_s) <= 0):
         bad = int(np.argmax(np.diff(t_s) <= 0)) + 2
         raise DataError("timestamps do not increase", path, bad)
     raw = data[:, 1:].reshape(len(data), len(fmt.joints), 4)
-    return t_s, raw[..., :3], raw[..., 3].astype(np.int64)
+    return t_s, raw[..., :3], raw[..., 3].astype(np.int64), cut
 
 
 def load_skeleton_csv(path: str | Path, fps: float = 30.0, fmt: SkeletonCsvFormat | None = None) -> Clip:
     """Load a Kinect skeleton CSV, resampled onto a uniform `fps` grid by its own timestamps.
 
     Joints whose tracking state is 0 (not tracked) are interpolated from their neighbours in time; inferred joints are
-    kept. Dropped frames (gaps in the timestamps) are bridged by the resampling.
+    kept. Dropped frames (gaps in the timestamps) are bridged by the resampling; a last line cut short is left out
+    (`meta["cut_short_line"]` has its number). A joint the file never tracks (the legs of an operator seated at a
+    desk) stays unset, as a joint the format lacks would, and `meta["never_tracked"]` names it; one the gesture
+    features need (`FEATURE_JOINTS`) is a `DataError` naming it.
     """
     path = Path(path)
     fmt = fmt or sniff_format(path)
-    t_s, points, state = read_skeleton_csv(path, fmt)
+    t_s, points, state, cut = _read(path, fmt)
     points = points.copy()
     points[state == NOT_TRACKED] = np.nan
     points = fill_gaps(points)
-    if not np.isfinite(points).all():
-        raise DataError("a joint is never tracked in the whole file", path)
+    never = [name for name, ok in zip(fmt.joints, np.isfinite(points).all(axis=(0, 2)), strict=True) if not ok]
     mapping = map_joint_names(fmt.joints, fmt.convention)
     _, points = resample(t_s, points, fps)
     joints = fill_torso(place_hand_tips(to_canonical(points, mapping)))
-    tracked = float(np.mean(state != NOT_TRACKED))
+    needed = [name for name in FEATURE_JOINTS if not np.isfinite(joints[:, INDEX[name]]).all()]
+    if needed:
+        source = {INDEX[name]: fmt.joints[src] for name, src in mapping.source_index.items()}
+        raise DataError(f"never tracked in the whole file: {', '.join(never)}; the gesture features need "
+                        f"{', '.join(source.get(INDEX[n], n) for n in needed)} (the shoulders, elbows and wrists, and "
+                        "the spine's base or both hips)", path)
+    cols = [src for name, src in mapping.source_index.items() if name in FEATURE_JOINTS]
+    tracked = float(np.mean((state[:, cols] != NOT_TRACKED).all(axis=1)))  # frames whose feature joints are tracked
     return Clip(path.stem, joints, fps, fmt.name, mapping,
-                meta={"source_fps": float(1 / np.median(np.diff(t_s))), "tracked_frac": round(tracked, 4)})
+                meta={"source_fps": float(1 / np.median(np.diff(t_s))), "tracked_frac": round(tracked, 4),
+                      "never_tracked": never, **({"cut_short_line": cut} if cut is not None else {})})
 
 
 def load_msrc12(path: str | Path, fps: float = 30.0) -> Clip:

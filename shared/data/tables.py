@@ -25,6 +25,24 @@ def fields(line: str) -> list[str]:
     return [t for t in _SPLIT.split(line.strip()) if t]
 
 
+def last_line_cut_short(lines: list[str], columns: int) -> int | None:
+    """The number (from 1) of the last non-blank line when it has fewer than `columns` values and every value but
+    its last reads as a number: a file cut off while it was written (a capture stopped, a disk full). None
+    otherwise."""
+    for k in range(len(lines) - 1, -1, -1):
+        tokens = fields(lines[k])
+        if not tokens:
+            continue
+        if len(tokens) >= columns:
+            return None
+        try:
+            [float(t) for t in tokens[:-1]]
+        except ValueError:
+            return None
+        return k + 1
+    return None
+
+
 def parse_rows(lines: list[str], columns: int, path: Path, first_line: int = 1) -> np.ndarray:
     """Parse rows of exactly `columns` numbers, comma- or space-separated; (N, columns).
 

@@ -64,7 +64,7 @@ def test_untracked_joints_are_interpolated_and_dropped_frames_bridged(tmp_path):
 
 def test_malformed_files_name_the_line(tmp_path):
     bad = tmp_path / "short.csv"
-    bad.write_text(_lines(3) + "1,2,3,\n")
+    bad.write_text(_lines(3) + "1,2,3,\n" + _lines(40).splitlines()[5] + "\n")
     with pytest.raises(DataError, match=r"short.csv:4: row has 3 values, expected 101"):
         load_kinect2(bad)
     odd = tmp_path / "odd.csv"
@@ -77,3 +77,47 @@ def test_malformed_files_name_the_line(tmp_path):
     back.write_text("\n".join(lines) + "\n")
     with pytest.raises(DataError, match=r"back.csv:4: timestamps do not increase"):
         load_kinect2(back)
+
+
+def test_a_capture_cut_off_while_writing_its_last_line_loads_without_that_line(tmp_path):
+    path = tmp_path / "cut.csv"
+    whole = _lines(40)
+    path.write_text(whole + whole.splitlines()[-1][:57] + "\n")  # the 41st line stops in its 14th value
+    clip = load_kinect2(path)
+    assert clip.meta["cut_short_line"] == 41
+    assert abs(clip.duration_s - 39 / 30) < 0.05 and np.isfinite(clip.features()).all()
+    assert "cut_short_line" not in load_kinect2(KINECT / "wavehand.csv").meta
+
+
+def _never_tracked(joints: list[int]) -> str:
+    out = []
+    for line in _lines(40).splitlines():
+        vals = line.rstrip(",").split(",")
+        for j in joints:
+            vals[1 + 4 * j: 1 + 4 * j + 4] = ["0", "0", "0", "0"]
+        out.append(",".join(vals) + ",")
+    return "\n".join(out) + "\n"
+
+
+def test_joints_a_capture_never_tracks_are_left_out_unless_the_features_need_them(tmp_path, capsys):
+    """An operator seated at a desk: the Kinect never tracks the legs. The arms' features do not need them; before,
+    the whole file was refused ("a joint is never tracked")."""
+    seated = tmp_path / "seated.csv"
+    seated.write_text(_never_tracked([13, 14, 15, 17, 18, 19]))  # the knees, ankles and feet
+    clip = load_kinect2(seated)
+    whole = load_kinect2(_write(tmp_path / "whole.csv", _lines(40)))
+    assert clip.meta["never_tracked"] == ["KneeLeft", "AnkleLeft", "FootLeft", "KneeRight", "AnkleRight", "FootRight"]
+    assert clip.meta["tracked_frac"] == 1.0  # every frame has the joints the features take
+    np.testing.assert_array_equal(clip.features(), whole.features())  # the arms as the whole capture's
+    assert data_main(["inspect", str(seated)]) == 0
+    assert "never tracked (left out; the features do not need them): KneeLeft" in capsys.readouterr().out
+    no_wrist = tmp_path / "no_wrist.csv"
+    no_wrist.write_text(_never_tracked([6]))
+    with pytest.raises(DataError, match=r"no_wrist.csv: never tracked in the whole file: WristLeft; the gesture "
+                                        r"features need WristLeft \(the shoulders, elbows and wrists"):
+        load_kinect2(no_wrist)
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path

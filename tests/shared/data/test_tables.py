@@ -36,8 +36,12 @@ def test_msrc12_loads_resamples_and_interpolates_untracked(tmp_path, sep):
 
 def test_msrc12_wrong_columns_names_line(tmp_path):
     path = tmp_path / "bad.csv"
-    path.write_text("0.0 " + " ".join(["1"] * 80) + "\n0.03 1 2 3\n")
+    row = " ".join(["1"] * 80)
+    path.write_text(f"0.0 {row}\n0.03 1 2 3\n0.06 {row}\n")  # a short row before others: no cut-off end
     with pytest.raises(DataError, match=r"bad.csv:2: row has 4 values, expected 81"):
+        load_msrc12(path)
+    path.write_text(f"0.0 {row}\n0.03 1 2 3\n")  # ... at the end, cut off, it leaves one frame: too few
+    with pytest.raises(DataError, match=r"bad.csv: 1 frame; a recording needs at least 2"):
         load_msrc12(path)
 
 
