@@ -192,7 +192,7 @@ def run(cfg: OperatorConfig, stop: StopFlag | None = None, log: Any = say) -> di
                 + ("" if skeleton.rate_hz is None else f" ({skeleton.rate_hz:g} fps)"))
         log(f"operator: run {run_id:016x} publishing on {key} {pace}")
         try:
-            with compute_slice():  # the encoding yields the cores to the threads a frame wakes (shared/process.py)
+            with compute_slice():  # the encoding yields the cores to the threads a frame wakes (shared/scheduling.py)
                 stats = operator_loop(cfg, skeleton, face, models, publisher.put, decoupling, stop, run_id, log,
                                       watch, view)
         finally:

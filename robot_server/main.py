@@ -170,7 +170,7 @@ def run(cfg: RobotConfig, stop: StopFlag | None = None, log: Any = say) -> dict[
             log(f"robot: {models.provenance()}")
             log(f"robot: listening on {key} (session {cfg.session!r}), ready for the operator")
             try:
-                with compute_slice():  # the tick yields the cores to the threads a frame wakes (shared/process.py)
+                with compute_slice():  # the tick yields the cores to the threads a frame wakes (shared/scheduling.py)
                     ticks = robot_loop(pipeline, receiver, robot, audience, models.face_encoder.stream(), recorder,
                                        stop, timing, cfg.video is not None,
                                        lambda st: state_pub.put(encode_state(st)), save, log)
