@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
@@ -58,6 +59,29 @@ ALIASES: Mapping[str, Mapping[str, tuple[str, ...]]] = {
         "HipLeft": ("LeftUpLeg",), "KneeLeft": ("LeftLeg",), "AnkleLeft": ("LeftFoot",), "FootLeft": ("LeftToeBase",),
         "HipRight": ("RightUpLeg",), "KneeRight": ("RightLeg",), "AnkleRight": ("RightFoot",),
         "FootRight": ("RightToeBase",),
+    },
+    # the classic Biovision BVH names (many mocap exports and academic datasets): the shoulder joint is
+    # "LeftShoulder", after a "LeftCollar" (in the CMU and Mixamo names "LeftShoulder" is the collar bone, and the
+    # shoulder joint is "LeftArm": the convention that maps the most joints wins, so the two are told apart)
+    "biovision": {
+        "HipCenter": ("Hips", "Hip", "Pelvis"), "Spine": ("Spine", "Chest", "Spine1"), "ShoulderCenter": ("Neck",),
+        "Head": ("Head",),
+        **{f"{part}{side}": tuple(f"{side}{n}" for n in names)
+           for side in ("Left", "Right") for part, names in (("Shoulder", ("Shoulder",)), ("Elbow", ("Elbow",)),
+                                                             ("Wrist", ("Wrist",)), ("Hand", ("Hand", "Fingers")),
+                                                             ("Hip", ("Hip",)), ("Knee", ("Knee",)),
+                                                             ("Ankle", ("Ankle",)), ("Foot", ("Toe", "Toes")))},
+    },
+    # DAZ / Poser names, as Second Life's and many character packs' BVH animations have them
+    "daz": {
+        "HipCenter": ("hip",), "Spine": ("abdomen", "abdomenLower"), "ShoulderCenter": ("neck", "neckLower"),
+        "Head": ("head",),
+        **{f"{part}{side}": tuple(f"{side[0].lower()}{n}" for n in names)
+           for side in ("Left", "Right") for part, names in (("Shoulder", ("Shldr", "ShldrBend")),
+                                                             ("Elbow", ("ForeArm", "ForearmBend")),
+                                                             ("Wrist", ("Hand",)), ("Hip", ("Thigh", "ThighBend")),
+                                                             ("Knee", ("Shin",)), ("Ankle", ("Foot",)),
+                                                             ("Foot", ("Toe",)))},
     },
     "kinect_v2": {
         "HipCenter": ("SpineBase",), "Spine": ("SpineMid",), "ShoulderCenter": ("SpineShoulder",), "Head": ("Head",),
@@ -128,6 +152,15 @@ class JointMapping:
         return [n for n in JOINTS if n in self.source_index]
 
 
+_PREFIX = re.compile(r"^(?:.*[:|])?(?:mixamorig\d*_)?", re.IGNORECASE)
+
+
+def bare_joint_name(name: str) -> str:
+    """A joint's name without the namespace or path an exporter puts before it: Mixamo's "mixamorig:LeftArm" (or
+    "mixamorig_LeftArm", as some tools rewrite it), Maya's "|root|Character1:LeftArm" -> "LeftArm"."""
+    return _PREFIX.sub("", name.strip())
+
+
 def map_joint_names(names: Iterable[str], convention: str | None = None) -> JointMapping:
     """Map a source skeleton's joint names onto the canonical layout.
 
@@ -136,7 +169,9 @@ def map_joint_names(names: Iterable[str], convention: str | None = None) -> Join
         convention: one of `ALIASES`; None picks the one that maps the most joints.
     """
     names = list(names)
-    lower = {n.lower(): i for i, n in enumerate(names)}
+    lower: dict[str, int] = {}
+    for i, n in enumerate(names):
+        lower.setdefault(bare_joint_name(n).lower(), i)  # the first of two joints of one name
     if convention is not None and convention not in ALIASES:
         raise SkeletonError(f"unknown skeleton convention {convention!r}; known: {sorted(ALIASES)}")
     best: JointMapping | None = None

@@ -7,7 +7,7 @@ from shared.data.bvh import UNITS_M, forward_kinematics, load_bvh, parse_bvh
 from shared.errors import DataError
 from shared.features import to_torso_frame
 from shared.skeleton import INDEX
-from tests.shared.data.bvh_writer import write_bvh
+from tests.shared.data.bvh_writer import CMU_BODY, write_bvh
 
 
 @pytest.mark.parametrize("unit", ["m", "cm", "in", "cmu"])
@@ -132,3 +132,31 @@ def test_all_bandai_files_load_quickly(bandai):
     elapsed = time.perf_counter() - start
     assert elapsed < 60, f"{elapsed:.1f} s"
     assert all(np.isfinite(c.features()).all() for c in clips)
+
+
+_MIXAMO = {name: f"mixamorig:{name}" for name, _, _ in CMU_BODY}
+_BIOVISION = {"Spine": "Chest", **{f"{s}{a}": f"{s}{b}" for s in ("Left", "Right") for a, b in (
+    ("Shoulder", "Collar"), ("Arm", "Shoulder"), ("ForeArm", "Elbow"), ("Hand", "Wrist"), ("HandIndex1", "Hand"),
+    ("UpLeg", "Hip"), ("Leg", "Knee"), ("Foot", "Ankle"), ("ToeBase", "Toe"))}}
+_DAZ = {"Hips": "hip", "Spine": "abdomen", "Neck": "neck", "Head": "head",
+        **{f"{s}{a}": f"{s[0].lower()}{b}" for s in ("Left", "Right") for a, b in (
+            ("Shoulder", "Collar"), ("Arm", "Shldr"), ("ForeArm", "ForeArm"), ("Hand", "Hand"),
+            ("HandIndex1", "Mid1"), ("UpLeg", "Thigh"), ("Leg", "Shin"), ("Foot", "Foot"), ("ToeBase", "Toe"))}}
+
+
+@pytest.mark.parametrize(("convention", "names"), [("cmu", _MIXAMO), ("biovision", _BIOVISION), ("daz", _DAZ)])
+def test_other_exporters_names_give_the_same_features(tmp_path, convention, names):
+    """Mixamo's names (a "mixamorig:" namespace), the classic Biovision ones (the shoulder joint is "LeftShoulder"
+    after a "LeftCollar", where CMU's "LeftShoulder" is the collar) and DAZ / Second Life's: the same motion as the
+    CMU-named file, feature for feature. Before 2026-12-24 none of them mapped an arm."""
+    frames = 60
+    t = np.arange(frames) / 30
+    angles = {"LeftArm": np.stack([50 * np.sin(2 * np.pi * t), 20 * np.cos(np.pi * t), np.zeros(frames)], -1),
+              "RightForeArm": np.stack([np.zeros(frames), 60 * np.sin(np.pi * t), np.zeros(frames)], -1)}
+    cmu = load_bvh(write_bvh(tmp_path / "cmu.bvh", angles, frames, frame_time_s=1 / 30), fps=30.0)
+    body = [(names.get(n, n), None if p is None else names.get(p, p), off) for n, p, off in CMU_BODY]
+    renamed = {names.get(n, n): a for n, a in angles.items()}
+    clip = load_bvh(write_bvh(tmp_path / "other.bvh", renamed, frames, frame_time_s=1 / 30, body=body), fps=30.0)
+    assert clip.mapping is not None and clip.mapping.convention == convention
+    # every limb, the hands too (DAZ has no hand joint: its tip is placed along the forearm, where CMU's hand is here)
+    np.testing.assert_allclose(clip.features(), cmu.features(), atol=1e-9)
