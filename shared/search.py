@@ -106,7 +106,9 @@ def nearest_inside(arm_raw: np.ndarray, arm: int, box: Box, geometry: ArmGeometr
     With `newton`, first the walls `start` rests on (cold: those `arm_raw` crosses) are held as equalities and the
     KKT equations solved by Newton's method, walls added or let go as the answer asks (`solve_on_walls`, compiled:
     50-100 us); its answer is taken when it is a strict local minimum of the whole problem. Otherwise, or without
-    `newton`, SLSQP (0.3-3 ms), to `tol` in the distance (1e-5 moves the answer by about 1e-3)."""
+    `newton`, SLSQP (0.3-3 ms), to `tol` in the distance (1e-5 moves the answer by about 1e-3). A cold start that
+    fails (a limb along a wall's normal: a T-pose, an arm straight up) is solved again from five starts off it, and
+    the nearest answer taken (6 ms a time at the median, 18 at the p99)."""
     v = np.asarray(arm_raw, dtype=np.float64)
     if not np.all(np.isfinite(v)):
         return None
@@ -143,8 +145,29 @@ def nearest_inside(arm_raw: np.ndarray, arm: int, box: Box, geometry: ArmGeometr
     x = r.x.reshape(3, 3)
     x = (x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-9)).ravel()
     if not r.success or np.any(a_ineq @ x + b_ineq < -1e-3):
+        if start is None:  # a limb along a wall's normal (a T-pose, an arm straight up or ahead) gives the solver
+            # no direction to leave the wall by (the unit length's tangent is normal to it): the nearest of the
+            # answers from starts just off it, and from one inside
+            answers = [nearest_inside(v, arm, box, geometry, w, margin_m, start=s, tol=tol, newton=newton)
+                       for s in (*_off_axis_starts(v), _INSIDE_START)]
+            found = [a for a in answers if a is not None]
+            return min(found, key=lambda a: float(np.sum(w * (a - v) ** 2))) if found else None
         return None
     return x
+
+
+_INSIDE_START = np.array([0.0, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0])  # the elbow down, the forearm and hand
+# ahead: inside the robot's box with its margin, and off every wall's normal
+_OFF_AXIS = np.array([[1.0, 1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]]) / np.sqrt(3.0)
+
+
+def _off_axis_starts(v: np.ndarray, step: float = 0.2) -> list[np.ndarray]:
+    """`v` (9,) with every limb tilted by `step` towards each of four directions that lie along no axis."""
+    out = []
+    for d in _OFF_AXIS:
+        x = v.reshape(3, 3) + step * d
+        out.append((x / np.linalg.norm(x, axis=1, keepdims=True)).ravel())
+    return out
 
 
 @functools.lru_cache(maxsize=64)

@@ -154,6 +154,31 @@ def test_the_nearest_safe_pose_is_inside_and_nearer_than_any_safe_pose_drawn():
     assert nearest_inside(np.full(9, np.nan), 0, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.01) is None
 
 
+@pytest.mark.parametrize(("arm", "limb"), [(0, (-1.0, 0.0, 0.0)), (1, (1.0, 0.0, 0.0)), (0, (0.0, 1.0, 0.0)),
+                                         (1, (0.0, 0.0, 1.0))])
+def test_an_arm_straight_along_a_walls_normal_finds_its_nearest_safe_pose(arm, limb):
+    # a T-pose (a mocap recording's first frame), an arm straight up or ahead: every limb along the normal of the
+    # wall it crosses, where the unit length's tangent gives the solver no way off the wall (before, no answer: the
+    # relaxation's blend then stopped at the boundary); the answer is inside, and as near as the near-symmetric
+    # poses' answers
+    from shared.features import DEFAULT_GEOMETRY, arm_points, renormalize
+    from shared.search import nearest_inside
+
+    rng = np.random.default_rng(5)
+    weights = 1.0 / rng.uniform(0.25, 0.75, 9) ** 2
+    v = np.tile(limb, 3)
+    x = nearest_inside(v, arm, DEFAULT_BOUNDARY, DEFAULT_GEOMETRY, weights, 0.03)
+    assert x is not None
+    pts = arm_points(np.tile(x, 2), DEFAULT_GEOMETRY)[arm, 1:]
+    assert np.all(pts >= np.asarray(DEFAULT_BOUNDARY.lower_m) + 0.03 - 1e-6)
+    assert np.all(pts <= np.asarray(DEFAULT_BOUNDARY.upper_m) - 0.03 + 1e-6)
+    near = [nearest_inside(renormalize(np.tile(v, 2) + rng.normal(0.0, 0.02, 18))[:9], arm, DEFAULT_BOUNDARY,
+                           DEFAULT_GEOMETRY, weights, 0.03) for _ in range(5)]
+    d = float(np.sum(weights * (x - v) ** 2))
+    assert all(n is not None for n in near)
+    assert d <= 1.05 * max(float(np.sum(weights * (n - v) ** 2)) for n in near if n is not None)
+
+
 def test_the_newton_solve_on_the_walls_is_slsqps_answer_and_answers_a_moving_arm_alone(monkeypatch):
     # the compiled Newton solve on the last answer's walls against SLSQP alone, cold (random arms) and warm (arms
     # that move smoothly across the box's walls, each tick started from its last answer, as the brain does): never
