@@ -83,6 +83,15 @@ ALIASES: Mapping[str, Mapping[str, tuple[str, ...]]] = {
                                                              ("Knee", ("Shin",)), ("Ankle", ("Foot",)),
                                                              ("Foot", ("Toe",)))},
     },
+    # 3ds Max's Biped ("Bip01 L UpperArm", its "Bip01 " dropped by `bare_joint_name`), as game mocap packs have it
+    "biped": {
+        "HipCenter": ("Pelvis",), "Spine": ("Spine", "Spine1"), "ShoulderCenter": ("Neck",), "Head": ("Head",),
+        **{f"{part}{side}": tuple(f"{side[0]} {n}" for n in names)
+           for side in ("Left", "Right") for part, names in (("Shoulder", ("UpperArm",)), ("Elbow", ("Forearm",)),
+                                                             ("Wrist", ("Hand",)), ("Hand", ("Finger2", "Finger1")),
+                                                             ("Hip", ("Thigh",)), ("Knee", ("Calf",)),
+                                                             ("Ankle", ("Foot",)), ("Foot", ("Toe0",)))},
+    },
     "kinect_v2": {
         "HipCenter": ("SpineBase",), "Spine": ("SpineMid",), "ShoulderCenter": ("SpineShoulder",), "Head": ("Head",),
         **{name: (name,) for name in JOINTS[4:12]},
@@ -152,12 +161,13 @@ class JointMapping:
         return [n for n in JOINTS if n in self.source_index]
 
 
-_PREFIX = re.compile(r"^(?:.*[:|])?(?:mixamorig\d*_)?", re.IGNORECASE)
+_PREFIX = re.compile(r"^(?:.*[:|])?(?:mixamorig\d*_|bip0*1[ _])?", re.IGNORECASE)
 
 
 def bare_joint_name(name: str) -> str:
     """A joint's name without the namespace or path an exporter puts before it: Mixamo's "mixamorig:LeftArm" (or
-    "mixamorig_LeftArm", as some tools rewrite it), Maya's "|root|Character1:LeftArm" -> "LeftArm"."""
+    "mixamorig_LeftArm", as some tools rewrite it), Maya's "|root|Character1:LeftArm" -> "LeftArm"; 3ds Max's
+    "Bip01 L UpperArm" -> "L UpperArm"."""
     return _PREFIX.sub("", name.strip())
 
 

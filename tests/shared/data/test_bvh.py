@@ -144,11 +144,18 @@ _DAZ = {"Hips": "hip", "Spine": "abdomen", "Neck": "neck", "Head": "head",
             ("HandIndex1", "Mid1"), ("UpLeg", "Thigh"), ("Leg", "Shin"), ("Foot", "Foot"), ("ToeBase", "Toe"))}}
 
 
-@pytest.mark.parametrize(("convention", "names"), [("cmu", _MIXAMO), ("biovision", _BIOVISION), ("daz", _DAZ)])
+_BIPED = {"Hips": "Bip01 Pelvis", "Spine": "Bip01 Spine", "Neck": "Bip01 Neck", "Head": "Bip01 Head",
+          **{f"{s}{a}": f"Bip01 {s[0]} {b}" for s in ("Left", "Right") for a, b in (
+              ("Shoulder", "Clavicle"), ("Arm", "UpperArm"), ("ForeArm", "Forearm"), ("Hand", "Hand"),
+              ("HandIndex1", "Finger2"), ("UpLeg", "Thigh"), ("Leg", "Calf"), ("Foot", "Foot"), ("ToeBase", "Toe0"))}}
+
+
+@pytest.mark.parametrize(("convention", "names"), [("cmu", _MIXAMO), ("biovision", _BIOVISION), ("daz", _DAZ),
+                                                   ("biped", _BIPED)])
 def test_other_exporters_names_give_the_same_features(tmp_path, convention, names):
     """Mixamo's names (a "mixamorig:" namespace), the classic Biovision ones (the shoulder joint is "LeftShoulder"
-    after a "LeftCollar", where CMU's "LeftShoulder" is the collar) and DAZ / Second Life's: the same motion as the
-    CMU-named file, feature for feature. Before 2026-12-24 none of them mapped an arm."""
+    after a "LeftCollar", where CMU's "LeftShoulder" is the collar), DAZ / Second Life's and 3ds Max Biped's: the
+    same motion as the CMU-named file, feature for feature. Before 2026-12-24 none of them mapped an arm."""
     frames = 60
     t = np.arange(frames) / 30
     angles = {"LeftArm": np.stack([50 * np.sin(2 * np.pi * t), 20 * np.cos(np.pi * t), np.zeros(frames)], -1),
