@@ -129,7 +129,7 @@ class ZenohSkeleton(SkeletonSource):
         self._slot: tuple[np.ndarray, tuple[str, ...], float, int] | None = None  # features, resting, arrival
         self.waited_ms = Window()  # how long a tracker frame waited here before the loop took it
         self.overwritten = 0  # tracker frames a newer one replaced before the loop took them
-        self._hold = SkeletonHold(mapping.hold_s, mapping.arm_rest_s)
+        self._hold = SkeletonHold(mapping.hold_s, mapping.arm_rest_s, mapping.glitch)
         self._extras: dict[str, Any] = {}
         self.frames = 0
         self.untracked = 0  # frames without both shoulders (and the hip centre) tracked or held
@@ -228,6 +228,7 @@ class ZenohSkeleton(SkeletonSource):
             tracked = self.frames - self.untracked
             return {"external_tracker": {
                 "key": self.key, "frames": self.frames, "untracked": self.untracked, "held_joints": self.held_joints,
+                "glitches": self._hold.glitches,
                 "arms_resting_frac": round(self.arms_resting / max(2 * tracked, 1), 4),
                 "rejected": dict(self.rejected), "last_error": self.last_error, "overwritten": self.overwritten,
                 "waited_ms": percentiles(self.waited_ms)}}

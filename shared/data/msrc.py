@@ -18,15 +18,18 @@ from shared.errors import DataError
 from shared.skeleton import (
     FEATURE_JOINTS,
     INDEX,
+    JOINTS,
     KINECT_V2_JOINTS,
     MSRC12_JOINTS,
     NOT_TRACKED,
+    JointMapping,
     fill_torso,
     map_joint_names,
     place_hand_tips,
     to_canonical,
 )
 from shared.timeseries import fill_gaps, resample
+from shared.tracking.glitch import GlitchGate
 
 
 @dataclass(frozen=True)
@@ -94,16 +97,19 @@ def load_skeleton_csv(path: str | Path, fps: float = 30.0, fmt: SkeletonCsvForma
     kept. Dropped frames (gaps in the timestamps) are bridged by the resampling; a last line cut short is left out
     (`meta["cut_short_line"]` has its number). A joint the file never tracks (the legs of an operator seated at a
     desk) stays unset, as a joint the format lacks would, and `meta["never_tracked"]` names it; one the gesture
-    features need (`FEATURE_JOINTS`) is a `DataError` naming it.
+    features need (`FEATURE_JOINTS`) is a `DataError` naming it. An arm joint a glitch of the sensor put where no arm
+    can be (`GlitchGate`: a wrist that jumps for a frame, as a Kinect's does when an arm hides it) is filled like an
+    untracked one; `meta["glitches"]` counts them.
     """
     path = Path(path)
     fmt = fmt or sniff_format(path)
     t_s, points, state, cut = _read(path, fmt)
     points = points.copy()
     points[state == NOT_TRACKED] = np.nan
+    mapping = map_joint_names(fmt.joints, fmt.convention)
+    glitches = _reject_glitches(t_s, points, mapping, GlitchGate())
     points = fill_gaps(points)
     never = [name for name, ok in zip(fmt.joints, np.isfinite(points).all(axis=(0, 2)), strict=True) if not ok]
-    mapping = map_joint_names(fmt.joints, fmt.convention)
     _, points = resample(t_s, points, fps)
     joints = fill_torso(place_hand_tips(to_canonical(points, mapping)))
     needed = [name for name in FEATURE_JOINTS if not np.isfinite(joints[:, INDEX[name]]).all()]
@@ -116,7 +122,20 @@ def load_skeleton_csv(path: str | Path, fps: float = 30.0, fmt: SkeletonCsvForma
     tracked = float(np.mean((state[:, cols] != NOT_TRACKED).all(axis=1)))  # frames whose feature joints are tracked
     return Clip(path.stem, joints, fps, fmt.name, mapping,
                 meta={"source_fps": float(1 / np.median(np.diff(t_s))), "tracked_frac": round(tracked, 4),
-                      "never_tracked": never, **({"cut_short_line": cut} if cut is not None else {})})
+                      "never_tracked": never, "glitches": glitches,
+                      **({"cut_short_line": cut} if cut is not None else {})})
+
+
+def _reject_glitches(t_s: np.ndarray, points: np.ndarray, mapping: JointMapping, gate: GlitchGate) -> int:
+    """Unset (NaN, in place) the arm joints of `points` (T, J, 3) that `gate` takes for a sensor's glitches, frame by
+    frame at `t_s`, so they are filled from their neighbours in time as untracked ones are; how many it unset."""
+    source = np.array([mapping.source_index.get(name, -1) for name in JOINTS])  # canonical -> source column
+    canonical = fill_torso(to_canonical(points, mapping))
+    for k in range(len(t_s)):
+        seen = np.isfinite(canonical[k]).all(axis=1)
+        rejected = seen & ~gate(canonical[k], seen, float(t_s[k])) & (source >= 0)
+        points[k, source[rejected]] = np.nan
+    return gate.rejected
 
 
 def load_msrc12(path: str | Path, fps: float = 30.0) -> Clip:

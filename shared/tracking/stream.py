@@ -13,6 +13,7 @@ from shared.data.synth_gestures import rest_pose
 from shared.errors import PlbmError
 from shared.features import limb_vectors, slerp, torso_frames
 from shared.skeleton import ARM_CHAINS, INDEX, NUM_JOINTS
+from shared.tracking.glitch import GlitchConfig, GlitchGate
 from shared.tracking.landmarks import (
     HIP_L,
     HIP_R,
@@ -46,6 +47,7 @@ class TrackingConfig:
     head_beta: float = 0.3  # ...and how fast it opens with speed [1/rad]
     head_neutral_s: float = 1.0  # the head's median pitch over this first time is its rest (the camera's height)
     head_neutral_max_rad: float = 0.35  # a bigger rest pitch is not believed (the operator was looking away)
+    glitch: GlitchConfig = GlitchConfig()  # an arm joint a sensor's glitch put where no arm can be is not seen
 
 
 class OneEuro:
@@ -107,6 +109,7 @@ class TrackingStats:
     switches_refused: int = 0  # frames of another person refused while the tracked one may come back
     faces: int = 0  # frames with the tracked person's face
     faces_refused: int = 0  # faces that were not the tracked person's
+    glitches: int = 0  # arm joint readings the glitch gate did not believe (`GlitchGate`)
 
     def as_dict(self) -> dict[str, int | float]:
         """The counters, and the tracked fraction."""
@@ -115,7 +118,7 @@ class TrackingStats:
                 "no_person": self.no_person, "untracked": self.untracked, "held_joints": self.held_joints,
                 "arms_resting_frac": round(self.arms_resting / max(2 * self.tracked, 1), 4),
                 "switches_refused": self.switches_refused, "face_frac": round(self.faces / max(self.frames, 1), 4),
-                "faces_refused": self.faces_refused}
+                "faces_refused": self.faces_refused, "glitches": self.glitches}
 
 
 @dataclass
@@ -129,12 +132,15 @@ class Kept:
 
 
 class SkeletonHold:
-    """What any tracker's joints become frame by frame, seen or not: an unseen joint keeps its place relative to the
-    shoulders for `hold_s`; past it, its arm glides to the rest pose over `arm_rest_s`, at its last lengths, and stays
-    there until the arm is seen again; without both shoulders (and the hip centre) the frame has no features."""
+    """What any tracker's joints become frame by frame, seen or not: an arm joint a glitch put where no arm can be
+    counts as unseen (`GlitchGate`); an unseen joint keeps its place relative to the shoulders for `hold_s`; past it,
+    its arm glides to the rest pose over `arm_rest_s`, at its last lengths, and stays there until the arm is seen
+    again; without both shoulders (and the hip centre) the frame has no features."""
 
-    def __init__(self, hold_s: float, arm_rest_s: float) -> None:
+    def __init__(self, hold_s: float, arm_rest_s: float, glitch: GlitchConfig | None = None) -> None:
         self.hold_s, self.arm_rest_s = hold_s, arm_rest_s
+        glitch = glitch or GlitchConfig()
+        self.gate = GlitchGate(glitch) if glitch.enabled else None  # a joint a glitch put there counts as unseen
         self._offsets = np.full((NUM_JOINTS, 3), np.nan)  # last seen place of each joint, relative to the shoulders
         self._seen_s = np.full(NUM_JOINTS, -np.inf)
         self._rest = rest_pose().reshape(2, 3, 3)  # each arm's limbs' rest directions, torso frame
@@ -146,6 +152,8 @@ class SkeletonHold:
         """One frame's canonical joints (20, 3) (unseen ones may hold anything), which are `seen` (20,), at `t_s`."""
         joints = np.array(joints, dtype=np.float64)
         seen = np.asarray(seen, dtype=bool) & np.isfinite(joints).all(axis=1)
+        if self.gate is not None:
+            seen = self.gate(joints, seen, t_s)
         origin = joints[INDEX["ShoulderCenter"]]
         placed = bool(np.isfinite(origin).all())  # the shoulders' centre, the frame the held joints are kept in
         if placed:
@@ -172,6 +180,11 @@ class SkeletonHold:
                     self._arm_dirs[a] = features[9 * a : 9 * a + 9].reshape(3, 3)
                     self._arm_m[a] = np.linalg.norm(np.diff(joints[[ARM_CHAINS[a][0], *_ARMS[a]]], axis=0), axis=1)
         return Kept(joints, features, held, resting if features is not None else ())
+
+    @property
+    def glitches(self) -> int:
+        """Arm joint readings the glitch gate did not believe so far."""
+        return 0 if self.gate is None else self.gate.rejected
 
     def _rest_arms(self, joints: np.ndarray, t_s: float) -> tuple[str, ...]:
         """Each arm with a joint unseen past the hold (out of the picture: a webcam at a desk sees the head and the
@@ -201,7 +214,7 @@ class SkeletonTracker:
     def __init__(self, cfg: TrackingConfig = TrackingConfig()) -> None:
         self.cfg = cfg
         self.stats = TrackingStats()
-        self.hold = SkeletonHold(cfg.hold_s, cfg.arm_rest_s)
+        self.hold = SkeletonHold(cfg.hold_s, cfg.arm_rest_s, cfg.glitch)
         self._person_xy: np.ndarray | None = None  # where the tracked person's hips were in the image (normalized)
         self._person_s = -np.inf
         self._yaw = OneEuro(cfg.head_min_cutoff_hz, cfg.head_beta)
@@ -244,6 +257,7 @@ class SkeletonTracker:
         joints, seen = skeleton_from_pose(lm.pose_world, (hands[0], hands[1]), self.cfg.min_visibility)
         kept = self.hold(joints, seen, t_s)
         self.stats.held_joints += kept.held
+        self.stats.glitches = self.hold.glitches
         if kept.features is None:
             self.stats.untracked += 1
         else:

@@ -45,8 +45,8 @@ def track_video(path: str | Path, fps: float | None = None, model: TrackerModel 
 
     Untracked frames (no person, or a shoulder unseen for longer than the hold; an arm unseen so long is put at
     rest) are bridged by linear interpolation in the clip; `meta["tracked_frac"]` says how many were tracked,
-    `meta["face_frac"]` how many had the face, and `meta["head_rad"]` holds the head's yaw and pitch per frame
-    (NaN where unknown).
+    `meta["face_frac"]` how many had the face, `meta["glitches"]` how many arm joints the glitch gate did not believe,
+    and `meta["head_rad"]` holds the head's yaw and pitch per frame (NaN where unknown).
     """
     import cv2
 
@@ -83,4 +83,5 @@ def track_video(path: str | Path, fps: float | None = None, model: TrackerModel 
     return Clip(Path(path).stem, joints, rate, "video", mapping_,
                 meta={"tracked_frac": round(frac, 4), "face_frac": round(faces / len(images), 4),
                       "head_rad": head, "video_fps": video_fps, "video_frames": len(images),
-                      "tracker_model": model.model})
+                      "tracker_model": model.model,
+                      "glitches": tracker.hold.glitches})

@@ -193,3 +193,52 @@ def test_one_euro_is_still_at_rest_and_follows_a_step():
     g = OneEuro(1.0, 0.3)
     filtered = np.array([g(float(x), t / 30) for t, x in enumerate(noisy)])
     assert filtered[30:].std() < 0.5 * noisy[30:].std()  # jitter at rest is cut
+
+
+def _kinect_joints():
+    from shared.data.msrc import load_kinect2
+
+    return load_kinect2(REPO / "tests" / "data" / "kinect" / "wavehand.csv").joints  # (156, 20, 3) [m], real
+
+
+@pytest.mark.parametrize("unit", [1.0, 1000.0])  # metres, and the same skeleton in millimetres
+def test_a_joint_a_glitch_puts_where_no_arm_can_be_is_not_believed_for_at_most_two_frames(unit):
+    from shared.tracking.glitch import GlitchGate
+
+    joints = _kinect_joints() * unit
+    wrist, hand, elbow = INDEX["WristRight"], INDEX["HandRight"], INDEX["ElbowRight"]
+    joints[30, [wrist, hand]] += np.array([0.0, 0.3, -0.25]) * unit  # a glitch: the wrist jumps 39 cm for a frame
+    stretch = joints[45, wrist] - joints[45, elbow]
+    joints[45, [wrist, hand]] += 0.15 * unit * stretch / np.linalg.norm(stretch)  # the forearm 15 cm longer
+    joints[90:, [wrist, hand]] += np.array([0.0, 0.0, 0.45]) * unit  # a move no arm makes, that stays
+    gate = GlitchGate()
+    rejected = []
+    for k, frame in enumerate(joints):
+        taken = gate(frame, np.ones(len(frame), dtype=bool), k / 30.0)
+        rejected += [(k, j) for j in np.flatnonzero(~taken)]
+    want = [(k, j) for k in (30, 45, 90, 91) for j in sorted((wrist, hand))]
+    assert rejected == want  # the glitch, the stretch, and the move until it is taken from where it is, nothing else
+    assert gate.rejected == len(want)
+
+
+def test_a_glitch_is_held_over_by_the_skeleton_hold_and_off_the_gate_it_is_followed():
+    from shared.features import limb_vectors
+    from shared.tracking.glitch import GlitchConfig
+    from shared.tracking.stream import SkeletonHold
+
+    clean = _kinect_joints()
+    glitched = clean.copy()
+    glitched[30, [INDEX["WristRight"], INDEX["HandRight"]]] += np.array([0.0, 0.3, -0.25])
+    want = limb_vectors(clean)
+
+    def features(hold: SkeletonHold) -> np.ndarray:
+        return np.array([hold(frame, np.ones(20, dtype=bool), k / 30.0).features for k, frame in enumerate(glitched)])
+
+    def angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:  # per frame and limb [deg]
+        return np.degrees(np.arccos(np.clip((a.reshape(-1, 6, 3) * b.reshape(-1, 6, 3)).sum(-1), -1.0, 1.0)))
+
+    gated = angle(features(SkeletonHold(0.3, 0.5)), want)
+    followed = angle(features(SkeletonHold(0.3, 0.5, GlitchConfig(enabled=False))), want)
+    assert followed[30, 4] > 60.0  # the glitch in the right forearm
+    assert gated[30].max() < 20.0  # the wrist where it was a frame before: one frame of the wave behind (13 deg)
+    np.testing.assert_array_equal(np.delete(gated, 30, axis=0), np.delete(followed, 30, axis=0))

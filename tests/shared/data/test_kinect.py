@@ -121,3 +121,23 @@ def test_joints_a_capture_never_tracks_are_left_out_unless_the_features_need_the
 def _write(path: Path, text: str) -> Path:
     path.write_text(text)
     return path
+
+
+def test_a_wrist_that_a_glitch_throws_for_a_frame_is_filled_like_an_untracked_one(tmp_path):
+    """A Kinect reports a hidden wrist as tracked at times, where it is not: the wrist and the hand 35 cm off for one
+    frame in five places of the real capture. They are filled from the frames around them; before, the robot was
+    sent a forearm 82 degrees off."""
+    clean = load_kinect2(KINECT / "wavehand.csv")
+    lines = (KINECT / "wavehand.csv").read_text().splitlines()
+    for k in range(20, len(lines), 30):
+        vals = lines[k].rstrip(",").split(",")
+        for joint in (10, 11):  # WristRight, HandRight
+            for axis, delta in ((1, 0.25), (2, -0.25)):
+                vals[1 + 4 * joint + axis] = str(float(vals[1 + 4 * joint + axis]) + delta)
+        lines[k] = ",".join(vals) + ","
+    path = _write(tmp_path / "glitched.csv", "\n".join(lines) + "\n")
+    clip = load_kinect2(path)
+    assert clip.meta["glitches"] == 10 and clean.meta["glitches"] == 0
+    got, want = clip.features().reshape(-1, 6, 3), clean.features().reshape(-1, 6, 3)
+    angle = np.degrees(np.arccos(np.clip((got * want).sum(-1), -1.0, 1.0)))
+    assert angle.max() < 20.0, angle.max()  # a frame's motion of the wave, interpolated
