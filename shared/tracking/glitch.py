@@ -8,7 +8,7 @@ from itertools import pairwise
 
 import numpy as np
 
-from shared.errors import ConfigError
+from shared.errors import ConfigError, require_positive
 from shared.skeleton import ARM_CHAINS, INDEX, NUM_JOINTS
 
 
@@ -33,9 +33,16 @@ class GlitchConfig:
     bone_rate: float = 0.05  # a bone's running length moves this share of the way to each taken length
 
     def __post_init__(self) -> None:
-        if not (self.speed_m_s > 0 and self.slack_m >= 0 and self.frame_s > 0 and self.bone_m > 0
-                and self.bone_share > 0 and self.max_frames >= 1 and 0 < self.bone_rate <= 1):
-            raise ConfigError(f"a glitch gate needs positive speed, bone and frames and a rate in (0, 1]: {self}")
+        flag = "--tracker.mapping.glitch."
+        for name in ("speed_m_s", "frame_s", "bone_m", "bone_share"):
+            require_positive(flag + name.replace("_", "-"), getattr(self, name))
+        if not self.slack_m >= 0:
+            raise ConfigError(f"{flag}slack-m must be at least 0 m, got {self.slack_m:g}")
+        if self.max_frames < 1:
+            raise ConfigError(f"{flag}max-frames must be at least 1 (--tracker.mapping.glitch.no-enabled turns the "
+                              f"gate off), got {self.max_frames}")
+        if not 0 < self.bone_rate <= 1:
+            raise ConfigError(f"{flag}bone-rate must be in (0, 1], got {self.bone_rate:g}")
 
 
 ARM_M = 0.47  # an adult's upper arm and forearm [m] (the Kinect captures' 0.46-0.47, the video's 0.485, the Bandai

@@ -242,3 +242,13 @@ def test_a_glitch_is_held_over_by_the_skeleton_hold_and_off_the_gate_it_is_follo
     assert followed[30, 4] > 60.0  # the glitch in the right forearm
     assert gated[30].max() < 20.0  # the wrist where it was a frame before: one frame of the wave behind (13 deg)
     np.testing.assert_array_equal(np.delete(gated, 30, axis=0), np.delete(followed, 30, axis=0))
+
+
+def test_a_glitch_gate_that_cannot_work_is_refused_naming_its_flag():
+    from shared.errors import ConfigError
+    from shared.tracking.glitch import GlitchConfig
+
+    with pytest.raises(ConfigError, match=r"--tracker.mapping.glitch.speed-m-s must be positive, got -1"):
+        GlitchConfig(speed_m_s=-1.0)
+    with pytest.raises(ConfigError, match=r"--tracker.mapping.glitch.max-frames must be at least 1 \(--tracker"):
+        GlitchConfig(max_frames=0)
