@@ -61,12 +61,13 @@ class GlitchGate:
         self.cfg = cfg
         self._last = np.full((NUM_JOINTS, 3), np.nan)  # where each arm joint was last taken, from the shoulders' centre
         self._last_s = np.full(NUM_JOINTS, -np.inf)
-        self._bone = np.full(NUM_JOINTS, np.nan)  # the running length of the bone that ends at each joint [m]
+        self._bone = np.full(NUM_JOINTS, np.nan)  # the running length of the bone that ends at each joint
         self._streak = np.zeros(NUM_JOINTS, dtype=np.int64)  # frames in a row each joint was rejected
         self.rejected = 0  # joint readings rejected so far
 
     def __call__(self, joints: np.ndarray, seen: np.ndarray, t_s: float) -> np.ndarray:
-        """One frame's joints (20, 3) [m] at `t_s` [s] and which the tracker `seen` (20,) -> which to believe (20,)."""
+        """One frame's joints (20, 3) (any length unit: the gate measures by the arms) at `t_s` [s] and which the
+        tracker `seen` (20,) -> which of them to believe (20,)."""
         cfg = self.cfg
         seen = np.asarray(seen, dtype=bool) & np.isfinite(joints).all(axis=1)
         out = seen.copy()
