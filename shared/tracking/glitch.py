@@ -24,11 +24,11 @@ class GlitchConfig:
     speed_m_s: float = 8.0  # a joint farther from where it was last taken (relative to the shoulders) than this
     # speed for the time since, plus `slack_m`, is a glitch: 0.287 m at 30 Hz
     slack_m: float = 0.02  # ... a tracker's jitter on top of the motion
-    frame_s: float = 1.0 / 30.0  # the time since counts as at least this: frames that arrive together (a burst off
-    # a link, a replayed recording) are each a frame apart
+    frame_s: float = 1.0 / 30.0  # the time since counts as at least this, so frames that arrive together pass
+    # (a burst off a link, a replayed recording: each is taken as a frame apart)
     bone_m: float = 0.12  # a bone longer or shorter than its running length by more than this ...
     bone_share: float = 0.6  # ... and this share of it is a glitch
-    max_frames: int = 2  # a joint is rejected at most this many frames in a row, then taken again from where it is
+    max_frames: int = 2  # a joint is rejected at most this many frames in a row, then taken at its new place
     # (a real motion faster than the rest, or a new person, is not fought longer: 67 ms at 30 Hz)
     bone_rate: float = 0.05  # a bone's running length moves this share of the way to each taken length
 
