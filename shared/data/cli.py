@@ -54,6 +54,10 @@ def inspect(paths: Annotated[list[Path], tyro.conf.Positional], json_out: Annota
                   f"{100 * r.get('face_frac', 0):.0f}%)")
         if r.get("never_tracked"):
             print(f"  never tracked (left out; the features do not need them): {', '.join(r['never_tracked'])}")
+        if r.get("glitches"):
+            print(f"  {r['glitches']} arm joint readings taken for a sensor's glitches (filled from their neighbours)")
+        if r.get("cut_short_line"):
+            print(f"  line {r['cut_short_line']} cut short (the capture stopped while it wrote): left out")
 
 
 def _is_openface(path: Path) -> bool:

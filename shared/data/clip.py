@@ -69,5 +69,6 @@ class Clip:
             "hand_length_m": round(float(np.mean(lengths[[2, 5]])), 4),
             "hand_above_shoulder_frac": round(float(np.mean((hands_y > 0).any(axis=1))), 4),
             **({"units": self.meta["units"]} if "units" in self.meta else {}),
-            **{k: self.meta[k] for k in ("tracked_frac", "face_frac", "never_tracked") if k in self.meta},
+            **{k: self.meta[k] for k in ("tracked_frac", "face_frac", "never_tracked", "glitches", "cut_short_line")
+               if k in self.meta},
         }

@@ -84,7 +84,7 @@ def test_a_capture_cut_off_while_writing_its_last_line_loads_without_that_line(t
     whole = _lines(40)
     path.write_text(whole + whole.splitlines()[-1][:57] + "\n")  # the 41st line stops in its 14th value
     clip = load_kinect2(path)
-    assert clip.meta["cut_short_line"] == 41
+    assert clip.meta["cut_short_line"] == 41 and clip.summary()["cut_short_line"] == 41
     assert abs(clip.duration_s - 39 / 30) < 0.05 and np.isfinite(clip.features()).all()
     assert "cut_short_line" not in load_kinect2(KINECT / "wavehand.csv").meta
 
@@ -123,7 +123,7 @@ def _write(path: Path, text: str) -> Path:
     return path
 
 
-def test_a_wrist_that_a_glitch_throws_for_a_frame_is_filled_like_an_untracked_one(tmp_path):
+def test_a_wrist_that_a_glitch_throws_for_a_frame_is_filled_like_an_untracked_one(tmp_path, capsys):
     """A Kinect reports a hidden wrist as tracked at times, where it is not: the wrist and the hand 35 cm off for one
     frame in five places of the real capture. They are filled from the frames around them; before, the robot was
     sent a forearm 82 degrees off."""
@@ -141,3 +141,5 @@ def test_a_wrist_that_a_glitch_throws_for_a_frame_is_filled_like_an_untracked_on
     got, want = clip.features().reshape(-1, 6, 3), clean.features().reshape(-1, 6, 3)
     angle = np.degrees(np.arccos(np.clip((got * want).sum(-1), -1.0, 1.0)))
     assert angle.max() < 20.0, angle.max()  # a frame's motion of the wave, interpolated
+    assert data_main(["inspect", str(path)]) == 0
+    assert "10 arm joint readings taken for a sensor's glitches" in capsys.readouterr().out
