@@ -121,7 +121,8 @@ class LiveTracker:
         return {"source": self.frames.name, "model": self.cfg.models.model, "images": self.frames.captured,
                 "images_dropped": self.frames.dropped, "source_failures": self.frames.failures,
                 "source_down_s": round(self.frames.down_s, 2), **self.mapper.stats.as_dict(),
-                "pitch_neutral_rad": round(self.mapper.pitch_neutral_rad, 4), "track_ms": pct(self.track_ms),
+                "glitches": self.mapper.hold.glitches, "pitch_neutral_rad": round(self.mapper.pitch_neutral_rad, 4),
+                "track_ms": pct(self.track_ms),
                 "queue_ms": pct(self.queue_ms), "ended": self.ended}
 
     def close(self) -> None:

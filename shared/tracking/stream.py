@@ -109,7 +109,6 @@ class TrackingStats:
     switches_refused: int = 0  # frames of another person refused while the tracked one may come back
     faces: int = 0  # frames with the tracked person's face
     faces_refused: int = 0  # faces that were not the tracked person's
-    glitches: int = 0  # arm joint readings the glitch gate did not believe (`GlitchGate`)
 
     def as_dict(self) -> dict[str, int | float]:
         """The counters, and the tracked fraction."""
@@ -118,7 +117,7 @@ class TrackingStats:
                 "no_person": self.no_person, "untracked": self.untracked, "held_joints": self.held_joints,
                 "arms_resting_frac": round(self.arms_resting / max(2 * self.tracked, 1), 4),
                 "switches_refused": self.switches_refused, "face_frac": round(self.faces / max(self.frames, 1), 4),
-                "faces_refused": self.faces_refused, "glitches": self.glitches}
+                "faces_refused": self.faces_refused}
 
 
 @dataclass
@@ -257,7 +256,6 @@ class SkeletonTracker:
         joints, seen = skeleton_from_pose(lm.pose_world, (hands[0], hands[1]), self.cfg.min_visibility)
         kept = self.hold(joints, seen, t_s)
         self.stats.held_joints += kept.held
-        self.stats.glitches = self.hold.glitches
         if kept.features is None:
             self.stats.untracked += 1
         else:
